@@ -1,0 +1,133 @@
+"""Exact Euclidean distance transform of a seed image (SPEC 2.6), separable.
+
+Algorithm (Felzenszwalb & Huttenlocher 2012, "Distance transforms of sampled
+functions", specialised to a binary image):
+
+1. Column pass, parallel over blocks of ``block`` adjacent columns: a
+   forward and a backward sweep down each column give ``near_row[i, j]``,
+   the row of the nearest seed in column ``j`` (ties to the lower row), or
+   ``NONE`` when the column holds no seed. A block of adjacent columns is
+   swept together, one image row at a time, so the sweeps read and write
+   whole cache lines (``block=1`` is the layout for a GPU).
+2. Row pass, parallel over chunks of rows: for each row ``i`` the lower
+   envelope of the parabolas ``f_q(x) = (i - near_row[i, q])**2 + (x - q)**2``
+   of the columns ``q`` that hold a seed, built left to right with a stack
+   (``v`` columns, ``z`` breakpoints), then read back left to right.
+
+Each chunk of rows owns one row of the scratch arrays ``v``, ``fv``, ``z``
+(shape ``(n_chunks, W + 1)``), so no two threads share memory and the
+result does not depend on thread order.
+
+Precision: squared distances are integers, carried exactly in float64; the
+parabola intersections are float64 quotients of exact integers, whose
+distinct values stay distinct and ordered for any image below 2**20 px a
+side, so the envelope is the exact one. The distance is ``sqrt`` in float64
+rounded once to float32: it equals ``np.float32`` of the exact distance
+(bit for bit ``scipy.ndimage.distance_transform_edt(~seeds)`` cast to
+float32). Checked on x64 (CPU). CUDA runs the same code (float64 there
+too); Vulkan needs a device with shaderFloat64.
+"""
+
+import taichi as ti
+
+NONE = -(1 << 30)  # near_row of a column without a seed
+
+
+@ti.kernel
+def edt_exact(
+    seeds: ti.types.ndarray(dtype=ti.u8, ndim=2),
+    out: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    v: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    rv: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    fv: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    z: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    block: ti.i32,
+    index: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    want_index: ti.template(),
+):
+    """Exact distance in px from every pixel to its nearest seed.
+
+    seeds : (H, W) uint8, nonzero = seed; the image must hold at least one.
+    out : (H, W) int32. The column pass leaves the nearest seed row of each
+        column there; the row pass overwrites row ``i`` with the float32 bit
+        patterns of the distances (px) once it has read it, so the caller
+        views ``out`` as float32.
+    v, rv : (C, W + 1) int32, fv, z : (C, W + 1) float64 scratch, C >= 1
+        chunks of rows.
+    block : columns swept together by one thread in the column pass.
+    index : (H, W) int32 out, flat index ``row * W + col`` of the nearest
+        seed (ties: the one the envelope meets first); written only when
+        ``want_index`` (else pass any (1, 1) array).
+    """
+    h = seeds.shape[0]
+    w = seeds.shape[1]
+    # ---- column pass: out[i, j] = row of the nearest seed in column j ----
+    n_blocks = (w + block - 1) // block
+    for b in range(n_blocks):
+        j0 = b * block
+        j1 = ti.min(j0 + block, w)
+        for j in range(j0, j1):
+            out[0, j] = 0 if seeds[0, j] != 0 else NONE
+        for i in range(1, h):
+            for j in range(j0, j1):
+                r = out[i - 1, j]
+                if seeds[i, j] != 0:
+                    r = i
+                out[i, j] = r
+        for t in range(h - 1):
+            i = h - 2 - t
+            for j in range(j0, j1):
+                above = out[i, j]
+                below = out[i + 1, j]
+                # below == NONE only if the column has no seed at all
+                if below - i < i - above:
+                    out[i, j] = below
+    # ---- row pass: lower envelope of the parabolas of row i --------------
+    n_chunks = v.shape[0]
+    for c in range(n_chunks):
+        i0 = (c * h) // n_chunks
+        i1 = ((c + 1) * h) // n_chunks
+        for i in range(i0, i1):
+            k = -1
+            for q in range(w):
+                r = out[i, q]
+                if r != NONE:
+                    dy = ti.cast(i - r, ti.f64)
+                    fq = dy * dy
+                    qf = ti.cast(q, ti.f64)
+                    if k < 0:
+                        k = 0
+                        v[c, 0] = q
+                        rv[c, 0] = r
+                        fv[c, 0] = fq
+                        z[c, 0] = -1.0e300
+                    else:
+                        hq = fq + qf * qf
+                        vk = ti.cast(v[c, k], ti.f64)
+                        s = (hq - (fv[c, k] + vk * vk)) / (2.0 * (qf - vk))
+                        while s <= z[c, k]:
+                            k -= 1
+                            vk = ti.cast(v[c, k], ti.f64)
+                            s = (hq - (fv[c, k] + vk * vk)) / (2.0 * (qf - vk))
+                        k += 1
+                        v[c, k] = q
+                        rv[c, k] = r
+                        fv[c, k] = fq
+                        z[c, k] = s
+            # parabola kk owns the columns q with z[kk] < q <= z[kk + 1]
+            qa = 0
+            for kk in range(k + 1):
+                qb = w
+                if kk < k:
+                    if z[c, kk + 1] < w - 1:
+                        qb = ti.cast(ti.floor(z[c, kk + 1]), ti.i32) + 1
+                vq = v[c, kk]
+                f = fv[c, kk]
+                for q in range(qa, qb):
+                    dx = ti.cast(q - vq, ti.f64)
+                    out[i, q] = ti.bit_cast(ti.cast(ti.sqrt(f + dx * dx), ti.f32), ti.i32)
+                if ti.static(want_index):
+                    seed = rv[c, kk] * w + vq
+                    for q in range(qa, qb):
+                        index[i, q] = seed
+                qa = ti.max(qa, qb)

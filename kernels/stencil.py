@@ -1,0 +1,102 @@
+"""3 x 3 stencils on a masked Z-map: Sobel gradient, inclination, mean curvature (SPEC 2.4).
+
+For each pixel inside the mask the 3 x 3 neighbourhood is gathered; a
+neighbour outside the mask is filled by linear extrapolation through the
+centre from its mirror neighbour (z[p + d] = 2 z[p] - z[p - d]); a diagonal
+neighbour whose mirror is missing too is the sum of its two axis steps
+(z[p + (a, b)] = z[p + (a, 0)] + z[p + (0, b)] - z[p]), and an axis
+neighbour with no mirror takes the centre value (a one-pixel-wide strip). Background pixels therefore
+never enter a derivative, and a tilted plane has its exact slope on every
+pixel up to its border.
+
+Derivatives along WCS +X (columns) and +Y (rows; row 0 is the lowest Y):
+
+    gx = (Sx * z) sigma / 8,  Sx = [[-1 0 1], [-2 0 2], [-1 0 1]]
+    gy = (Sy * z) sigma / 8,  Sy = Sx transposed, +1 on the row above (+Y)
+
+theta = atan(|grad z|) (paper Eq. 4). Second derivatives by central
+differences (zxx, zyy, zxy), mean curvature of the graph
+
+    H = ((1 + zy^2) zxx - 2 zx zy zxy + (1 + zx^2) zyy) / (2 (1 + zx^2 + zy^2)^1.5),
+
+i.e. half the Laplacian where the surface is level; H > 0 where the
+surface bends upwards (a bowl), in 1/mm. Precision float32 in, float32 out
+(float32 arithmetic). Checked on x64 (CPU).
+"""
+
+import taichi as ti
+
+
+@ti.func
+def _inside(mask: ti.template(), a: ti.i32, b: ti.i32) -> ti.i32:
+    return 0 <= a < mask.shape[0] and 0 <= b < mask.shape[1] and mask[a, b] != 0
+
+
+@ti.func
+def _axis(z: ti.template(), mask: ti.template(), i: ti.i32, j: ti.i32, di: ti.i32, dj: ti.i32) -> ti.f32:
+    """z at p + d for an axis step d; mirror extrapolation, else the centre value."""
+    c = z[i, j]
+    v = c
+    if _inside(mask, i + di, j + dj):
+        v = z[i + di, j + dj]
+    elif _inside(mask, i - di, j - dj):
+        v = 2.0 * c - z[i - di, j - dj]
+    return v
+
+
+@ti.func
+def _diag(z: ti.template(), mask: ti.template(), i: ti.i32, j: ti.i32, di: ti.i32, dj: ti.i32) -> ti.f32:
+    """z at p + (di, dj) for a diagonal step; mirror, else the sum of the two axis steps."""
+    c = z[i, j]
+    v = c
+    if _inside(mask, i + di, j + dj):
+        v = z[i + di, j + dj]
+    elif _inside(mask, i - di, j - dj):
+        v = 2.0 * c - z[i - di, j - dj]
+    else:
+        v = _axis(z, mask, i, j, di, 0) + _axis(z, mask, i, j, 0, dj) - c
+    return v
+
+
+@ti.kernel
+def derivatives(
+    z: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    mask: ti.types.ndarray(dtype=ti.u8, ndim=2),
+    res: ti.f32,
+    gx: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    gy: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    theta: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    curv: ti.types.ndarray(dtype=ti.f32, ndim=2),
+):
+    """Gradient (mm/mm), inclination (rad) and mean curvature (1/mm); NaN outside the mask."""
+    for i, j in z:
+        if mask[i, j] == 0:
+            gx[i, j] = ti.math.nan
+            gy[i, j] = ti.math.nan
+            theta[i, j] = ti.math.nan
+            curv[i, j] = ti.math.nan
+        else:
+            c = z[i, j]
+            # n[di, dj] with di along rows (+Y), dj along columns (+X)
+            zmm = _diag(z, mask, i, j, -1, -1)
+            zm0 = _axis(z, mask, i, j, -1, 0)
+            zmp = _diag(z, mask, i, j, -1, 1)
+            z0m = _axis(z, mask, i, j, 0, -1)
+            z0p = _axis(z, mask, i, j, 0, 1)
+            zpm = _diag(z, mask, i, j, 1, -1)
+            zp0 = _axis(z, mask, i, j, 1, 0)
+            zpp = _diag(z, mask, i, j, 1, 1)
+            sx = (zmp + 2.0 * z0p + zpp) - (zmm + 2.0 * z0m + zpm)
+            sy = (zpm + 2.0 * zp0 + zpp) - (zmm + 2.0 * zm0 + zmp)
+            dx = sx * res / 8.0
+            dy = sy * res / 8.0
+            gx[i, j] = dx
+            gy[i, j] = dy
+            theta[i, j] = ti.atan2(ti.sqrt(dx * dx + dy * dy), 1.0)
+            r2 = res * res
+            zxx = (z0p - 2.0 * c + z0m) * r2
+            zyy = (zp0 - 2.0 * c + zm0) * r2
+            zxy = (zpp - zpm - zmp + zmm) * r2 / 4.0
+            g2 = 1.0 + dx * dx + dy * dy
+            num = (1.0 + dy * dy) * zxx - 2.0 * dx * dy * zxy + (1.0 + dx * dx) * zyy
+            curv[i, j] = num / (2.0 * g2 * ti.sqrt(g2))

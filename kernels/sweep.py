@@ -1,0 +1,68 @@
+"""Ball sweep on a Z-map: the lower envelope of balls (SPEC 3, scallop and gouge check).
+
+Algorithm: parallel over ball samples (centres ``c`` in WCS mm, radius R).
+Each ball visits the pixels of its footprint, the pixel centres p with
+horizontal distance ``d = |p - c|_xy <= R``, and lowers the machined height
+there to the bottom of the ball above p:
+
+    machined[iy, ix] = min over balls of (c_z - sqrt(R^2 - d^2))
+
+with ``ti.atomic_min``. The footprint's pixel range is conservative (the
+rows of the disc's bounding box, on each row the columns of the disc's chord,
+both one pixel wider on each side and clipped to the image) and the disc
+test ``d^2 <= R^2`` decides; the box bounds are clamped in float before
+the cast to int, so balls far outside the image cost nothing. A pixel is read
+before the atomic so that most ball/pixel pairs that cannot lower the value
+skip the atomic. Min is order independent: the result does not depend on
+thread order.
+
+Precision: geometry in float64 (pixel centre ``x0 + (ix + 0.5)/res``, the
+same expression as ``tpath.zmap.ZMap.xy_of``), the height rounded once to
+float32. ``machined`` must be filled with ``EMPTY`` (+3e38) first; pixels no
+ball reaches keep it. Checked on x64 (CPU).
+"""
+
+import taichi as ti
+
+EMPTY = 3.0e38
+
+
+@ti.kernel
+def sweep_balls(
+    centres: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    radius: ti.f64,
+    x0: ti.f64,
+    y0: ti.f64,
+    res: ti.f64,
+    machined: ti.types.ndarray(dtype=ti.f32, ndim=2),
+):
+    """Lower ``machined`` (H, W) float32 mm by every ball of ``centres`` (N, 3) float64 mm."""
+    h = machined.shape[0]
+    w = machined.shape[1]
+    r2 = radius * radius
+    for b in range(centres.shape[0]):
+        cx = centres[b, 0]
+        cy = centres[b, 1]
+        cz = centres[b, 2]
+        # pixel index of a coordinate: (x - x0) * res - 0.5; widen by one pixel
+        flo_r = ti.max(-1.0, ti.min(ti.cast(h, ti.f64), ti.floor((cy - radius - y0) * res - 0.5) - 1.0))
+        fhi_r = ti.max(-1.0, ti.min(ti.cast(h, ti.f64), ti.ceil((cy + radius - y0) * res - 0.5) + 1.0))
+        r_lo = ti.max(0, ti.cast(flo_r, ti.i32))
+        r_hi = ti.min(h - 1, ti.cast(fhi_r, ti.i32))
+        for iy in range(r_lo, r_hi + 1):
+            dy = y0 + (ti.cast(iy, ti.f64) + 0.5) / res - cy
+            dy2 = dy * dy
+            if dy2 <= r2:
+                # the chord of the disc on this row, widened by one pixel
+                half = ti.sqrt(r2 - dy2)
+                flo_c = ti.max(-1.0, ti.min(ti.cast(w, ti.f64), ti.floor((cx - half - x0) * res - 0.5) - 1.0))
+                fhi_c = ti.max(-1.0, ti.min(ti.cast(w, ti.f64), ti.ceil((cx + half - x0) * res - 0.5) + 1.0))
+                c_lo = ti.max(0, ti.cast(flo_c, ti.i32))
+                c_hi = ti.min(w - 1, ti.cast(fhi_c, ti.i32))
+                for ix in range(c_lo, c_hi + 1):
+                    dx = x0 + (ti.cast(ix, ti.f64) + 0.5) / res - cx
+                    d2 = dx * dx + dy2
+                    if d2 <= r2:
+                        v = ti.cast(cz - ti.sqrt(r2 - d2), ti.f32)
+                        if v < machined[iy, ix]:
+                            ti.atomic_min(machined[iy, ix], v)

@@ -1,0 +1,79 @@
+"""Partitioning (Eq. 5, Fig. 10): group count, equal-width windows, islands, merging."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from conftest import grid_zmap
+from tpath.inclination import differentials
+from tpath.regions import creases, group_count, partition
+
+
+def test_group_count_eq5():
+    assert group_count(0.0, 0.0, 0.4) == 1
+    assert group_count(0.1, 0.5, 0.4) == 1
+    assert group_count(0.1, 0.5000001, 0.4) == 2
+    assert group_count(0.0, 1.3, 0.4) == 4
+
+
+def test_tilted_plane_is_one_region_with_exact_beta():
+    zm, X, Y = grid_zmap(lambda X, Y: 0.5 * X)
+    d = differentials(zm.z, zm.mask, resolution=zm.resolution)
+    labels, tab = partition(d.theta, zm.mask, epsilon=0.4, resolution=zm.resolution, min_region_area_mm2=1.0, step_mm=1.9)
+    assert len(tab) == 1 and np.all(labels[zm.mask] == 0)
+    assert abs(tab["beta_rad"][0] - math.atan(0.5)) < 1e-5
+    assert tab["pixel_count"][0] == zm.mask.sum()
+    assert abs(tab["step_px"][0] - 10 * 1.9 * math.cos(math.atan(0.5))) < 1e-3
+
+
+def test_c0_ridge_splits_flanks_of_equal_inclination():
+    # a C0 roof: both flanks have the same inclination, so only the crease keeps them apart
+    zm, X, Y = grid_zmap(lambda X, Y: 5.0 - 0.8 * np.abs(X - 10.0) + 0.02 * Y, xlim=(0, 20), ylim=(0, 20))
+    d = differentials(zm.z, zm.mask, resolution=zm.resolution)
+    cr = creases(zm.z, zm.mask, resolution=zm.resolution, angle_rad=0.26)
+    assert np.array_equal(np.nonzero(cr.any(axis=0))[0], [99, 100])  # the two columns beside x = 10
+    labels, tab = partition(
+        d.theta, zm.mask, epsilon=0.4, resolution=zm.resolution, min_region_area_mm2=3.0, step_mm=1.9, crease=cr
+    )
+    for r in tab:
+        assert r["theta_max_rad"] - r["theta_min_rad"] <= 0.4 + 1e-6
+    # the two flanks are different regions: the ridge column separates them
+    left = labels[:, 20]
+    right = labels[:, -20]
+    assert len(set(left)) == 1 and len(set(right)) == 1 and left[0] != right[0]
+
+
+def test_dome_groups_are_equal_width_and_bounded():
+    rs = 15.0
+    zm, X, Y = grid_zmap(
+        lambda X, Y: np.sqrt(np.maximum(rs**2 - (X - 10) ** 2 - (Y - 10) ** 2, 0)),
+        mask_fn=lambda X, Y: (X - 10) ** 2 + (Y - 10) ** 2 < 12.5**2,
+        xlim=(-5.0, 25.0),
+        ylim=(-5.0, 25.0),
+    )
+    d = differentials(zm.z, zm.mask, resolution=zm.resolution)
+    th = d.theta[zm.mask]
+    eps = 0.3
+    # specks of a few pixels where rounding puts a pixel across a window edge merge away
+    labels, tab = partition(d.theta, zm.mask, epsilon=eps, resolution=zm.resolution, min_region_area_mm2=1.0, step_mm=1.9)
+    k = math.ceil((th.max() - th.min()) / eps)
+    assert len(np.unique(tab["group_id"])) == k
+    for r in tab:
+        assert r["theta_max_rad"] - r["theta_min_rad"] <= (th.max() - th.min()) / k + 0.02  # merged specks
+        sel = labels == r["region_id"]
+        assert abs(np.mean(d.theta[sel].astype(np.float64)) - r["theta_mean_rad"]) < 1e-9
+    # each group is an annulus: one island per group
+    assert len(tab) == k
+
+
+def test_small_islands_merge_into_the_longest_neighbour():
+    theta = np.full((40, 40), 0.1, np.float32)
+    theta[:, 20:] = 0.9  # two big regions
+    theta[5:7, 5:7] = 0.9  # a 4-pixel speck inside the left one
+    mask = np.ones_like(theta, bool)
+    labels, tab = partition(theta, mask, epsilon=0.4, resolution=1.0, min_region_area_mm2=10.0, step_mm=1.0)
+    assert len(tab) == 2
+    assert labels[5, 5] == labels[0, 0]
+    assert tab["theta_max_rad"][labels[0, 0]] > 0.85  # the merged speck widens its theta range, reported

@@ -1,0 +1,251 @@
+"""Scallop and gouge check: the sweep kernel against its twin, analytic scallops, tangent balls."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from tpath import _reference as ref
+from tpath.config import MachineConfig
+from tpath.errors import ConfigError
+from tpath.toolpath import CUT, LINK, RAPID, Toolpath
+from tpath.verify import ball_centres, check, interior_mask, sweep, sweep_balls
+from tpath.zmap import ZMap
+
+EPS32 = float(np.finfo(np.float32).eps)
+
+
+def grid(f, *, xlim, ylim, res, mask_fn=None):
+    """ZMap of z = f(x, y) sampled at the pixel centres; mask_fn(X, Y) -> bool (default all)."""
+    w = int(round((xlim[1] - xlim[0]) * res))
+    h = int(round((ylim[1] - ylim[0]) * res))
+    x = xlim[0] + (np.arange(w) + 0.5) / res
+    y = ylim[0] + (np.arange(h) + 0.5) / res
+    X, Y = np.meshgrid(x, y)
+    mask = np.ones((h, w), bool) if mask_fn is None else mask_fn(X, Y)
+    z = np.where(mask, f(X, Y), np.nan).astype(np.float32)
+    return ZMap(z=z, mask=mask, origin_mm=(xlim[0], ylim[0]), resolution=float(res)), X, Y
+
+
+def path(cc, normal, move, radius):
+    """A Toolpath whose ball centres are cc + R normal (tool axis = normal)."""
+    cc = np.asarray(cc, dtype=np.float64)
+    normal = np.asarray(normal, dtype=np.float64)
+    return Toolpath.build(cc=cc, normal=normal, axis=normal, move=move, radius_mm=radius, machine=MachineConfig())
+
+
+def passes(ys, xs_of, surface, normal_of, radius):
+    """Straight passes y = const, cut along x, joined by rapids (so that no link is swept)."""
+    cc, nrm, mv = [], [], []
+    for y in ys:
+        x = xs_of(y)
+        if x.size < 2:
+            continue
+        p = np.stack([x, np.full_like(x, y), surface(x, np.full_like(x, y))], 1)
+        cc.append(p)
+        nrm.append(normal_of(p))
+        m = np.full(x.size, CUT, np.uint8)
+        m[0] = RAPID
+        mv.append(m)
+    return path(np.concatenate(cc), np.concatenate(nrm), np.concatenate(mv), radius)
+
+
+# -- the kernel and its twin ----------------------------------------------------
+@st.composite
+def small_paths(draw):
+    n = draw(st.integers(2, 7))
+    coord = st.floats(-2.0, 8.0, allow_nan=False, width=32)
+    pts = np.array([[draw(coord), draw(coord), draw(st.floats(-3.0, 3.0, width=32))] for _ in range(n)])
+    move = np.array([RAPID] + [draw(st.sampled_from([CUT, CUT, LINK, RAPID])) for _ in range(n - 1)], np.uint8)
+    radius = draw(st.floats(0.2, 2.5))
+    res = draw(st.sampled_from([2.0, 3.7, 5.0, 8.0]))
+    spacing = draw(st.floats(0.25, 2.0))
+    h, w = draw(st.integers(1, 40)), draw(st.integers(1, 40))
+    origin = (draw(st.floats(-1.0, 1.0)), draw(st.floats(-1.0, 1.0)))
+    return pts, move, radius, res, spacing, (h, w), origin
+
+
+@settings(deadline=None, max_examples=60)
+@given(small_paths())
+def test_sweep_kernel_equals_numpy_twin(case):
+    pts, move, radius, res, spacing, shape, origin = case
+    normal = np.tile([0.0, 0.0, 1.0], (pts.shape[0], 1))
+    tp = path(pts - radius * normal, normal, move, radius)
+    zm = ZMap(z=np.zeros(shape, np.float32), mask=np.ones(shape, bool), origin_mm=origin, resolution=res)
+    got = sweep(zm, tp, radius_mm=radius, spacing_px=spacing)
+
+    step = spacing / res
+    cen = ref.ball_centres_reference(tp.center, tp.move, max_step_mm=step)
+    np.testing.assert_allclose(ball_centres(tp.center, tp.move, max_step_mm=step), cen, rtol=0, atol=1e-12)
+    want = ref.sweep_balls_reference(cen, radius_mm=radius, origin_mm=origin, shape=shape, resolution=res)
+    assert got.dtype == np.float32 and got.shape == shape
+    np.testing.assert_array_equal(got, want)  # bit for bit, NaN where no ball reaches
+
+    # both ends of every swept move are ball positions
+    ends = np.flatnonzero((tp.move == CUT) | (tp.move == LINK))
+    for i in ends:
+        for j in (i - 1, i):
+            assert np.min(np.linalg.norm(cen - tp.center[j], axis=1)) < 1e-12
+
+
+def test_ball_centres_split_moves_evenly_and_skip_rapids():
+    c = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 0.3, 0.0], [5.0, 5.0, 5.0], [5.0, 5.0, 4.0]])
+    mv = np.array([RAPID, CUT, LINK, RAPID, LINK], np.uint8)
+    got = ball_centres(c, mv, max_step_mm=0.25)
+    # 1 mm -> 4 steps (5 points), 0.3 mm -> 2 steps (+2), the rapid skipped, 1 mm -> 4 steps (5)
+    assert got.shape == (5 + 2 + 5, 3)
+    np.testing.assert_allclose(got[:5, 0], [0.0, 0.25, 0.5, 0.75, 1.0])
+    np.testing.assert_allclose(got[5:7], [[1.0, 0.15, 0.0], [1.0, 0.3, 0.0]])
+    np.testing.assert_allclose(got[7:, 2], [5.0, 4.75, 4.5, 4.25, 4.0])
+
+
+def test_sweep_balls_skips_far_and_nonfinite_balls():
+    cen = np.array([[1e9, 0.0, 0.0], [np.nan, 1.0, 1.0], [0.5, 0.5, 1.0]])
+    out = sweep_balls(cen, radius_mm=0.3, origin_mm=(0.0, 0.0), shape=(4, 4), resolution=4.0)
+    want = ref.sweep_balls_reference(cen[2:], radius_mm=0.3, origin_mm=(0.0, 0.0), shape=(4, 4), resolution=4.0)
+    np.testing.assert_array_equal(out, want)
+    # the pixel (1, 1) centre (0.375, 0.375) is 0.1768 mm from the ball centre
+    assert out[1, 1] == np.float32(1.0 - math.sqrt(0.09 - 2 * 0.125**2))
+
+
+def test_bad_spacing_is_a_config_error():
+    zm = ZMap(z=np.zeros((3, 3), np.float32), mask=np.ones((3, 3), bool), origin_mm=(0.0, 0.0), resolution=1.0)
+    tp = path(np.zeros((2, 3)), np.tile([0.0, 0.0, 1.0], (2, 1)), np.array([RAPID, CUT], np.uint8), 1.0)
+    with pytest.raises(ConfigError, match="sweep_spacing_px"):
+        sweep(zm, tp, radius_mm=1.0, spacing_px=0.0)
+
+
+# -- analytic cases ----------------------------------------------------------------
+RES = 20.0  # px/mm
+R = 2.0
+
+
+def flat_plane_case(*, radius=R, n_passes_cut=None):
+    """z = 0 over 10 x 10 mm; passes y = const 1 mm (20 px) apart on pixel-centre rows."""
+    zm, _, _ = grid(lambda x, y: 0.0 * x, xlim=(0.0, 10.0), ylim=(0.0, 10.0), res=RES)
+    ds = 1.0
+    rows = np.arange(-30, 230, 20)  # pixel-centre rows of the passes, beyond the image on both sides
+    if n_passes_cut is not None:
+        rows = rows[:n_passes_cut]
+    ys = (rows + 0.5) / RES
+    xs = np.arange(-3.0, 13.0 + 1e-9, 0.05)
+
+    def normal_of(p):
+        return np.tile([0.0, 0.0, 1.0], (p.shape[0], 1))
+
+    tp = passes(ys, lambda y: xs, lambda x, y: 0.0 * x, normal_of, radius)
+    return zm, tp, ds, rows
+
+
+def test_flat_plane_scallop_is_the_formula():
+    zm, tp, ds, _ = flat_plane_case()
+    spacing_px = 0.5
+    res = check(zm, tp, radius_mm=R, scallop_mm=0.1, step_mm=ds, spacing_px=spacing_px)
+    want = R - math.sqrt(R * R - (ds / 2) ** 2)  # 0.063508 mm
+    # the cusps lie on pixel-centre rows; ball samples s = 0.025 mm apart along a
+    # pass leave the envelope at most (s/2)^2 / (2 sqrt(R^2 - (ds/2)^2)) = 4.0e-5 mm high
+    s = spacing_px / RES
+    tol = (s / 2) ** 2 / (2 * math.sqrt(R * R - (ds / 2) ** 2)) + 1e-6
+    assert res.max_scallop_mm == pytest.approx(want, abs=tol)
+    assert res.max_scallop_vertical_mm == pytest.approx(res.max_scallop_mm, abs=1e-7)  # level: cos(theta) = 1
+    assert res.max_gouge_mm <= 1e-4
+    assert res.uncut_area_mm2 == 0.0
+    assert res.within_scallop and res.n_balls > 0
+    # the whole image is cut: machined is finite everywhere and never below the plane
+    assert np.isfinite(res.machined).all()
+    assert np.nanmin(res.scallop) >= -1e-7
+    # the scallop image is a function of the row only (passes along x), peaked mid-way
+    prof = res.scallop[res.interior.any(axis=1)]
+    assert np.ptp(prof, axis=1).max() <= tol
+    assert np.nanmax(res.scallop[20]) == pytest.approx(want, abs=tol)  # row 20 is mid-way between passes
+    assert np.nanmax(np.abs(res.scallop[10])) <= (s / 2) ** 2 / (2 * R)  # row 10 is a pass
+
+
+def test_flat_plane_interior_and_uncut_area():
+    # R = 2.01 mm reaches +-40 px (40.2) around a pass row, pixel centres only
+    radius = 2.01
+    zm, tp, ds, rows = flat_plane_case(radius=radius, n_passes_cut=7)  # last pass row 90
+    res = check(zm, tp, radius_mm=radius, scallop_mm=0.1, step_mm=ds, spacing_px=0.5)
+    interior = interior_mask(zm.mask, min_distance_px=ds * RES)
+    np.testing.assert_array_equal(res.interior, interior)
+    assert interior.sum() == (200 - 2 * 19) ** 2  # distance to the padded border >= 20 px
+    rr = np.arange(200)[:, None] * np.ones((1, 200), int)
+    want_uncut = np.count_nonzero(interior & (rr > rows[-1] + 40)) / RES**2
+    assert res.uncut_area_mm2 == pytest.approx(want_uncut, rel=0, abs=1e-12)
+    assert np.isnan(res.machined[rr > rows[-1] + 40]).all()
+    assert np.isfinite(res.machined[rr <= rows[-1] + 40]).all()
+
+
+def test_nothing_swept_reports_no_scallop_and_no_gouge():
+    zm, _, _ = grid(lambda x, y: 0.0 * x, xlim=(0.0, 5.0), ylim=(0.0, 5.0), res=4.0)
+    tp = path(np.zeros((2, 3)), np.tile([0.0, 0.0, 1.0], (2, 1)), np.array([RAPID, RAPID], np.uint8), 1.0)
+    res = check(zm, tp, radius_mm=1.0, scallop_mm=0.1, step_mm=0.5, spacing_px=0.5)
+    assert math.isnan(res.max_scallop_mm) and res.max_gouge_mm == 0.0 and res.n_balls == 0
+    assert res.uncut_area_mm2 == pytest.approx(res.interior.sum() / 16.0)
+    assert np.isnan(res.machined).all() and np.isnan(res.scallop).all()
+
+
+def _pass_x(radius_disc, dx):
+    def xs_of(y):
+        half = math.sqrt(max(radius_disc**2 - y * y, 0.0))
+        n = int(math.floor(half / dx))
+        return np.arange(-n, n + 1) * dx
+
+    return xs_of
+
+
+def _max_centre_step(tp):
+    seg = tp.segment_lengths("center")
+    return float(seg[tp.move == CUT].max())
+
+
+def test_tangent_balls_on_a_sphere_cap_do_not_gouge():
+    rs, off, rc = 10.0, 5.0, 6.0  # z = sqrt(Rs^2 - r^2) - off over r <= rc
+
+    def f(x, y):
+        return np.sqrt(rs * rs - x * x - y * y) - off
+
+    zm, _, _ = grid(f, xlim=(-7.0, 7.0), ylim=(-7.0, 7.0), res=RES, mask_fn=lambda X, Y: X**2 + Y**2 <= rc**2)
+
+    def normal_of(p):
+        c = np.array([0.0, 0.0, -off])
+        return (p - c) / rs
+
+    dx = 1.0 / RES
+    tp = passes(np.arange(-5.9, 5.95, 0.8), _pass_x(rc, dx), f, normal_of, R)
+    res = check(zm, tp, radius_mm=R, scallop_mm=0.25, step_mm=0.8, spacing_px=0.5)
+    # Tangent balls outside a convex sphere never cut it; what is left is the chord
+    # of the ball-centre circle between path points (radius >= sqrt((Rs+R)^2 - yc^2),
+    # yc = 5.9 (Rs+R)/Rs) and float32 heights.
+    yc = 5.9 * (rs + R) / rs
+    rho_c = math.sqrt((rs + R) ** 2 - yc * yc)
+    bound = _max_centre_step(tp) ** 2 / (8 * rho_c) + 4 * EPS32 * 5.0
+    assert bound < 1e-4
+    assert res.max_gouge_mm <= bound
+    assert res.uncut_area_mm2 == 0.0
+    assert 0.0 < res.max_scallop_mm < res.max_scallop_vertical_mm  # inclined: normal < vertical
+
+
+def test_tangent_balls_in_a_bowl_do_not_gouge():
+    rb, off, rc = 10.0, 12.0, 6.0  # z = off - sqrt(Rb^2 - r^2), lower half of a sphere, Rb > R
+
+    def f(x, y):
+        return off - np.sqrt(rb * rb - x * x - y * y)
+
+    zm, _, _ = grid(f, xlim=(-7.0, 7.0), ylim=(-7.0, 7.0), res=RES, mask_fn=lambda X, Y: X**2 + Y**2 <= rc**2)
+
+    def normal_of(p):
+        return (np.array([0.0, 0.0, off]) - p) / rb
+
+    tp = passes(np.arange(-5.9, 5.95, 0.8), _pass_x(rc, 1.0 / RES), f, normal_of, R)
+    res = check(zm, tp, radius_mm=R, scallop_mm=0.25, step_mm=0.8, spacing_px=0.5)
+    # Every ball lies inside the sphere of radius Rb (its centre is Rb - R from the
+    # sphere's centre), and so does every ball on a chord between two centres:
+    # no gouge at all but float32 rounding of the heights (|z| < 4.1 mm).
+    assert res.max_gouge_mm <= 4 * EPS32 * 4.1
+    assert res.uncut_area_mm2 == 0.0
+    assert 0.0 < res.max_scallop_mm <= 0.25

@@ -1,0 +1,454 @@
+"""Plain numpy / Python twins of the Taichi kernels, used only by the tests.
+
+Each section names the kernel module it mirrors.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+# -- kernels/feed.py ----------------------------------------------------------
+def knot_speeds_reference(seg_len: np.ndarray, seg_acc: np.ndarray, knot_limit: np.ndarray) -> np.ndarray:
+    """Twin of ``tpath.kernels.feed.knot_speeds``: forward then backward pass, (N,) float64 mm/s."""
+    s = np.asarray(seg_len, dtype=np.float64)
+    a = np.asarray(seg_acc, dtype=np.float64)
+    u = np.array(knot_limit, dtype=np.float64)
+    n = u.shape[0]
+    for k in range(n - 1):
+        u[k + 1] = min(u[k + 1], math.sqrt(u[k] * u[k] + 2.0 * a[k + 1] * s[k + 1]))
+    for k in range(n - 2, -1, -1):
+        u[k] = min(u[k], math.sqrt(u[k + 1] * u[k + 1] + 2.0 * a[k + 1] * s[k + 1]))
+    return u
+
+
+# -- kernels/sweep.py (tpath/verify.py) ----------------------------------------
+def ball_centres_reference(center: np.ndarray, move: np.ndarray, *, max_step_mm: float) -> np.ndarray:
+    """Twin of ``tpath.verify.ball_centres``: a Python loop over the moves, (M, 3) float64 mm."""
+    c = np.asarray(center, dtype=np.float64).reshape(-1, 3)
+    out = []
+    prev_swept = False
+    for i in range(1, c.shape[0]):
+        if int(move[i]) not in (0, 1):  # CUT, LINK
+            prev_swept = False
+            continue
+        a, b = c[i - 1], c[i]
+        n = max(1, math.ceil(float(np.linalg.norm(b - a)) / max_step_mm))
+        for k in range(0 if not prev_swept else 1, n + 1):
+            out.append(a + (k / n) * (b - a))
+        prev_swept = True
+    return np.array(out, dtype=np.float64).reshape(-1, 3)
+
+
+def sweep_balls_reference(
+    centres: np.ndarray, *, radius_mm: float, origin_mm: tuple[float, float], shape: tuple[int, int], resolution: float
+) -> np.ndarray:
+    """Twin of ``tpath.kernels.sweep.sweep_balls`` (brute force over every ball and pixel, small inputs).
+
+    Returns (H, W) float32 mm, NaN where no ball reaches.
+    """
+    h, w = int(shape[0]), int(shape[1])
+    x = origin_mm[0] + (np.arange(w, dtype=np.float64) + 0.5) / resolution
+    y = origin_mm[1] + (np.arange(h, dtype=np.float64) + 0.5) / resolution
+    r2 = float(radius_mm) ** 2
+    out = np.full((h, w), np.inf, dtype=np.float32)
+    for cx, cy, cz in np.asarray(centres, dtype=np.float64).reshape(-1, 3):
+        dy2 = ((y - cy) ** 2)[:, None]
+        d2 = (x - cx)[None, :] ** 2 + dy2
+        inside = d2 <= r2
+        v = np.where(inside, cz - np.sqrt(np.where(inside, r2 - d2, 0.0)), np.inf).astype(np.float32)
+        np.minimum(out, v, out=out)
+    out[~np.isfinite(out)] = np.nan
+    return out
+
+
+# --------------------------------------------------------------------------- raster (Z-map)
+def rasterise_reference(vertices, faces, *, origin_mm, shape, resolution):
+    """Numpy twin of kernels/raster.py: same fill rule (canonical edges, top-left), float64.
+
+    Loops over triangles in Python (tests only).
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    h, w = shape
+    x0, y0 = origin_mm
+    z = np.full((h, w), -np.inf)
+    xs = x0 + (np.arange(w) + 0.5) / resolution
+    ys = y0 + (np.arange(h) + 0.5) / resolution
+
+    def edge(ia, ib, px, py):
+        lo, hi = min(ia, ib), max(ia, ib)
+        e = (v[hi, 0] - v[lo, 0]) * (py - v[lo, 1]) - (v[hi, 1] - v[lo, 1]) * (px - v[lo, 0])
+        return -e if ia > ib else e
+
+    def owns(e, dx, dy):
+        return (e > 0) | ((e == 0) & (((dy == 0) & (dx < 0)) | (dy < 0)))
+
+    for i0, i1, i2 in np.asarray(faces, dtype=np.int64):
+        a2 = (v[i1, 0] - v[i0, 0]) * (v[i2, 1] - v[i0, 1]) - (v[i1, 1] - v[i0, 1]) * (v[i2, 0] - v[i0, 0])
+        if a2 == 0:
+            continue
+        if a2 < 0:
+            i1, i2 = i2, i1
+        PX, PY = np.meshgrid(xs, ys)
+        e0, e1, e2 = edge(i1, i2, PX, PY), edge(i2, i0, PX, PY), edge(i0, i1, PX, PY)
+        ok = owns(e0, v[i2, 0] - v[i1, 0], v[i2, 1] - v[i1, 1])
+        ok &= owns(e1, v[i0, 0] - v[i2, 0], v[i0, 1] - v[i2, 1])
+        ok &= owns(e2, v[i1, 0] - v[i0, 0], v[i1, 1] - v[i0, 1])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            zz = (e0 * v[i0, 2] + e1 * v[i1, 2] + e2 * v[i2, 2]) / (e0 + e1 + e2)
+        z = np.where(ok, np.maximum(z, zz), z)
+    mask = np.isfinite(z)
+    return np.where(mask, z, np.nan).astype(np.float32), mask
+
+
+# --------------------------------------------------------------------------- stencil (inclination)
+def derivatives_reference(z, mask, resolution):
+    """Numpy twin of kernels/stencil.py: (gx, gy, theta, H) with the same border fill."""
+    z = np.asarray(z, dtype=np.float64)
+    m = np.asarray(mask, dtype=bool)
+    h, w = z.shape
+    P = np.pad(np.where(m, z, 0.0), 2)
+    M = np.pad(m, 2)
+    ii, jj = np.nonzero(m)
+    I, J = ii + 2, jj + 2
+    c = P[I, J]
+
+    def inside(di, dj):
+        return M[I + di, J + dj]
+
+    def axis(di, dj):
+        direct, mirror = inside(di, dj), inside(-di, -dj)
+        return np.where(direct, P[I + di, J + dj], np.where(mirror, 2 * c - P[I - di, J - dj], c))
+
+    def diag(di, dj):
+        direct, mirror = inside(di, dj), inside(-di, -dj)
+        return np.where(direct, P[I + di, J + dj], np.where(mirror, 2 * c - P[I - di, J - dj], axis(di, 0) + axis(0, dj) - c))
+
+    zmm, zm0, zmp = diag(-1, -1), axis(-1, 0), diag(-1, 1)
+    z0m, z0p = axis(0, -1), axis(0, 1)
+    zpm, zp0, zpp = diag(1, -1), axis(1, 0), diag(1, 1)
+    dx = ((zmp + 2 * z0p + zpp) - (zmm + 2 * z0m + zpm)) * resolution / 8
+    dy = ((zpm + 2 * zp0 + zpp) - (zmm + 2 * zm0 + zmp)) * resolution / 8
+    r2 = resolution**2
+    zxx = (z0p - 2 * c + z0m) * r2
+    zyy = (zp0 - 2 * c + zm0) * r2
+    zxy = (zpp - zpm - zmp + zmm) * r2 / 4
+    g2 = 1 + dx**2 + dy**2
+    H = ((1 + dy**2) * zxx - 2 * dx * dy * zxy + (1 + dx**2) * zyy) / (2 * g2**1.5)
+    out = [np.full((h, w), np.nan) for _ in range(4)]
+    for o, v in zip(out, (dx, dy, np.arctan(np.hypot(dx, dy)), H)):
+        o[ii, jj] = v
+    return tuple(o.astype(np.float32) for o in out)
+
+
+# --------------------------------------------------------------------------- tilt (orientation)
+def tilt_reference(normal, beta):
+    """Closed form of kernels/tilt.py: gamma = atan2(ny, nx), and the angle(n, T)."""
+    n = np.asarray(normal, dtype=np.float64)
+    b = np.asarray(beta, dtype=np.float64)
+    g = np.arctan2(n[:, 1], n[:, 0])
+    t = np.stack([np.sin(b) * np.cos(g), np.sin(b) * np.sin(g), np.cos(b)], 1)
+    return g, np.arccos(np.clip(np.einsum("ij,ij->i", n, t), -1, 1))
+
+
+# -- kernels/edt.py, kernels/jfa.py (tpath/distance.py) ------------------------
+def distance_field_reference(seeds: np.ndarray) -> np.ndarray:
+    """Twin of ``tpath.kernels.edt.edt_exact``: scipy's exact EDT, (H, W) float32 px, +inf without seeds."""
+    from scipy import ndimage
+
+    s = np.asarray(seeds, dtype=bool)
+    if not s.any():
+        return np.full(s.shape, np.inf, dtype=np.float32)
+    return ndimage.distance_transform_edt(~s).astype(np.float32)
+
+
+def nearest_seed_reference(seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """scipy's EDT with indices: (H, W) float32 px and (H, W) int32 flat index row * W + col (-1 without seeds)."""
+    from scipy import ndimage
+
+    s = np.asarray(seeds, dtype=bool)
+    if not s.any():
+        return np.full(s.shape, np.inf, dtype=np.float32), np.full(s.shape, -1, dtype=np.int32)
+    d, (ir, ic) = ndimage.distance_transform_edt(~s, return_indices=True)
+    return d.astype(np.float32), (ir * s.shape[1] + ic).astype(np.int32)
+
+
+def _jfa_step_reference(near: np.ndarray, step: int) -> np.ndarray:
+    """Twin of ``tpath.kernels.jfa.jfa_step``: (H, W) int32 packed seeds (row << 16 | col, -1 none)."""
+    h, w = near.shape
+    ii, jj = np.mgrid[0:h, 0:w]
+    ii = ii.astype(np.int64)
+    jj = jj.astype(np.int64)
+    big = np.int64(2147483647)
+
+    def d2(p):
+        dy = (p >> 16) - ii
+        dx = (p & 0xFFFF) - jj
+        return np.where(p >= 0, dy * dy + dx * dx, big)
+
+    best = near.astype(np.int64)
+    bd = d2(best)
+    for di in (-1, 0, 1):
+        for dj in (-1, 0, 1):
+            if di == 0 and dj == 0:
+                continue
+            cand = np.full((h, w), -1, dtype=np.int64)
+            y0, y1 = max(0, -di * step), min(h, h - di * step)
+            x0, x1 = max(0, -dj * step), min(w, w - dj * step)
+            if y0 < y1 and x0 < x1:
+                cand[y0:y1, x0:x1] = near[y0 + di * step : y1 + di * step, x0 + dj * step : x1 + dj * step]
+            d = d2(cand)
+            take = (cand >= 0) & ((d < bd) | ((d == bd) & (cand < best)))
+            best = np.where(take, cand, best)
+            bd = np.where(take, d, bd)
+    return best.astype(np.int32)
+
+
+def jfa_reference(seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Twin of the jump flooding in ``tpath.distance`` (kernels/jfa.py), step for step.
+
+    Edge seeds (a seed with a non-seed 4-neighbour) start; steps N/2 .. 1,
+    then 2, 1, then steps of 1 until nothing changes. Returns (H, W) float32
+    px (float32 sqrt of the exact squared distance, 0 on seeds, +inf
+    without seeds) and (H, W) int32 flat seed index (-1 without seeds).
+    Small images only (numpy, a pass is a few full-image copies).
+    """
+    s = np.asarray(seeds, dtype=bool)
+    h, w = s.shape
+    if not s.any():
+        return np.full((h, w), np.inf, dtype=np.float32), np.full((h, w), -1, dtype=np.int32)
+    p = np.pad(s, 1, constant_values=True)
+    interior = p[:-2, 1:-1] & p[2:, 1:-1] & p[1:-1, :-2] & p[1:-1, 2:]
+    ii, jj = np.mgrid[0:h, 0:w]
+    packed = (ii << 16) | jj
+    near = np.where(s & ~interior, packed, -1).astype(np.int32)
+    n = 1
+    while n < max(h, w):
+        n *= 2
+    steps = []
+    k = n // 2
+    while k >= 1:
+        steps.append(k)
+        k //= 2
+    for step in steps + [2, 1]:
+        near = _jfa_step_reference(near, step)
+    while True:
+        nxt = _jfa_step_reference(near, 1)
+        done = np.array_equal(nxt, near)
+        near = nxt
+        if done:
+            break
+    near = np.where(s, packed, near)
+    dy = (near >> 16) - ii
+    dx = (near & 0xFFFF) - jj
+    d = np.sqrt((dy * dy + dx * dx).astype(np.float32))
+    d = np.where(near >= 0, d, np.float32(np.inf)).astype(np.float32)
+    index = np.where(near >= 0, (near >> 16) * w + (near & 0xFFFF), -1).astype(np.int32)
+    return d, index
+
+
+def roberts_boundary_reference(labels: np.ndarray) -> np.ndarray:
+    """Twin of ``tpath.kernels.jfa.roberts_boundary``: (H, W) bool boundary pixels of an int label image."""
+    lab = np.asarray(labels, dtype=np.int64)
+    h, w = lab.shape
+    inside = lab >= 0
+    out = np.zeros((h, w), dtype=bool)
+    out[0, :] = out[-1, :] = True
+    out[:, 0] = out[:, -1] = True
+    if h > 2 and w > 2:
+        c = lab[1:-1, 1:-1]
+        diff = (
+            (lab[:-2, :-2] != c) | (lab[:-2, 2:] != c) | (lab[2:, :-2] != c) | (lab[2:, 2:] != c)
+        )
+        out[1:-1, 1:-1] = diff
+    return out & inside
+
+
+# -- kernels/contour.py (tpath/contours.py) -------------------------------------
+# Corners of a cell, counter-clockwise in XY (x = col, y = row): 0 (r, c), 1 (r, c+1),
+# 2 (r+1, c+1), 3 (r+1, c); side k joins corner k to corner k + 1.
+def _ms_sides_reference(mask: int) -> tuple[list[int], list[int]]:
+    """Leaving and entering sides of a marching-squares case (bit k = corner k above)."""
+    bit = [(mask >> k) & 1 for k in range(4)]
+    leaving = [k for k in range(4) if bit[k] == 1 and bit[(k + 1) % 4] == 0]
+    entering = [k for k in range(4) if bit[k] == 0 and bit[(k + 1) % 4] == 1]
+    return leaving, entering
+
+
+def _ms_point_reference(side, r, c, v, lev):
+    """Crossing point on a side, skimage's arithmetic: t = (L - a) / (b - a), a at the lower index."""
+    v0, v1, v2, v3 = v
+    r = r.astype(np.float64)
+    c = c.astype(np.float64)
+    if side == 0:
+        return r, c + (lev - v0) / (v1 - v0)
+    if side == 1:
+        return r + (lev - v1) / (v2 - v1), c + 1.0
+    if side == 2:
+        return r + 1.0, c + (lev - v3) / (v2 - v3)
+    return r + (lev - v0) / (v3 - v0), c
+
+
+def extract_levels_reference(field, labels, *, step_px, offset_px, n_levels_max=None, saddle="mean"):
+    """Twin of ``tpath.contours.extract_levels``: numpy marching squares level by level, dict chaining.
+
+    Same conventions and the same output (``tpath.contours.Polylines``), built
+    with one vectorised pass per (label, level) and a Python walk over segments.
+    """
+    from .contours import Polylines
+
+    f = np.asarray(field, dtype=np.float32).astype(np.float64)
+    lab = np.asarray(labels, dtype=np.int64)
+    step = np.asarray(step_px, dtype=np.float64).reshape(-1)
+    off = np.asarray(offset_px, dtype=np.float64).reshape(-1)
+    n_max = np.iinfo(np.int32).max if n_levels_max is None else int(n_levels_max)
+    h, w = f.shape
+    l0 = lab[:-1, :-1]
+    valid = (l0 >= 0) & (lab[:-1, 1:] == l0) & (lab[1:, 1:] == l0) & (lab[1:, :-1] == l0)
+    corners = (f[:-1, :-1], f[:-1, 1:], f[1:, 1:], f[1:, :-1])
+    vmin = np.minimum.reduce(corners)
+    vmax = np.maximum.reduce(corners)
+    mean = (corners[0] + corners[1] + corners[2] + corners[3]) * 0.25
+    table = [_ms_sides_reference(m) for m in range(16)]
+    parts = []  # (cell, level, from, to, label, p0r, p0c, p1r, p1c)
+    for r_lab in np.unique(l0[valid]):
+        cells = valid & (l0 == r_lab)
+        lo, hi = vmin[cells].min(), vmax[cells].max()
+        i = max(int(np.floor((lo - off[r_lab]) / step[r_lab])) - 2, 0)
+        while i < n_max:
+            lev = off[r_lab] + float(i) * step[r_lab]
+            if lev >= hi:
+                break
+            cross = cells & (vmin <= lev) & (vmax > lev)
+            rr, cc = np.nonzero(cross)
+            if rr.size:
+                v = tuple(x[rr, cc] for x in corners)
+                m = sum(((v[k] > lev).astype(np.int64) << k) for k in range(4))
+                if saddle == "mean":
+                    join_above = mean[rr, cc] > lev
+                else:
+                    join_above = np.full(rr.shape, saddle == "high")
+                for case in range(1, 15):
+                    sel = m == case
+                    if not sel.any():
+                        continue
+                    leaving, entering = table[case]
+                    if len(leaving) == 1:
+                        pairs = [(leaving[0], entering[0], sel)]
+                    else:
+                        pairs = []
+                        for ja, delta in ((True, 1), (False, 3)):
+                            sj = sel & (join_above == ja)
+                            pairs += [(kl, (kl + delta) % 4, sj) for kl in leaving]
+                    for s_from, s_to, sj in pairs:
+                        if not sj.any():
+                            continue
+                        vs = tuple(x[sj] for x in v)
+                        p0 = _ms_point_reference(s_from, rr[sj], cc[sj], vs, lev)
+                        p1 = _ms_point_reference(s_to, rr[sj], cc[sj], vs, lev)
+                        n = int(sj.sum())
+                        parts.append(np.column_stack([
+                            rr[sj] * (w - 1) + cc[sj], np.full(n, i), np.full(n, s_from),
+                            np.full(n, s_to), np.full(n, r_lab), p0[0], p0[1], p1[0], p1[1],
+                        ]))
+            i += 1
+    if not parts:
+        return Polylines.empty()
+    seg = np.concatenate(parts)
+    seg = seg[np.lexsort((seg[:, 2], seg[:, 1], seg[:, 0]))]
+    cell = seg[:, 0].astype(np.int64)
+    lvl = seg[:, 1].astype(np.int64)
+    s_from = seg[:, 2].astype(np.int64)
+    s_to = seg[:, 3].astype(np.int64)
+    seg_lab = seg[:, 4].astype(np.int64)
+
+    def edge(cl, side):
+        r, c = divmod(int(cl), w - 1)
+        return [("h", r, c), ("v", r, c + 1), ("h", r + 1, c), ("v", r, c)][side]
+
+    n = seg.shape[0]
+    starts = {(edge(cell[s], s_from[s]), lvl[s], seg_lab[s]): s for s in range(n)}
+    nxt = [starts.get((edge(cell[s], s_to[s]), lvl[s], seg_lab[s]), -1) for s in range(n)]
+    has_prev = np.zeros(n, bool)
+    for t in nxt:
+        if t >= 0:
+            has_prev[t] = True
+    visited = np.zeros(n, bool)
+    chains = []  # (head segment, points list, closed)
+    for phase in (0, 1):
+        for s in range(n):
+            if (phase == 0 and has_prev[s]) or visited[s]:
+                continue
+            pts, t, last = [], s, s
+            while t >= 0 and not visited[t]:
+                visited[t] = True
+                pts.append((seg[t, 5], seg[t, 6]))
+                last, t = t, nxt[t]
+            if phase == 0:
+                pts.append((seg[last, 7], seg[last, 8]))
+            # zero-length steps, then a closed curve's tail equal to its head
+            clean = [pts[0]]
+            for p in pts[1:]:
+                if p != clean[-1]:
+                    clean.append(p)
+            if phase == 1:
+                while len(clean) > 1 and clean[-1] == clean[0]:
+                    clean.pop()
+            if len(clean) >= (3 if phase == 1 else 2):
+                chains.append((seg_lab[s], lvl[s], s, clean, phase == 1))
+    chains.sort(key=lambda ch: (ch[0], ch[1], ch[2]))
+    count = np.array([len(ch[3]) for ch in chains], dtype=np.int64)
+    start = np.concatenate([[0], np.cumsum(count)[:-1]]).astype(np.int64) if chains else count
+    label = np.array([ch[0] for ch in chains], dtype=np.int32)
+    level_index = np.array([ch[1] for ch in chains], dtype=np.int32)
+    points = np.array([p for ch in chains for p in ch[3]], dtype=np.float64).reshape(-1, 2)
+    return Polylines(
+        points=points,
+        start=start,
+        count=count,
+        closed=np.array([ch[4] for ch in chains], dtype=bool),
+        level=off[label] + level_index.astype(np.float64) * step[label],
+        level_index=level_index,
+        label=label,
+    )
+
+
+# -- kernels/polyline.py (tpath/contours.thin) ----------------------------------
+def _point_segment_dist2_reference(p, a, b) -> float:
+    ab = b - a
+    ap = p - a
+    den = float(ab @ ab)
+    t = 0.0
+    if den > 0.0:
+        t = min(max(float(ap @ ab) / den, 0.0), 1.0)
+    d = ap - t * ab
+    return float(d @ d)
+
+
+def thin_reference(points3d, start, count, closed, *, tolerance) -> np.ndarray:
+    """Twin of ``tpath.kernels.polyline.thin_polylines``: greedy forward chordal thinning, (M,) bool."""
+    pts = np.asarray(points3d, dtype=np.float64)
+    keep = np.zeros(pts.shape[0], dtype=bool)
+    tol2 = float(tolerance) ** 2
+    for s, n, cl in zip(np.asarray(start), np.asarray(count), np.asarray(closed)):
+        s, n = int(s), int(n)
+        if n == 0:
+            continue
+        seq = list(range(n)) + ([0] if cl else [])  # closed: walk back to the first point
+        keep[s] = True
+        keep[s + n - 1] |= not cl
+        last = len(seq) - 1
+        a = 0
+        while a < last:
+            e = a + 1
+            while e < last:
+                cand = e + 1
+                pa, pc = pts[s + seq[a]], pts[s + seq[cand]]
+                if any(_point_segment_dist2_reference(pts[s + seq[i]], pa, pc) > tol2 for i in range(a + 1, cand)):
+                    break
+                e = cand
+            keep[s + seq[e]] = True
+            a = e
+    return keep

@@ -1,0 +1,236 @@
+"""CC curves of the machining regions (SPEC 2.6, paper Section 4, Eq. 7-9).
+
+For all regions at once:
+
+1. boundary pixels of every region by a Roberts cross on the label image;
+2. distance field Id to them (``tpath.distance_field``), masked to the regions;
+3. planar CC curves = level sets Id = (i + 1/2) ds' of each region, with the
+   projected step ds' = sigma ds cos(theta_max of the region) (Eq. 8), all
+   levels of all regions in one marching-squares pass;
+4. coverage: every region pixel must lie within ds'/2 of a curve (one pixel of
+   tolerance for rasterising the curves). Pixels of the outer half-step band
+   (Id < ds'/2) at convex corners of a region lie up to ds'/sqrt(2) from the
+   first curve and count as covered (the ball, R > ds/2, sweeps them).
+   Tops of local maxima of Id that the regular levels miss (the two lobes
+   of a dumbbell) and thin necks get extra contours at
+   e = max(M - ds'/2, M/2), M the blob's highest Id, confined to the blob's
+   neighbourhood; this repeats up to three times;
+5. lifting to 3D: z and the normal by bilinear interpolation of the Z-map and
+   its gradient;
+6. thinning to the chordal tolerance, measured in 3D.
+
+No curve crosses a region boundary: a marching-squares cell contributes only
+when its four pixels belong to one region.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from .contours import extract_levels, thin
+from .distance import boundary_pixels, distance_field
+from .inclination import Differentials, normals
+from .zmap import ZMap
+
+log = logging.getLogger(__name__)
+
+_EIGHT = np.ones((3, 3), dtype=bool)
+
+
+@dataclass
+class CCCurves:
+    """CC curves of all regions; K curves over M points.
+
+    rows, cols : (M,) float64 pixel coordinates; xyz : (M, 3) float64 mm;
+    normal : (M, 3) unit normals. start, count : (K,) int64 into the point
+    arrays; closed : (K,) bool (a closed curve does not repeat its first point);
+    level_px : (K,) level of Id in px; region : (K,) int32; extra : (K,) bool
+    (a coverage contour, not one of the regular levels).
+    """
+
+    rows: np.ndarray
+    cols: np.ndarray
+    xyz: np.ndarray
+    normal: np.ndarray
+    start: np.ndarray
+    count: np.ndarray
+    closed: np.ndarray
+    level_px: np.ndarray
+    region: np.ndarray
+    extra: np.ndarray
+    uncovered_px: int = 0
+
+    @property
+    def n_curves(self) -> int:
+        return int(self.start.shape[0])
+
+
+def bilinear(img: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """Bilinear interpolation of an (H, W) image at fractional pixel coordinates.
+
+    Neighbours that carry zero weight are never read, so a point on the edge
+    of the mask does not pick up the NaN beyond it. Returns float64 (M,).
+    """
+    h, w = img.shape
+    r = np.clip(np.asarray(rows, dtype=np.float64), 0, h - 1)
+    c = np.clip(np.asarray(cols, dtype=np.float64), 0, w - 1)
+    r0 = np.minimum(np.floor(r).astype(np.int64), h - 1)
+    c0 = np.minimum(np.floor(c).astype(np.int64), w - 1)
+    fr = r - r0
+    fc = c - c0
+    r1 = np.minimum(r0 + 1, h - 1)
+    c1 = np.minimum(c0 + 1, w - 1)
+    out = np.zeros(r.shape[0])
+    for rr, cc_, wgt in (
+        (r0, c0, (1 - fr) * (1 - fc)),
+        (r0, c1, (1 - fr) * fc),
+        (r1, c0, fr * (1 - fc)),
+        (r1, c1, fr * fc),
+    ):
+        v = img[rr, cc_].astype(np.float64)
+        out += np.where(wgt > 0, wgt * np.where(wgt > 0, v, 0.0), 0.0)
+    return out
+
+
+def region_field(labels: np.ndarray) -> np.ndarray:
+    """Id: distance (px) of every region pixel to its region's boundary pixels; -1 outside."""
+    seeds = boundary_pixels(labels)
+    d = distance_field(seeds)
+    return np.where(labels >= 0, d, np.float32(-1.0)).astype(np.float32)
+
+
+def _coverage(labels, field, rows, cols, step_px) -> np.ndarray:
+    """Uncovered region pixels (bool image) for curve vertices at (rows, cols)."""
+    h, w = labels.shape
+    seeds = np.zeros((h, w), dtype=bool)
+    if rows.size:
+        seeds[np.clip(np.rint(rows).astype(np.int64), 0, h - 1), np.clip(np.rint(cols).astype(np.int64), 0, w - 1)] = True
+    inside = labels >= 0
+    if not seeds.any():
+        return inside.copy()
+    dc = distance_field(seeds)
+    s = np.where(inside, step_px[np.maximum(labels, 0)], 0.0)
+    ok = dc <= 0.5 * s + 1.0
+    band = field < 0.5 * s
+    ok |= band & (dc <= s / np.sqrt(2.0) + 1.0)
+    return inside & ~ok
+
+
+def _extra_levels(labels, field, uncovered, step_px):
+    """Label image and levels of the extra contours for the uncovered blobs."""
+    blobs, n = ndimage.label(uncovered, structure=_EIGHT)
+    if n == 0:
+        return None
+    idx = np.arange(1, n + 1)
+    m = ndimage.maximum(field, blobs, idx)
+    blob_region = ndimage.maximum(labels, blobs, idx).astype(np.int64)
+    s = step_px[blob_region]
+    e = np.maximum(m - 0.5 * s, 0.5 * m)
+    # neighbourhood of each blob (nearest blob within one step), inside its region
+    dist, (ir, ic) = ndimage.distance_transform_edt(blobs == 0, return_indices=True)
+    near = blobs[ir, ic] - 1
+    reach = s[near] + 2.0
+    ext = np.where((dist <= reach) & (labels == blob_region[near]), near, -1).astype(np.int32)
+    return ext, e.astype(np.float64), np.full(n, 1e12)
+
+
+def cc_curves(
+    zm: ZMap,
+    diffs: Differentials,
+    labels: np.ndarray,
+    step_px: np.ndarray,
+    *,
+    chordal_tolerance_mm: float,
+    field: np.ndarray | None = None,
+    max_rounds: int = 3,
+) -> CCCurves:
+    """CC curves of every region (see the module docstring).
+
+    labels : (H, W) int32 region ids (-1 outside); step_px : (n_regions,)
+    projected step ds' of each region in px.
+    """
+    step_px = np.asarray(step_px, dtype=np.float64)
+    if field is None:
+        field = region_field(labels)
+    pl = extract_levels(field, labels, step_px=step_px, offset_px=0.5 * step_px)
+    parts = [(pl, pl.label, np.zeros(pl.start.shape[0], dtype=bool))]
+    rows, cols = pl.points[:, 0], pl.points[:, 1]
+    uncovered = _coverage(labels, field, rows, cols, step_px)
+    for _round in range(max_rounds):
+        if not uncovered.any():
+            break
+        ex = _extra_levels(labels, field, uncovered, step_px)
+        if ex is None:
+            break
+        ext_labels, e, big = ex
+        pe = extract_levels(field, ext_labels, step_px=big, offset_px=e)
+        if pe.start.shape[0] == 0:
+            break
+        # the blob's region, from any pixel of the blob's neighbourhood
+        blob_region = ndimage.maximum(labels, ext_labels + 1, np.arange(1, e.shape[0] + 1)).astype(np.int32)
+        parts.append((pe, blob_region[pe.label], np.ones(pe.start.shape[0], dtype=bool)))
+        rows = np.concatenate([rows, pe.points[:, 0]])
+        cols = np.concatenate([cols, pe.points[:, 1]])
+        uncovered = _coverage(labels, field, rows, cols, step_px)
+    n_uncovered = int(uncovered.sum())
+    if n_uncovered:
+        log.debug("%d region pixels remain uncovered after %d rounds", n_uncovered, max_rounds)
+
+    # concatenate all curves, then sort by (region, level) = nesting order
+    pts, start, count, closed, level, region, extra = [], [], [], [], [], [], []
+    off = 0
+    for p, reg, ex_flag in parts:
+        pts.append(p.points)
+        start.append(p.start + off)
+        off += p.points.shape[0]
+        count.append(p.count)
+        closed.append(p.closed)
+        level.append(p.level)
+        region.append(reg.astype(np.int32))
+        extra.append(ex_flag)
+    points = np.concatenate(pts) if pts else np.zeros((0, 2))
+    start = np.concatenate(start).astype(np.int64)
+    count = np.concatenate(count).astype(np.int64)
+    closed = np.concatenate(closed).astype(bool)
+    level = np.concatenate(level).astype(np.float64)
+    region = np.concatenate(region).astype(np.int32)
+    extra = np.concatenate(extra).astype(bool)
+    keep_curve = count >= 2
+    order = np.lexsort((np.arange(start.shape[0]), level, region))
+    order = order[keep_curve[order]]
+
+    # gather points curve by curve in the new order (vectorised)
+    new_count = count[order]
+    src = np.repeat(start[order], new_count) + (np.arange(new_count.sum()) - np.repeat(np.cumsum(new_count) - new_count, new_count))
+    rr, cc_ = points[src, 0], points[src, 1]
+    new_start = np.cumsum(new_count) - new_count
+
+    # lift to 3D
+    x, y = zm.xy_of(rr, cc_)
+    z = bilinear(zm.z, rr, cc_)
+    gx = bilinear(diffs.gx, rr, cc_)
+    gy = bilinear(diffs.gy, rr, cc_)
+    xyz = np.stack([x, y, z], axis=1)
+    nrm = normals(gx, gy)
+
+    # thin to the chordal tolerance
+    keep = thin(xyz, new_start, new_count, closed[order], tolerance=chordal_tolerance_mm)
+    kc = np.add.reduceat(keep.astype(np.int64), new_start) if new_start.size else np.zeros(0, np.int64)
+    ks = np.cumsum(kc) - kc
+    return CCCurves(
+        rows=rr[keep],
+        cols=cc_[keep],
+        xyz=xyz[keep],
+        normal=nrm[keep],
+        start=ks.astype(np.int64),
+        count=kc.astype(np.int64),
+        closed=closed[order],
+        level_px=level[order],
+        region=region[order],
+        extra=extra[order],
+        uncovered_px=n_uncovered,
+    )

@@ -1,0 +1,244 @@
+"""Distance field to seed pixels and region boundary pixels (SPEC 2.6).
+
+Two kernels compute the Euclidean distance (px, between pixel centres) from
+every pixel to its nearest seed:
+
+- ``"exact"``: the separable exact EDT of Felzenszwalb & Huttenlocher
+  (``tpath.kernels.edt``): one parallel pass over columns, one over rows.
+  Bit for bit ``np.float32(scipy.ndimage.distance_transform_edt(~seeds))``.
+  On 2 CPU threads it runs in about 0.6x the time of the ``edt`` package's
+  2-thread transform at 2048^2 and 4096^2.
+- ``"jfa"``: jump flooding (Rong & Tan 2006) from the edge seeds, JFA+2, then
+  steps of 1 until no pixel changes (``tpath.kernels.jfa``). Made for GPUs;
+  it can pick a seed that is not the nearest, the error bound measured by
+  ``tests/test_distance.py`` is stated there (at most 0.5 px, typically
+  below 0.05 px, exact on most images).
+
+``method="auto"`` takes the exact kernel on CPU archs and jump flooding on
+CUDA/Vulkan (``tpath.runtime.is_gpu()``).
+
+Conventions: arrays are indexed ``[row, col]``; a seed is a True pixel;
+an image without any seed gets ``+inf`` everywhere (and nearest index -1).
+Images are at most 32767 px a side (packed seeds of the JFA kernel; the
+exact kernel is exact far beyond that).
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from . import runtime
+
+log = logging.getLogger(__name__)
+
+METHODS = ("auto", "exact", "jfa")
+MAX_SIDE = 32767
+
+_DUMMY_INDEX: dict[str, np.ndarray] = {}
+
+
+def resolve_method(method: str = "auto") -> str:
+    """The kernel ``method`` names on the current arch: ``"exact"`` or ``"jfa"``.
+
+    Initialises Taichi (``runtime.ensure_init``) when ``method == "auto"``.
+    """
+    if not isinstance(method, str) or method not in METHODS:
+        raise ValueError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
+    if method == "auto":
+        runtime.ensure_init()
+        return "jfa" if runtime.is_gpu() else "exact"
+    return method
+
+
+def _coerce_seeds(seeds) -> np.ndarray:
+    """(H, W) bool/integer (nonzero = seed) -> C-contiguous (H, W) bool, no copy when already so."""
+    a = np.asarray(seeds)
+    if a.ndim != 2:
+        raise ValueError(f"seeds: expected a 2-D (H, W) image, got shape {a.shape}")
+    if a.dtype != np.bool_:
+        if not np.issubdtype(a.dtype, np.integer):
+            raise TypeError(f"seeds: expected a bool (or integer, nonzero = seed) image, got dtype {a.dtype}")
+        a = a != 0
+    a = np.ascontiguousarray(a, dtype=np.bool_)
+    if max(a.shape) > MAX_SIDE:
+        raise ValueError(f"seeds: expected at most {MAX_SIDE} px a side, got shape {a.shape}")
+    return a
+
+
+def distance_field(seeds, *, method: str = "auto") -> np.ndarray:
+    """Euclidean distance (px) from every pixel to the nearest seed.
+
+    Parameters
+    ----------
+    seeds : (H, W) bool
+        True = seed pixel (integer images are taken as ``!= 0``).
+    method : {"auto", "exact", "jfa"}
+        ``"auto"``: exact on CPU archs, jump flooding on CUDA/Vulkan.
+
+    Returns
+    -------
+    (H, W) float32, px
+        Distance between pixel centres; 0 on seeds; ``+inf`` everywhere when
+        there is no seed at all. ``"exact"`` equals
+        ``np.float32(scipy.ndimage.distance_transform_edt(~seeds))``.
+    """
+    return _run(seeds, method, want_index=False)[0]
+
+
+def nearest_seed(seeds, *, method: str = "auto") -> tuple[np.ndarray, np.ndarray]:
+    """Distance to and flat index of the nearest seed of every pixel.
+
+    Parameters are those of :func:`distance_field`.
+
+    Returns
+    -------
+    dist : (H, W) float32, px
+        As :func:`distance_field`.
+    index : (H, W) int32
+        ``row * W + col`` of a nearest seed (``np.unravel_index(index,
+        seeds.shape)`` gives row, column); when several seeds are equally
+        near, any one of them; -1 everywhere when there is no seed.
+    """
+    return _run(seeds, method, want_index=True)
+
+
+def _run(seeds, method: str, *, want_index: bool) -> tuple[np.ndarray, np.ndarray | None]:
+    kind = resolve_method(method)
+    s = _coerce_seeds(seeds)
+    h, w = s.shape
+    if s.size == 0 or not s.any():
+        dist = np.full((h, w), np.inf, dtype=np.float32)
+        return dist, (np.full((h, w), -1, dtype=np.int32) if want_index else None)
+    runtime.ensure_init()
+    if kind == "exact":
+        return _exact(s.view(np.uint8), want_index)
+    return _jfa(s.view(np.uint8), want_index, device_buffers=runtime.is_gpu())
+
+
+def _dummy() -> np.ndarray:
+    d = _DUMMY_INDEX.get("i32")
+    if d is None:
+        d = _DUMMY_INDEX["i32"] = np.zeros((1, 1), dtype=np.int32)
+    return d
+
+
+def _exact(seeds_u8: np.ndarray, want_index: bool) -> tuple[np.ndarray, np.ndarray | None]:
+    from .kernels import edt as k
+
+    h, w = seeds_u8.shape
+    threads = runtime.threads() or 1
+    if runtime.is_gpu():
+        block, n_chunks = 1, min(h, 1024)
+    else:
+        # >= 4 column blocks and >= 8 row chunks per thread for load balance;
+        # 256 adjacent int32 columns = 1 KiB per row, whole cache lines.
+        block = max(16, min(256, -(-w // (4 * threads))))
+        n_chunks = min(h, 8 * threads)
+    out = np.empty((h, w), dtype=np.int32)  # becomes the float32 result in place
+    v = np.empty((n_chunks, w + 1), dtype=np.int32)
+    rv = np.empty((n_chunks, w + 1), dtype=np.int32)
+    fv = np.empty((n_chunks, w + 1), dtype=np.float64)
+    z = np.empty((n_chunks, w + 1), dtype=np.float64)
+    index = np.empty((h, w), dtype=np.int32) if want_index else _dummy()
+    k.edt_exact(seeds_u8, out, v, rv, fv, z, block, index, want_index)
+    return out.view(np.float32), (index if want_index else None)
+
+
+def _jfa_steps(h: int, w: int) -> list[int]:
+    """Jump steps N/2, ..., 1 (N: power of two >= max(h, w)), then 2, 1 (JFA+2)."""
+    n = 1
+    while n < max(h, w):
+        n *= 2
+    steps = []
+    k = n // 2
+    while k >= 1:
+        steps.append(k)
+        k //= 2
+    return steps + [2, 1]
+
+
+def _jfa(seeds_u8: np.ndarray, want_index: bool, *, device_buffers: bool) -> tuple[np.ndarray, np.ndarray | None]:
+    """Jump flooding; ``device_buffers`` keeps the ping-pong buffers in Taichi ndarrays (GPU)."""
+    import taichi as ti
+
+    from .kernels import jfa as k
+
+    h, w = seeds_u8.shape
+    if device_buffers:
+        s = ti.ndarray(ti.u8, (h, w))
+        s.from_numpy(seeds_u8)
+        a = ti.ndarray(ti.i32, (h, w))
+        b = ti.ndarray(ti.i32, (h, w))
+        changed = ti.ndarray(ti.i32, (1,))
+        dist = ti.ndarray(ti.f32, (h, w))
+        index = ti.ndarray(ti.i32, (h, w)) if want_index else ti.ndarray(ti.i32, (1, 1))
+    else:
+        s = seeds_u8
+        a = np.empty((h, w), dtype=np.int32)
+        b = np.empty((h, w), dtype=np.int32)
+        changed = np.zeros(1, dtype=np.int32)
+        dist = np.empty((h, w), dtype=np.float32)
+        index = np.empty((h, w), dtype=np.int32) if want_index else _dummy()
+    k.jfa_init(s, a)
+    for step in _jfa_steps(h, w):
+        k.jfa_step(a, b, step, changed, False)
+        a, b = b, a
+    # correction: steps of 1 until nothing changes; each change lowers a
+    # pixel's (distance, packed seed) pair, so this ends.
+    n_fix = 0
+    while True:
+        changed[0] = 0
+        k.jfa_step(a, b, 1, changed, True)
+        a, b = b, a
+        n_fix += 1
+        if int(changed[0]) == 0:
+            break
+    log.debug("jump flooding %dx%d: %d correction passes", h, w, n_fix)
+    k.jfa_finish(s, a, dist, index, want_index)
+    if device_buffers:
+        return dist.to_numpy(), (index.to_numpy() if want_index else None)
+    return dist, (index if want_index else None)
+
+
+def boundary_pixels(labels) -> np.ndarray:
+    """Boundary pixels of the regions of a label image (Roberts cross).
+
+    A pixel ``(i, j)`` of a region (label >= 0) is a boundary pixel when one
+    of the four Roberts-cross diagonal pairs that contain it, i.e. its
+    neighbours ``(i +- 1, j +- 1)``, has another label (-1, outside any
+    region, included), or when it lies on the first/last row or column of
+    the image. Pixels outside (label < 0) are never boundary pixels. As the
+    rule looks along the diagonals only, a pixel whose only differing
+    neighbours are its 4-neighbours (e.g. beside a one-pixel hole) is not a
+    boundary pixel; the hole's diagonal neighbours are.
+
+    Parameters
+    ----------
+    labels : (H, W) int
+        Region id per pixel, -1 outside (int32; other integer dtypes are
+        converted). A bool mask is taken as one region (True = 0, False = -1).
+
+    Returns
+    -------
+    (H, W) bool
+    """
+    a = np.asarray(labels)
+    if a.ndim != 2:
+        raise ValueError(f"labels: expected a 2-D (H, W) image, got shape {a.shape}")
+    if a.dtype == np.bool_:
+        a = np.where(a, np.int32(0), np.int32(-1))
+    elif not np.issubdtype(a.dtype, np.integer):
+        raise TypeError(f"labels: expected an int32 label image (-1 outside), got dtype {a.dtype}")
+    elif a.dtype != np.int32:
+        if a.size and (a.min() < np.iinfo(np.int32).min or a.max() > np.iinfo(np.int32).max):
+            raise ValueError("labels: expected values that fit int32")
+    a = np.ascontiguousarray(a, dtype=np.int32)
+    out = np.zeros(a.shape, dtype=np.uint8)
+    if a.size:
+        from .kernels import jfa as k
+
+        runtime.ensure_init()
+        k.roberts_boundary(a, out)
+    return out.view(np.bool_)

@@ -1,0 +1,71 @@
+"""Surface gradient, inclination and mean curvature from a Z-map (SPEC 2.4, paper Eq. 3-4).
+
+All functions take the Z-map and its mask and never mix background pixels
+into a derivative (see ``tpath.kernels.stencil``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import runtime
+
+
+@dataclass
+class Differentials:
+    """Per-pixel differential geometry of a Z-map, NaN outside the mask.
+
+    gx, gy : (H, W) float32, mm/mm, dz/dx along WCS +X and dz/dy along +Y.
+    theta : (H, W) float32, rad, inclination atan |grad z|.
+    mean_curvature : (H, W) float32, 1/mm, positive where the surface bends up.
+    """
+
+    gx: np.ndarray
+    gy: np.ndarray
+    theta: np.ndarray
+    mean_curvature: np.ndarray
+
+
+def _check(z: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    z = np.ascontiguousarray(z, dtype=np.float32)
+    m = np.ascontiguousarray(mask, dtype=np.uint8)
+    if z.ndim != 2 or m.shape != z.shape:
+        raise ValueError(f"z and mask: expected the same (H, W) shape, got {z.shape} and {m.shape}")
+    return z, m
+
+
+def differentials(z: np.ndarray, mask: np.ndarray, *, resolution: float) -> Differentials:
+    """Sobel gradient (mm/mm), inclination (rad) and mean curvature (1/mm) of a Z-map.
+
+    z : (H, W) float32 mm (values outside the mask are ignored);
+    mask : (H, W) bool; resolution : px/mm.
+    """
+    from .kernels import stencil
+
+    runtime.ensure_init()
+    z, m = _check(z, mask)
+    out = [np.empty_like(z) for _ in range(4)]
+    stencil.derivatives(z, m, float(resolution), *out)
+    return Differentials(*out)
+
+
+def gradient(z: np.ndarray, mask: np.ndarray, *, resolution: float) -> tuple[np.ndarray, np.ndarray]:
+    """(gx, gy): dz/dx and dz/dy (mm/mm), (H, W) float32, NaN outside the mask."""
+    d = differentials(z, mask, resolution=resolution)
+    return d.gx, d.gy
+
+
+def inclination(z: np.ndarray, mask: np.ndarray, *, resolution: float) -> np.ndarray:
+    """theta = atan |grad z| (rad), (H, W) float32, NaN outside the mask."""
+    return differentials(z, mask, resolution=resolution).theta
+
+
+def normals(gx: np.ndarray, gy: np.ndarray) -> np.ndarray:
+    """Unit normals n = (-gx, -gy, 1)/|.| from a gradient: (..., ) arrays -> (..., 3) float64."""
+    gx = np.asarray(gx, dtype=np.float64)
+    gy = np.asarray(gy, dtype=np.float64)
+    n = np.stack([-gx, -gy, np.ones_like(gx)], axis=-1)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    return n

@@ -1,0 +1,214 @@
+"""Part files (HDF5, schema 1; SPEC 6): write, read, and read the summary attributes only.
+
+Only standard HDF5 types are written: numbers, fixed-size arrays, compound
+tables and UTF-8 strings, so ``h5dump`` and any HDF5 library read them.
+Images are stored chunked with shuffle + gzip level 1 (standard filters).
+A part file is written to a temporary name beside its destination and
+renamed, so a reader never sees half a file.
+"""
+
+from __future__ import annotations
+
+import io as _io
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from .errors import TpathError
+from .regions import REGION_DTYPE
+from .result import SCHEMA_VERSION, Benchmark, ImageResult, PartResult
+from .toolpath import CURVE_DTYPE, Toolpath
+
+PART_FORMAT = "tpath.part"
+
+_TOOLPATH_ARRAYS = ("cc", "normal", "axis", "center", "tip", "b_rad", "c_rad", "machine", "move")
+_TOOLPATH_EXTRA = ("region_id", "curve_id")
+_IMAGE_ARRAYS = ("zmap", "mask", "inclination", "mean_curvature", "labels")
+_IMAGE_DTYPES = {"zmap": "f4", "mask": "u1", "inclination": "f4", "mean_curvature": "f4", "labels": "i4"}
+
+
+def _attr(value: Any) -> Any:
+    """Coerce a Python value into a standard HDF5 attribute value."""
+    if value is None:
+        return ""
+    if isinstance(value, (bool, np.bool_)):
+        return np.uint8(bool(value))
+    if isinstance(value, (list, tuple)):
+        arr = np.asarray(value)
+        if arr.dtype.kind in "OUS":
+            return json.dumps(list(value))
+        return arr
+    if isinstance(value, dict):
+        return json.dumps(value, sort_keys=True)
+    return value
+
+
+def _set_attrs(obj: h5py.HLObject, attrs: dict[str, Any]) -> None:
+    for k, v in attrs.items():
+        obj.attrs[k] = _attr(v)
+
+
+def _image_kwargs(shape: tuple[int, ...]) -> dict[str, Any]:
+    if len(shape) != 2 or shape[0] * shape[1] < 4096:
+        return {}
+    return dict(chunks=(min(shape[0], 256), min(shape[1], 256)), compression="gzip", compression_opts=1, shuffle=True)
+
+
+def _write_toolpath(g: h5py.Group, tp: Toolpath, *, full: bool) -> None:
+    names = _TOOLPATH_ARRAYS + (_TOOLPATH_EXTRA if full else ())
+    for name in names:
+        arr = np.asarray(getattr(tp, name))
+        kw = dict(compression="gzip", compression_opts=1, shuffle=True) if arr.size > 4096 else {}
+        g.create_dataset(name, data=arr, **kw)
+    if full:
+        g.create_dataset("curves", data=np.asarray(tp.curves, dtype=CURVE_DTYPE))
+
+
+def _write(f: h5py.File, r: PartResult) -> None:
+    f.attrs["tpath_format"] = PART_FORMAT
+    f.attrs["schema_version"] = np.int32(SCHEMA_VERSION)
+    f.attrs["part_id"] = r.part_id
+    f.attrs["status"] = r.status
+    f.attrs["error"] = r.error or ""
+    f.attrs["warnings_json"] = json.dumps(list(r.warnings))
+    _set_attrs(f.create_group("provenance"), r.provenance)
+    _set_attrs(f.create_group("mesh"), r.mesh_info)
+    if r.image is not None:
+        im = f.create_group("image")
+        for name in _IMAGE_ARRAYS:
+            arr = np.asarray(getattr(r.image, name)).astype(_IMAGE_DTYPES[name], copy=False)
+            im.create_dataset(name, data=arr, **_image_kwargs(arr.shape))
+        im.attrs["resolution_px_per_mm"] = float(r.image.resolution_px_per_mm)
+        im.attrs["margin_mm"] = float(r.image.margin_mm)
+        im.attrs["origin_mm"] = np.asarray(r.image.origin_mm, dtype=np.float64)
+    if r.image is not None or len(r.regions):
+        f.create_dataset("regions", data=np.asarray(r.regions, dtype=REGION_DTYPE))
+    if r.toolpath is not None:
+        _write_toolpath(f.create_group("toolpath"), r.toolpath, full=True)
+    if r.metrics:
+        _set_attrs(f.create_group("metrics"), r.metrics)
+    if r.benchmarks:
+        bg = f.create_group("benchmarks")
+        for name, bench in r.benchmarks.items():
+            g = bg.create_group(name)
+            _write_toolpath(g, bench.toolpath, full=False)
+            _set_attrs(g, bench.metrics)
+    if r.scallop is not None:
+        vg = f.create_group("verify")
+        s = np.asarray(r.scallop, dtype=np.float32)
+        vg.create_dataset("scallop", data=s, **_image_kwargs(s.shape))
+        vg["scallop"].attrs["units"] = "mm"
+
+
+def write_part(path: str | Path, result: PartResult) -> Path:
+    """Write a part file atomically (temporary name in the same folder, then rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        with h5py.File(tmp, "w") as f:
+            _write(f, result)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def part_to_bytes(result: PartResult) -> bytes:
+    """The HDF5 file image of a part file, e.g. to ship a result from a remote worker."""
+    buf = _io.BytesIO()
+    with h5py.File(buf, "w") as f:
+        _write(f, result)
+    return buf.getvalue()
+
+
+def _attrs_dict(obj: h5py.HLObject) -> dict[str, Any]:
+    out = {}
+    for k, v in obj.attrs.items():
+        if isinstance(v, bytes):
+            v = v.decode("utf-8")
+        elif isinstance(v, np.generic):
+            v = v.item()
+        out[k] = v
+    return out
+
+
+def _open(path: str | Path) -> h5py.File:
+    try:
+        f = h5py.File(path, "r")
+    except (OSError, FileNotFoundError) as exc:
+        raise TpathError(f"{path}: cannot open as HDF5 ({exc})") from None
+    fmt = f.attrs.get("tpath_format", "")
+    if isinstance(fmt, bytes):
+        fmt = fmt.decode()
+    if fmt != PART_FORMAT:
+        f.close()
+        raise TpathError(f"{path}: not a tpath part file (tpath_format = {fmt!r}, expected {PART_FORMAT!r})")
+    return f
+
+
+def read_part_attrs(path: str | Path) -> dict[str, Any]:
+    """Root, /provenance, /mesh and /metrics attributes of a part file (no datasets read).
+
+    Returns a dict with keys ``root``, ``provenance``, ``mesh``, ``metrics``.
+    """
+    with _open(path) as f:
+        return {
+            "root": _attrs_dict(f),
+            "provenance": _attrs_dict(f["provenance"]) if "provenance" in f else {},
+            "mesh": _attrs_dict(f["mesh"]) if "mesh" in f else {},
+            "metrics": _attrs_dict(f["metrics"]) if "metrics" in f else {},
+        }
+
+
+def _read_toolpath(g: h5py.Group, *, full: bool) -> Toolpath:
+    kw = {name: g[name][()] for name in _TOOLPATH_ARRAYS}
+    n = kw["cc"].shape[0]
+    if full:
+        kw["region_id"] = g["region_id"][()]
+        kw["curve_id"] = g["curve_id"][()]
+        kw["curves"] = g["curves"][()]
+    else:
+        kw["region_id"] = np.full(n, -1, dtype=np.int32)
+        kw["curve_id"] = np.full(n, -1, dtype=np.int32)
+    return Toolpath(**kw)
+
+
+def read_part(path: str | Path) -> PartResult:
+    """Read a whole part file back into a :class:`PartResult`."""
+    with _open(path) as f:
+        root = _attrs_dict(f)
+        r = PartResult(part_id=str(root.get("part_id", "")), status=str(root.get("status", "")), error=str(root.get("error", "")))
+        r.warnings = json.loads(root.get("warnings_json", "[]") or "[]")
+        r.provenance = _attrs_dict(f["provenance"]) if "provenance" in f else {}
+        r.mesh_info = _attrs_dict(f["mesh"]) if "mesh" in f else {}
+        if "image" in f:
+            im = f["image"]
+            r.image = ImageResult(
+                zmap=im["zmap"][()],
+                mask=im["mask"][()].astype(bool),
+                inclination=im["inclination"][()],
+                mean_curvature=im["mean_curvature"][()],
+                labels=im["labels"][()],
+                resolution_px_per_mm=float(im.attrs["resolution_px_per_mm"]),
+                margin_mm=float(im.attrs["margin_mm"]),
+                origin_mm=tuple(float(v) for v in im.attrs["origin_mm"]),
+            )
+        if "regions" in f:
+            r.regions = f["regions"][()]
+        if "toolpath" in f:
+            r.toolpath = _read_toolpath(f["toolpath"], full=True)
+        r.metrics = _attrs_dict(f["metrics"]) if "metrics" in f else {}
+        if "benchmarks" in f:
+            for name, g in f["benchmarks"].items():
+                r.benchmarks[name] = Benchmark(_read_toolpath(g, full=False), _attrs_dict(g))
+        if "verify" in f and "scallop" in f["verify"]:
+            r.scallop = f["verify"]["scallop"][()]
+    return r

@@ -1,0 +1,379 @@
+"""Iso-planar zig-zag benchmark paths (SPEC 3, paper section 5).
+
+Passes are the intersections of the Z-map surface with vertical planes:
+``y = const`` for ``direction="x"`` (feed along X) or ``x = const`` for
+``direction="y"`` (feed along Y).
+
+Sampling. A pass is sampled at the pixel centres along the feed direction;
+the pass position falls between two pixel rows (columns for Y passes), so
+z, gx and gy are interpolated linearly across them, and a sample exists only
+where both pixels it needs are in the mask. A pass is split where it leaves
+the mask; runs of fewer than two samples are dropped. Every pixel-spaced
+sample is kept (no chordal thinning; the benchmark is dense on purpose, like
+the Z-map it is sampled from).
+
+Pass spacing. The scallop height h holds when the 3D step across passes does
+not exceed ds = ``config.tool.step_mm``. On a surface of cross slope g
+(gy for X passes, gx for Y passes) a planar spacing s spans s sqrt(1 + g^2)
+across the surface, so the spacing from pass k to pass k + 1 is
+
+    s_k = ds * min(c(v_k), c(v_k + ds c(v_k))),  c(v) = min over pass v of cos(atan |g|),
+
+i.e. the worst slope of the current pass, refined once by the worst slope of
+the pass it predicts (adaptive per pass; never below 0.05 ds). On a tilted
+plane z = a x + b y this is exactly ds cos(atan |b|) for X passes. The first
+pass lies half a step (computed the same way with ds/2) in from the mask's
+extent (the centre of its first row), the last one at most half a step from
+the far end (the centre of its last row).
+
+Zig-zag and links. Passes alternate direction (+feed, -feed, ...). The end of
+one pass joins the start of the next by a LINK (feed) move when the two
+contact points are at most ``config.planner.max_link_mm`` apart (default
+2 ds); the link runs straight between the ball centres, lifted where needed
+so that the ball stays on or above the Z-map (drop-cutter on the pixels, one
+intermediate point per pixel of planar length). Longer connections, and the
+hops between the segments of one split pass, retract: RAPID straight up to
+the clearance height, RAPID across, LINK plunge down. At clearance height the
+ball's lowest point is ``config.planner.clearance_mm`` above the highest
+Z-map point (ball centre z = max z + clearance + R). The path starts with a
+RAPID to clearance above the first point and ends with a RAPID retract.
+
+Tool axis. Constant lead angle lambda = ``config.evaluation.lead_angle_deg``
+along the feed: with n the unit normal and t the unit tangent of the pass in
+the feed direction (the pass curve's tangent, s (1, 0, gx) for X passes and
+s (0, 1, gy) for Y passes with s = +-1 the pass direction, re-projected
+orthogonal to n and normalised),
+
+    axis = cos(lambda) n + sin(lambda) t,
+
+so a positive lead tilts the axis (contact -> spindle) towards the direction
+of travel, and the axis lies in the plane of n and t. B and C come from the
+inverse kinematics; where the axis is vertical (horizontal component below
+``config.planner.pole_tolerance``) C holds the previous value (forward fill
+along the path). ``region_id`` is -1 everywhere and ``curve_id`` is the pass
+index (0, 1, ... over the passes that have samples; the segments of a split
+pass share it); link, retract and rapid points have curve_id -1.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+
+from .config import Config
+from .errors import ConfigError, PlanningError
+from .inclination import Differentials, normals
+from .machine import inverse_kinematics
+from .toolpath import CURVE_DTYPE, CUT, LINK, RAPID, Toolpath
+from .zmap import ZMap
+
+log = logging.getLogger(__name__)
+
+#: smallest pass spacing, as a fraction of ds
+MIN_SPACING_FRACTION = 0.05
+_SNAP = 1e-9  # fractional pixel positions this close to a pixel centre are on it
+#: intermediate points per pixel of planar length on a feed link (drop-cutter samples)
+LINK_SAMPLES_PER_PX = 4
+
+
+class _Frame:
+    """The Z-map seen with rows across the passes and columns along the feed."""
+
+    def __init__(self, zm: ZMap, diffs: Differentials, direction: str):
+        z = np.asarray(zm.z, dtype=np.float64)
+        m = np.asarray(zm.mask, dtype=bool)
+        gx = np.asarray(diffs.gx, dtype=np.float64)
+        gy = np.asarray(diffs.gy, dtype=np.float64)
+        for name, a in (("diffs.gx", gx), ("diffs.gy", gy), ("zm.mask", m)):
+            if a.shape != z.shape:
+                raise PlanningError(f"isoplanar: {name} has shape {a.shape}, expected the Z-map's {z.shape}")
+        self.direction = direction
+        self.res = float(zm.resolution)
+        if direction == "x":
+            self.z, self.m, self.g_feed, self.g_cross = z, m, gx, gy
+            self.o_feed, self.o_cross = float(zm.origin_mm[0]), float(zm.origin_mm[1])
+        else:
+            self.z, self.m, self.g_feed, self.g_cross = z.T, m.T, gy.T, gx.T
+            self.o_feed, self.o_cross = float(zm.origin_mm[1]), float(zm.origin_mm[0])
+        self.n_cross, self.n_feed = self.z.shape
+        self.u = self.o_feed + (np.arange(self.n_feed) + 0.5) / self.res
+
+    def px(self, v: float) -> float:
+        """Fractional row of cross position v (mm)."""
+        return (v - self.o_cross) * self.res - 0.5
+
+    def sample(self, v: float):
+        """(valid (Wf,) bool, z, g_feed, g_cross (Wf,) float64) of the pass at cross position v (mm)."""
+        r = self.px(v)
+        i0 = math.floor(r)
+        f = r - i0
+        if f < _SNAP:
+            f = 0.0
+        elif f > 1.0 - _SNAP:
+            i0, f = i0 + 1, 0.0
+        nan = np.full(self.n_feed, np.nan)
+        if i0 < 0 or i0 >= self.n_cross or (f > 0.0 and i0 + 1 >= self.n_cross):
+            return np.zeros(self.n_feed, dtype=bool), nan, nan, nan
+        if f == 0.0:
+            valid = self.m[i0].copy()
+            rows = [(self.z[i0], self.g_feed[i0], self.g_cross[i0])]
+            weights = [1.0]
+        else:
+            valid = self.m[i0] & self.m[i0 + 1]
+            rows = [(self.z[i0], self.g_feed[i0], self.g_cross[i0]), (self.z[i0 + 1], self.g_feed[i0 + 1], self.g_cross[i0 + 1])]
+            weights = [1.0 - f, f]
+        out = []
+        for q in range(3):
+            acc = np.zeros(self.n_feed)
+            for w, row in zip(weights, rows):
+                acc += w * np.where(valid, row[q], 0.0)
+            out.append(np.where(valid, acc, np.nan))
+        return valid, out[0], out[1], out[2]
+
+    def cos_min(self, v: float) -> float | None:
+        """min over the valid samples of pass v of cos(atan |cross slope|), None without samples."""
+        valid, _, _, gc = self.sample(v)
+        if not valid.any():
+            return None
+        return float(np.min(1.0 / np.sqrt(1.0 + gc[valid] ** 2)))
+
+    def to_xyz(self, u: np.ndarray, v: float, a_feed: np.ndarray, a_cross: np.ndarray, a_z: np.ndarray) -> np.ndarray:
+        """(N, 3) WCS vectors from feed/cross/z components (positions: u, v in mm)."""
+        if self.direction == "x":
+            return np.stack([a_feed, a_cross, a_z], axis=-1)
+        return np.stack([a_cross, a_feed, a_z], axis=-1)
+
+
+def _step(frame: _Frame, v: float, length: float, c_prev: float) -> float:
+    """Planar step of 3D length ``length`` from cross position v (adaptive, see module doc)."""
+    c0 = frame.cos_min(v)
+    c0 = c_prev if c0 is None else c0
+    c1 = frame.cos_min(v + length * c0)
+    c = c0 if c1 is None else min(c0, c1)
+    return max(length * c, length * MIN_SPACING_FRACTION)
+
+
+def pass_positions(frame: _Frame, ds: float) -> list[float]:
+    """Cross positions (mm) of the passes, ascending."""
+    rows = np.flatnonzero(frame.m.any(axis=1))
+    v_lo = frame.o_cross + (rows[0] + 0.5) / frame.res
+    v_hi = frame.o_cross + (rows[-1] + 0.5) / frame.res
+    v = v_lo + _step(frame, v_lo, 0.5 * ds, 1.0)
+    if v > v_hi:
+        v = 0.5 * (v_lo + v_hi)
+    out = [v]
+    c_prev = frame.cos_min(v) or 1.0
+    limit = 4 * int(math.ceil((v_hi - v_lo) / (MIN_SPACING_FRACTION * ds))) + 4
+    for _ in range(limit):
+        s = _step(frame, v, ds, c_prev)
+        if v + 0.5 * s >= v_hi - 1e-9:
+            break  # the far end is within half a step
+        v = v + s
+        if v > v_hi:  # a full step leaves the extent: the last pass half a step in
+            v = v_hi - 0.5 * s
+        out.append(v)
+        if v >= v_hi - 0.5 * s:
+            break  # this was the last pass
+        c = frame.cos_min(v)
+        c_prev = c_prev if c is None else c
+    return out
+
+
+def _runs(valid: np.ndarray) -> list[tuple[int, int]]:
+    """[start, stop) index ranges of the True runs of a (W,) bool array."""
+    d = np.diff(np.concatenate([[0], valid.astype(np.int8), [0]]))
+    starts = np.flatnonzero(d == 1)
+    stops = np.flatnonzero(d == -1)
+    return list(zip(starts.tolist(), stops.tolist()))
+
+
+def _unit(a: np.ndarray) -> np.ndarray:
+    return a / np.linalg.norm(a, axis=-1, keepdims=True)
+
+
+def drop_centre_z(zm: ZMap, x: np.ndarray, y: np.ndarray, *, radius_mm: float) -> np.ndarray:
+    """Lowest ball-centre height (mm) at (x, y) that keeps the ball on or above every mask pixel centre.
+
+    max over mask pixels p with horizontal distance d <= R of z_p + sqrt(R^2 - d^2);
+    -inf where no mask pixel is in reach. x, y : (S,) mm -> (S,) float64.
+    """
+    x = np.asarray(x, dtype=np.float64).reshape(-1)
+    y = np.asarray(y, dtype=np.float64).reshape(-1)
+    out = np.full(x.shape[0], -np.inf)
+    if x.size == 0:
+        return out
+    h, w = zm.shape
+    res = zm.resolution
+    k = int(math.ceil(radius_mm * res)) + 1
+    oy, ox = np.mgrid[-k : k + 1, -k : k + 1]
+    oy, ox = oy.ravel(), ox.ravel()
+    z = np.where(zm.mask, np.asarray(zm.z, dtype=np.float64), -np.inf)
+    r2 = radius_mm * radius_mm
+    chunk = max(1, 2_000_000 // oy.size)
+    for s0 in range(0, x.size, chunk):
+        xs, ys = x[s0 : s0 + chunk], y[s0 : s0 + chunk]
+        row, col = zm.pixel_of(xs, ys)
+        rows = np.rint(row).astype(np.int64)[:, None] + oy[None, :]
+        cols = np.rint(col).astype(np.int64)[:, None] + ox[None, :]
+        inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+        rc, cc = np.clip(rows, 0, h - 1), np.clip(cols, 0, w - 1)
+        px, py = zm.xy_of(rc, cc)
+        d2 = (px - xs[:, None]) ** 2 + (py - ys[:, None]) ** 2
+        ok = inside & (d2 <= r2)
+        zz = np.where(ok, z[rc, cc] + np.sqrt(np.where(ok, r2 - d2, 0.0)), -np.inf)
+        out[s0 : s0 + chunk] = zz.max(axis=1)
+    return out
+
+
+def _forward_fill_c(axis: np.ndarray, pole_tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """B, C (rad) of the axes with C held at its previous value where the axis is vertical."""
+    horiz = np.hypot(axis[:, 0], axis[:, 1])
+    pole = horiz < max(pole_tol, 1e-12)
+    c = np.arctan2(axis[:, 1], axis[:, 0])
+    if pole.all():
+        c_ff = np.zeros_like(c)
+    else:
+        idx = np.where(~pole, np.arange(c.size), -1)
+        idx = np.maximum.accumulate(idx)
+        idx[idx < 0] = int(np.flatnonzero(~pole)[0])  # leading poles: the first defined C
+        c_ff = c[idx]
+    b, c_ik = inverse_kinematics(axis, c_hint=c_ff)
+    c_out = np.where(pole, c_ff, c_ik)
+    return b, c_out
+
+
+def isoplanar(zm: ZMap, diffs: Differentials, config: Config, *, direction: str) -> Toolpath:
+    """Iso-planar zig-zag benchmark path on the Z-map (see module doc).
+
+    zm : the Z-map; diffs : its differentials (gx, gy used, (H, W) float32 mm/mm);
+    direction : "x" (passes y = const, feed along X) or "y" (passes x = const).
+    Returns a :class:`Toolpath` with ``region_id`` -1 and ``curve_id`` the pass index.
+    """
+    if direction not in ("x", "y"):
+        raise ConfigError(f"isoplanar direction: expected 'x' or 'y', got {direction!r}")
+    mask = np.asarray(zm.mask, dtype=bool)
+    if not mask.any():
+        raise PlanningError("isoplanar: the Z-map mask is empty; nothing to machine")
+    frame = _Frame(zm, diffs, direction)
+    radius = float(config.tool.radius_mm)
+    ds = float(config.tool.step_mm)
+    lam = math.radians(config.evaluation.lead_angle_deg)
+    max_link = 2.0 * ds if config.planner.max_link_mm is None else float(config.planner.max_link_mm)
+    z_clear = float(np.max(np.asarray(zm.z, dtype=np.float64)[mask])) + config.planner.clearance_mm + radius
+
+    # -- segments: pass by pass ------------------------------------------------
+    segments = []  # (pass index, level_px, cc, normal, axis)
+    n_pass = 0
+    for v in pass_positions(frame, ds):
+        valid, z, gf, gc = frame.sample(v)
+        runs = [(a, b) for a, b in _runs(valid) if b - a >= 2]
+        if not runs:
+            continue
+        sign = 1.0 if n_pass % 2 == 0 else -1.0
+        if sign < 0:
+            runs = runs[::-1]
+        for a, b in runs:
+            sl = slice(a, b) if sign > 0 else slice(b - 1, (a - 1) if a > 0 else None, -1)
+            u = frame.u[sl]
+            zz, gfs, gcs = z[sl], gf[sl], gc[sl]
+            ones = np.ones_like(u)
+            cc = frame.to_xyz(u, v, u, v * ones, zz)
+            gx, gy = (gfs, gcs) if direction == "x" else (gcs, gfs)
+            n = normals(gx, gy)
+            t = frame.to_xyz(u, v, sign * ones, 0.0 * ones, sign * gfs)
+            t = t - np.sum(t * n, axis=1, keepdims=True) * n
+            t = _unit(t)
+            ax = math.cos(lam) * n + math.sin(lam) * t
+            ax = _unit(ax)
+            segments.append((n_pass, frame.px(v), cc, n, ax))
+        n_pass += 1
+    if not segments:
+        raise PlanningError(
+            f"isoplanar: no pass of direction {direction!r} has two samples inside the mask "
+            f"(mask {int(mask.sum())} px, step {ds:.3f} mm)"
+        )
+
+    # -- assemble the path -----------------------------------------------------
+    pieces_cc, pieces_n, pieces_ax, pieces_mv, pieces_id = [], [], [], [], []
+    curves = []
+    count = 0
+
+    def emit(cc, n, ax, mv, cid):
+        nonlocal count
+        pieces_cc.append(cc)
+        pieces_n.append(n)
+        pieces_ax.append(ax)
+        pieces_mv.append(np.full(cc.shape[0], mv, dtype=np.uint8) if np.isscalar(mv) else mv)
+        pieces_id.append(np.full(cc.shape[0], cid, dtype=np.int32))
+        count += cc.shape[0]
+
+    def raised(cc, n):
+        centre_z = cc[2] + radius * n[2]
+        return cc + np.array([0.0, 0.0, z_clear - centre_z])
+
+    prev = None  # (pass index, cc, n, ax) of the last point
+    for pid, level, cc, n, ax in segments:
+        if prev is None:
+            emit(raised(cc[0], n[0])[None], n[:1], ax[:1], RAPID, -1)
+        else:
+            ppid, pcc, pn, pax = prev
+            if ppid != pid and float(np.linalg.norm(cc[0] - pcc)) <= max_link:
+                lcc, ln, lax = _link(zm, pcc, pn, pax, cc[0], n[0], ax[0], radius)
+                if lcc.shape[0]:
+                    emit(lcc, ln, lax, LINK, -1)
+            else:
+                emit(raised(pcc, pn)[None], pn[None], pax[None], RAPID, -1)
+                emit(raised(cc[0], n[0])[None], n[:1], ax[:1], RAPID, -1)
+        mv = np.full(cc.shape[0], CUT, dtype=np.uint8)
+        mv[0] = LINK
+        curves.append((pid, -1, count, cc.shape[0], level, 0))
+        emit(cc, n, ax, mv, pid)
+        prev = (pid, cc[-1], n[-1], ax[-1])
+    emit(raised(prev[1], prev[2])[None], prev[2][None], prev[3][None], RAPID, -1)
+
+    cc = np.concatenate(pieces_cc)
+    nrm = np.concatenate(pieces_n)
+    axis = np.concatenate(pieces_ax)
+    move = np.concatenate(pieces_mv)
+    curve_id = np.concatenate(pieces_id)
+    b, c = _forward_fill_c(axis, config.planner.pole_tolerance)
+    tp = Toolpath.build(
+        cc=cc,
+        normal=nrm,
+        axis=axis,
+        move=move,
+        radius_mm=radius,
+        machine=config.machine,
+        b_rad=b,
+        c_rad=c,
+        region_id=np.full(cc.shape[0], -1, dtype=np.int32),
+        curve_id=curve_id,
+        curves=np.array(curves, dtype=CURVE_DTYPE),
+    )
+    log.info(
+        "isoplanar %s: %d passes, %d segments, %d points, step %.3f mm", direction, n_pass, len(segments), tp.n_points, ds
+    )
+    return tp
+
+
+def _link(zm: ZMap, cc_a, n_a, ax_a, cc_b, n_b, ax_b, radius: float):
+    """Intermediate points of a feed link between two contact points (excluding both ends).
+
+    The ball centre runs straight from one end to the other, lifted to the
+    drop-cutter height where the Z-map would be cut; normals and axes are
+    interpolated (normalised lerp), cc = centre - R normal.
+    """
+    ca, cb = cc_a + radius * n_a, cc_b + radius * n_b
+    planar = float(np.hypot(*(cb[:2] - ca[:2])))
+    m = int(math.ceil(planar * zm.resolution * LINK_SAMPLES_PER_PX)) - 1
+    if m <= 0:
+        return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3))
+    t = (np.arange(1, m + 1) / (m + 1))[:, None]
+    centre = (1.0 - t) * ca + t * cb
+    lift = drop_centre_z(zm, centre[:, 0], centre[:, 1], radius_mm=radius)
+    centre[:, 2] = np.maximum(centre[:, 2], lift)
+    n = _unit((1.0 - t) * n_a + t * n_b)
+    ax = _unit((1.0 - t) * ax_a + t * ax_b)
+    return centre - radius * n, n, ax

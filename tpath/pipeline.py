@@ -1,0 +1,345 @@
+"""One part, end to end (SPEC 2): surface -> Z-map -> inclination -> regions -> CC curves
+-> tool axes -> linking -> machine axes -> metrics, benchmarks and checks.
+
+``plan(surface, config)`` raises on bad input; ``plan_part(bytes, ...)`` is the
+batch entry point: it never raises for a bad part and returns a failed
+``PartResult`` with a one-line reason instead.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import json
+import logging
+import math
+import os
+import platform
+import socket
+import sys
+import tempfile
+import time
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import runtime
+from .config import Config
+from .curves import cc_curves, region_field
+from .errors import PlanningError, ProjectabilityError, TpathError
+from .inclination import differentials
+from .linking import link_toolpath
+from .machine import limit_violations
+from .orientation import orient_curves
+from .projectability import analyse
+from .regions import creases, partition
+from .result import Benchmark, ImageResult, PartResult
+from .surface import Surface, load, orient_open_surface
+from .toolpath import CUT, LINK, RAPID, Toolpath
+from .zmap import ZMap, zmap
+
+log = logging.getLogger(__name__)
+
+
+def tpath_version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("tpath")
+    except Exception:  # not installed (running from a source tree)
+        return "0+unknown"
+
+
+def utc_now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="milliseconds")
+
+
+class _Stages:
+    """Wall time per pipeline stage, in s."""
+
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = {}
+
+    @contextmanager
+    def __call__(self, name: str):
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - t0
+
+
+def path_metrics(tp: Toolpath, config: Config) -> dict[str, Any]:
+    """Lengths, travel, time and tool-axis deviation computed from a path itself."""
+    from .kinematics import estimate_time
+
+    cut = tp.move == CUT
+    dev = 0.0
+    if cut.any():
+        c = np.clip(np.einsum("ij,ij->i", tp.normal[cut], tp.axis[cut]), -1.0, 1.0)
+        dev = float(np.arccos(c).max())
+    est = estimate_time(tp, config.machine) if tp.n_points else None
+    return {
+        "path_length_mm": tp.length_mm(CUT),
+        "link_length_mm": tp.length_mm(LINK),
+        "rapid_length_mm": tp.length_mm(RAPID),
+        "n_points": tp.n_points,
+        "est_time_s": float(est.total_s) if est else 0.0,
+        "max_deviation_rad": dev,
+        "b_travel_deg": float(np.abs(np.diff(tp.machine[:, 3])).sum()) if tp.n_points > 1 else 0.0,
+        "c_travel_deg": float(np.abs(np.diff(tp.machine[:, 4])).sum()) if tp.n_points > 1 else 0.0,
+    }
+
+
+def _verify(zm: ZMap, tp: Toolpath, config: Config) -> tuple[dict[str, float], np.ndarray | None]:
+    from .verify import check
+
+    v = check(
+        zm,
+        tp,
+        radius_mm=config.tool.radius_mm,
+        scallop_mm=config.tool.scallop_mm,
+        step_mm=config.tool.step_mm,
+        spacing_px=config.evaluation.sweep_spacing_px,
+    )
+    return {"max_scallop_mm": float(v.max_scallop_mm), "max_gouge_mm": float(v.max_gouge_mm)}, v.scallop
+
+
+def plan(surface: Surface, config: Config | None = None, *, part_id: str | None = None) -> PartResult:
+    """Plan one part: the whole of SPEC section 2 for a :class:`Surface`.
+
+    Raises :class:`~tpath.errors.ProjectabilityError` for a non-projectable
+    surface (unless ``config.planner.allow_overhang``) and other
+    :class:`~tpath.errors.TpathError` for unusable input.
+    """
+    config = config or Config()
+    arch = runtime.ensure_init()
+    stages = _Stages()
+    started = utc_now()
+    t_start = time.perf_counter()
+    label = str(surface.source) if getattr(surface, "source", None) else surface.name
+    pid = part_id or surface.name
+    warnings: list[str] = []
+
+    with stages("zmap"):
+        if not surface.watertight:
+            surface = orient_open_surface(surface)
+        zm = zmap(
+            surface,
+            config.image.resolution_px_per_mm,
+            config.image.margin_mm,
+            max_pixels=config.image.max_pixels,
+        )
+        if not zm.mask.any():
+            raise PlanningError(f"{label}: the surface covers no pixel centre at {zm.resolution:g} px/mm")
+    with stages("projectability"):
+        pj = analyse(surface, zm)
+        if not pj.projectable:
+            if not config.planner.allow_overhang:
+                raise ProjectabilityError(pj.reason(label), overhang_area_fraction=pj.overhang_area_fraction)
+            warnings.append(f"not projectable (overhang area fraction {pj.overhang_area_fraction:.4f}); machining the visible top skin")
+    b = surface.bounds_mm
+    mesh_info = {
+        "n_faces": int(surface.n_faces),
+        "n_vertices": int(surface.n_vertices),
+        "watertight": bool(surface.watertight),
+        "bounds_mm": np.asarray(b, dtype=np.float64),
+        "projectable": bool(pj.projectable),
+        "overhang_area_fraction": float(pj.overhang_area_fraction),
+    }
+    with stages("inclination"):
+        diffs = differentials(zm.z, zm.mask, resolution=zm.resolution)
+    with stages("regions"):
+        crease = creases(zm.z, zm.mask, resolution=zm.resolution, angle_rad=config.planner.crease_angle_rad)
+        labels, regions = partition(
+            diffs.theta,
+            zm.mask,
+            epsilon=config.planner.epsilon_rad,
+            resolution=zm.resolution,
+            min_region_area_mm2=config.min_region_area_mm2,
+            step_mm=config.tool.step_mm,
+            crease=crease,
+        )
+    with stages("distance"):
+        field = region_field(labels)
+    with stages("contours"):
+        curves = cc_curves(
+            zm,
+            diffs,
+            labels,
+            regions["step_px"],
+            chordal_tolerance_mm=config.planner.chordal_tolerance_mm,
+            field=field,
+        )
+        if len(regions):
+            regions["n_curves"] = np.bincount(curves.region, minlength=len(regions))[: len(regions)]
+    with stages("orientation"):
+        beta_pt = np.repeat(regions["beta_rad"][curves.region], curves.count)
+        gamma = orient_curves(
+            curves.normal, beta_pt, curves.start, curves.count, curves.closed, pole_tolerance=config.planner.pole_tolerance
+        )
+    with stages("linking"):
+        tp = link_toolpath(curves, gamma, regions["beta_rad"], regions["step_px"], zm, diffs, labels, config)
+    with stages("metrics"):
+        metrics = path_metrics(tp, config)
+        metrics.update(
+            n_regions=int(len(regions)),
+            n_curves=int(curves.n_curves),
+            uncovered_area_mm2=float(curves.uncovered_px) / zm.resolution**2,
+            max_scallop_mm=math.nan,
+            max_gouge_mm=math.nan,
+        )
+        warnings.extend(limit_violations(tp.machine, config.machine))
+    benchmarks: dict[str, Benchmark] = {}
+    scallop = None
+    if config.evaluation.verify and tp.n_points:
+        with stages("verify"):
+            vm, scallop = _verify(zm, tp, config)
+            metrics.update(vm)
+    if config.evaluation.benchmarks:
+        from .isoplanar import isoplanar
+
+        for direction in ("x", "y"):
+            with stages(f"isoplanar_{direction}"):
+                btp = isoplanar(zm, diffs, config, direction=direction)
+                bm = path_metrics(btp, config)
+                bm["n_curves"] = int(len(np.unique(btp.curve_id[btp.curve_id >= 0])))
+                bm["n_regions"] = 1
+                bm["uncovered_area_mm2"] = math.nan
+                bm["max_scallop_mm"] = math.nan
+                bm["max_gouge_mm"] = math.nan
+                if config.evaluation.verify and btp.n_points:
+                    bm.update(_verify(zm, btp, config)[0])
+                benchmarks[f"isoplanar_{direction}"] = Benchmark(btp, bm)
+    for w in warnings:
+        log.warning("%s: %s", label, w)
+    elapsed = time.perf_counter() - t_start
+    provenance = {
+        "config_json": config.to_json(),
+        "config_sha256": config.sha256,
+        "tpath_version": tpath_version(),
+        "taichi_version": runtime.taichi_version(),
+        "numpy_version": np.__version__,
+        "python_version": platform.python_version(),
+        "arch": arch,
+        "host": socket.gethostname(),
+        "command": " ".join(sys.argv),
+        "started_utc": started,
+        "finished_utc": utc_now(),
+        "elapsed_s": float(elapsed),
+        "stage_seconds_json": json.dumps({k: round(v, 6) for k, v in stages.seconds.items()}),
+    }
+    image = ImageResult(
+        zmap=zm.z,
+        mask=zm.mask,
+        inclination=diffs.theta,
+        mean_curvature=diffs.mean_curvature,
+        labels=labels,
+        resolution_px_per_mm=zm.resolution,
+        margin_mm=zm.margin_mm,
+        origin_mm=zm.origin_mm,
+    )
+    return PartResult(
+        part_id=pid,
+        status="ok",
+        provenance=provenance,
+        mesh_info=mesh_info,
+        image=image,
+        regions=regions,
+        toolpath=tp,
+        metrics=metrics,
+        benchmarks=benchmarks,
+        scallop=scallop,
+        warnings=warnings,
+    )
+
+
+def sha256_bytes(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def failed_result(part_id: str, error: str, *, config: Config, started: str, t0: float) -> PartResult:
+    """A failed part with its one-line reason and the provenance it has."""
+    return PartResult(
+        part_id=part_id,
+        status="failed",
+        error=error.splitlines()[0] if error else "failed",
+        provenance={
+            "config_json": config.to_json(),
+            "config_sha256": config.sha256,
+            "tpath_version": tpath_version(),
+            "taichi_version": runtime.taichi_version(),
+            "numpy_version": np.__version__,
+            "python_version": platform.python_version(),
+            "arch": runtime.arch() or "",
+            "host": socket.gethostname(),
+            "command": " ".join(sys.argv),
+            "started_utc": started,
+            "finished_utc": utc_now(),
+            "elapsed_s": float(time.perf_counter() - t0),
+            "stage_seconds_json": "{}",
+        },
+    )
+
+
+def plan_part(
+    source_bytes: bytes,
+    *,
+    suffix: str,
+    name: str,
+    config: Config,
+    source_path: str,
+    sidecar_bytes: bytes | None = None,
+    part_id: str | None = None,
+) -> PartResult:
+    """Plan one part from its file's bytes; never raises for a bad part.
+
+    The bytes are written to a private temporary folder under their own
+    name (and the height-map sidecar ``<name>.json`` beside them), loaded and
+    planned. A failure of any kind becomes a failed result whose ``error``
+    is one line naming ``source_path`` and the reason.
+    """
+    started = utc_now()
+    t0 = time.perf_counter()
+    pid = part_id or name
+    provenance_src = {
+        "source_path": source_path,
+        "source_sha256": sha256_bytes(source_bytes),
+        "source_bytes": int(len(source_bytes)),
+    }
+    try:
+        with tempfile.TemporaryDirectory(prefix="tpath-part-") as tmp:
+            stem = Path(source_path).stem or "part"
+            p = Path(tmp) / f"{stem}{suffix}"
+            p.write_bytes(source_bytes)
+            if sidecar_bytes is not None:
+                (Path(tmp) / f"{stem}.json").write_bytes(sidecar_bytes)
+            surface = load(p, name=stem)
+            surface.source = Path(source_path)
+            result = plan(surface, config, part_id=pid)
+    except TpathError as exc:
+        msg = str(exc).replace(str(p), source_path) if "p" in locals() else str(exc)
+        result = failed_result(pid, msg, config=config, started=started, t0=t0)
+    except MemoryError:
+        result = failed_result(pid, f"{source_path}: out of memory", config=config, started=started, t0=t0)
+    except Exception as exc:  # a bug must not stop a batch: record it with its type
+        log.exception("%s: unexpected error", source_path)
+        result = failed_result(pid, f"{source_path}: internal error {type(exc).__name__}: {exc}", config=config, started=started, t0=t0)
+    result.provenance.update(provenance_src)
+    return result
+
+
+def plan_file(path: str | Path, config: Config | None = None, *, root: str | Path | None = None) -> PartResult:
+    """Plan a file on disk (via :func:`plan_part`, so errors become a failed result)."""
+    config = config or Config()
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        return failed_result(p.stem, f"{p}: cannot read ({exc.strerror or exc})", config=config, started=utc_now(), t0=time.perf_counter())
+    sidecar = p.with_suffix(".json")
+    side = sidecar.read_bytes() if sidecar.is_file() and p.suffix.lower() in (".npy", ".png", ".tif", ".tiff") else None
+    rel = p.resolve().relative_to(Path(root).resolve()).as_posix() if root is not None else p.as_posix()
+    return plan_part(data, suffix=p.suffix.lower(), name=p.stem, config=config, source_path=rel, sidecar_bytes=side)

@@ -1,0 +1,67 @@
+"""Projectability onto the +Z image plane (SPEC 2.2, paper Eq. 1: n_I . n_p > 0 everywhere).
+
+- An open surface is first oriented so that most of its area faces +Z; its
+  faces with n_z <= 0 then make it non-projectable.
+- For a closed solid the machining surface is its top skin, the faces first
+  hit by rays from +Z; downward faces are its underside and do not count.
+- For both, an upward face that lies under another face at some pixel
+  centre (Z-map more than a tolerance above it) is an overhang.
+
+The offending area fraction is (area of downward faces of an open surface +
+hidden area of upward faces) / (area of the surface that faces up, or all of
+it for an open surface); a face's hidden area is its area times the share of
+its covered pixel centres that are hidden.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .surface import NZ_TOL, Surface
+from .zmap import ZMap, hidden_faces
+
+
+@dataclass
+class Projectability:
+    projectable: bool
+    overhang_area_fraction: float
+    down_area_fraction: float
+    hidden_area_fraction: float
+
+    def reason(self, label: str) -> str:
+        parts = []
+        if self.down_area_fraction > 0:
+            parts.append(f"{100 * self.down_area_fraction:.2f} % of its area faces sideways or down")
+        if self.hidden_area_fraction > 0:
+            parts.append(f"{100 * self.hidden_area_fraction:.2f} % of its upward area lies under other faces")
+        detail = " and ".join(parts) or "overhang"
+        return (
+            f"{label}: not projectable onto +Z (paper Eq. 1): {detail}; overhang area fraction "
+            f"{self.overhang_area_fraction:.4f} (allow_overhang machines the visible top skin only)"
+        )
+
+
+def analyse(surface: Surface, zm: ZMap) -> Projectability:
+    """Projectability of an (already oriented) surface against its own Z-map."""
+    areas = surface.face_areas
+    nz = surface.face_normals[:, 2]
+    up = nz > NZ_TOL
+    covered, hidden = hidden_faces(surface, zm)
+    share = np.divide(hidden, covered, out=np.zeros(hidden.shape[0]), where=covered > 0)
+    hidden_area = float((areas * share)[up].sum())
+    if surface.watertight:
+        total = float(areas[up].sum())
+        down = 0.0
+    else:
+        total = float(areas.sum())
+        down = float(areas[~up].sum())
+    total = max(total, 1e-300)
+    frac = (down + hidden_area) / total
+    return Projectability(
+        projectable=bool(frac == 0.0),
+        overhang_area_fraction=float(frac),
+        down_area_fraction=down / total,
+        hidden_area_fraction=hidden_area / total,
+    )

@@ -1,0 +1,249 @@
+"""Iso-machine-inclination partitioning of the inclination image (SPEC 2.5, paper Section 3).
+
+Over the mask, the inclination range [theta_min, theta_max] is cut into
+k = max(1, ceil((theta_max - theta_min)/epsilon)) windows of equal width (the
+sorted-chain windows of the paper's Fig. 10, the exact solution of its 1-D
+K-means with equal-range windows), so that max - min <= epsilon inside each
+group. Each group's 8-connected islands become separate machining regions,
+all machined with the group's B angle beta = mean theta of the group.
+An island never reaches across a C0 crease (a ridge or valley where the
+slope angle jumps between neighbouring pixels), so the two flanks of a
+ridge are machined as separate regions. Islands smaller than the minimum
+area merge into the neighbour they share
+most border with (and take its group and beta); every region's actual theta
+range is reported.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import ndimage
+
+REGION_DTYPE = np.dtype(
+    [
+        ("region_id", "<i4"),
+        ("group_id", "<i4"),
+        ("beta_rad", "<f8"),
+        ("theta_min_rad", "<f8"),
+        ("theta_max_rad", "<f8"),
+        ("theta_mean_rad", "<f8"),
+        ("area_mm2", "<f8"),
+        ("pixel_count", "<i8"),
+        ("step_mm", "<f8"),
+        ("step_px", "<f8"),
+        ("n_curves", "<i4"),
+    ]
+)
+
+_EIGHT = np.ones((3, 3), dtype=bool)
+
+
+def group_count(theta_min: float, theta_max: float, epsilon: float) -> int:
+    """k of Eq. 5: max(1, ceil((theta_max - theta_min)/epsilon))."""
+    span = max(0.0, float(theta_max) - float(theta_min))
+    # a hair of slack so that a span of exactly n*epsilon gives n groups
+    return max(1, int(math.ceil(span / epsilon - 1e-9)))
+
+
+def groups(theta: np.ndarray, mask: np.ndarray, *, epsilon: float) -> tuple[np.ndarray, np.ndarray]:
+    """Group index per pixel (-1 outside) and the group means (k,) in rad.
+
+    theta : (H, W) float32 rad; mask : (H, W) bool.
+    """
+    t = theta[mask].astype(np.float64)
+    g = np.full(theta.shape, -1, dtype=np.int32)
+    if t.size == 0:
+        return g, np.zeros(0)
+    lo, hi = float(t.min()), float(t.max())
+    k = group_count(lo, hi, epsilon)
+    width = (hi - lo) / k if hi > lo else 1.0
+    gi = np.minimum(((t - lo) / width).astype(np.int64), k - 1).astype(np.int32)
+    g[mask] = gi
+    counts = np.bincount(gi, minlength=k)
+    sums = np.bincount(gi, weights=t, minlength=k)
+    means = np.divide(sums, counts, out=np.full(k, np.nan), where=counts > 0)
+    return g, means
+
+
+def creases(z: np.ndarray, mask: np.ndarray, *, resolution: float, angle_rad: float) -> np.ndarray:
+    """C0 ridges and valleys: pixels where the slope angle jumps by more than angle_rad.
+
+    The one-sided slopes towards the two neighbours along X (and along Y) are
+    compared; where both neighbours are on the surface and their slope angles
+    differ by more than ``angle_rad`` the pixel is a crease pixel. A crease
+    between two pixel columns marks both, so the line is two pixels wide and
+    separates the 8-connected islands on its two sides.
+    """
+    z = np.asarray(z, dtype=np.float64)
+    m = np.asarray(mask, dtype=bool)
+    out = np.zeros(z.shape, dtype=bool)
+    for axis in (0, 1):
+        zp = np.roll(z, -1, axis=axis)
+        zm = np.roll(z, 1, axis=axis)
+        mp = np.roll(m, -1, axis=axis)
+        mm = np.roll(m, 1, axis=axis)
+        edge = np.zeros_like(m)
+        if axis == 0:
+            edge[0, :] = edge[-1, :] = True
+        else:
+            edge[:, 0] = edge[:, -1] = True
+        ok = m & mp & mm & ~edge
+        with np.errstate(invalid="ignore"):
+            jump = np.abs(np.arctan((zp - z) * resolution) - np.arctan((z - zm) * resolution))
+        out |= ok & (jump > angle_rad)
+    return out
+
+
+def _islands(group_img: np.ndarray, barrier: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """8-connected islands of equal group: labels (H, W) int32 (-1 outside) and each island's group.
+
+    Pixels of ``barrier`` (creases) join no island here; each is then given
+    the island of its nearest non-barrier pixel, so an island never reaches
+    across a crease.
+    """
+    labels = np.full(group_img.shape, -1, dtype=np.int32)
+    if barrier is not None and barrier.any():
+        inner = np.where(barrier, -1, group_img)
+        lab, ig = _islands(inner)
+        if (lab >= 0).any():
+            _d, (ir, ic) = ndimage.distance_transform_edt(lab < 0, return_indices=True)
+            fill = barrier & (group_img >= 0)
+            lab[fill] = lab[ir[fill], ic[fill]]
+        return lab, ig
+    island_group = []
+    offset = 0
+    k = int(group_img.max()) + 1 if group_img.size and group_img.max() >= 0 else 0
+    for gid in range(k):  # one call per group (k is small: ~pi/2 / epsilon)
+        lab, n = ndimage.label(group_img == gid, structure=_EIGHT)
+        if n:
+            sel = lab > 0
+            labels[sel] = lab[sel] - 1 + offset
+            island_group.append(np.full(n, gid, dtype=np.int32))
+            offset += n
+    ig = np.concatenate(island_group) if island_group else np.zeros(0, dtype=np.int32)
+    return labels, ig
+
+
+def _border_counts(labels: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Shared border (8-neighbour pixel pairs) between distinct labels: (a, b, count), each pair both ways."""
+    pairs = []
+    h, w = labels.shape
+    padded = np.pad(labels, 1, constant_values=-1)
+    a = labels
+    for di, dj in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        b = padded[1 + di : h + 1 + di, 1 + dj : w + 1 + dj]
+        sel = (a != b) & (a >= 0) & (b >= 0)
+        pairs.append(np.stack([a[sel], b[sel]], 1))
+    p = np.concatenate(pairs) if pairs else np.zeros((0, 2), dtype=np.int64)
+    p = np.concatenate([p, p[:, ::-1]]).astype(np.int64)
+    if p.size == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64)
+    code = p[:, 0] * n + p[:, 1]
+    uniq, cnt = np.unique(code, return_counts=True)
+    return uniq // n, uniq % n, cnt
+
+
+def merge_small(labels: np.ndarray, island_group: np.ndarray, *, min_pixels: float) -> tuple[np.ndarray, np.ndarray]:
+    """Merge islands smaller than min_pixels into the neighbour they share most border with.
+
+    Repeats until every island is large enough or has no neighbour left.
+    Returns the new labels (renumbered 0..n-1 in order of first appearance
+    by old id) and each new label's group.
+    """
+    labels = labels.copy()
+    n = int(island_group.shape[0])
+    group = island_group.copy()
+    for _ in range(64):
+        if n == 0:
+            break
+        areas = np.bincount(labels[labels >= 0], minlength=n)
+        small = (areas < min_pixels) & (areas > 0)
+        if not small.any():
+            break
+        a, b, cnt = _border_counts(labels, n)
+        sel = small[a]
+        a, b, cnt = a[sel], b[sel], cnt[sel]
+        if a.size == 0:
+            break
+        # best neighbour per small island: most shared border, ties to the larger area, then lower id
+        order = np.lexsort((b, -areas[b], -cnt, a))
+        a, b = a[order], b[order]
+        first = np.ones(a.shape[0], dtype=bool)
+        first[1:] = a[1:] != a[:-1]
+        src, dst = a[first], b[first]
+        target = np.arange(n)
+        # break 2-cycles between two small islands: the smaller one moves
+        back = np.full(n, -1)
+        back[src] = dst
+        mutual = back[dst] == src
+        keep = ~mutual | (areas[src] < areas[dst]) | ((areas[src] == areas[dst]) & (src > dst))
+        target[src[keep]] = dst[keep]
+        # resolve chains by pointer jumping
+        for _j in range(32):
+            nxt = target[target]
+            if np.array_equal(nxt, target):
+                break
+            target = nxt
+        inside = labels >= 0
+        labels[inside] = target[labels[inside]]
+    # renumber compactly
+    present = np.unique(labels[labels >= 0])
+    remap = np.full(max(n, 1), -1, dtype=np.int32)
+    remap[present] = np.arange(present.shape[0], dtype=np.int32)
+    out = np.where(labels >= 0, remap[np.maximum(labels, 0)], -1).astype(np.int32)
+    return out, group[present]
+
+
+def partition(
+    theta: np.ndarray,
+    mask: np.ndarray,
+    *,
+    epsilon: float,
+    resolution: float,
+    min_region_area_mm2: float,
+    step_mm: float,
+    crease: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Partition the inclination image into machining regions.
+
+    theta : (H, W) float32 rad (NaN outside); mask : (H, W) bool;
+    epsilon : rad; resolution : px/mm; min_region_area_mm2 : mm^2;
+    step_mm : side step ds (mm) of the CC curves;
+    crease : (H, W) bool, optional: C0 ridge pixels (:func:`creases`) that
+    no island may cross.
+
+    Returns ``labels`` (H, W) int32 (region id, -1 outside) and the regions
+    table (structured array of ``REGION_DTYPE``, ``n_curves`` left 0), with
+    ``step_px = resolution * step_mm * cos(theta_max of the region)`` (Eq. 8).
+    """
+    mask = np.asarray(mask, dtype=bool)
+    g, means = groups(theta, mask, epsilon=epsilon)
+    islands, island_group = _islands(g, crease)
+    min_px = float(min_region_area_mm2) * resolution**2
+    labels, region_group = merge_small(islands, island_group, min_pixels=min_px)
+    n = int(region_group.shape[0])
+    table = np.zeros(n, dtype=REGION_DTYPE)
+    if n == 0:
+        return labels, table
+    inside = labels >= 0
+    lab = labels[inside]
+    t = theta[inside].astype(np.float64)
+    cnt = np.bincount(lab, minlength=n)
+    tmin = np.full(n, np.inf)
+    tmax = np.full(n, -np.inf)
+    np.minimum.at(tmin, lab, t)
+    np.maximum.at(tmax, lab, t)
+    tmean = np.bincount(lab, weights=t, minlength=n) / np.maximum(cnt, 1)
+    table["region_id"] = np.arange(n)
+    table["group_id"] = region_group
+    table["beta_rad"] = means[region_group]
+    table["theta_min_rad"] = tmin
+    table["theta_max_rad"] = tmax
+    table["theta_mean_rad"] = tmean
+    table["pixel_count"] = cnt
+    table["area_mm2"] = cnt / resolution**2
+    table["step_mm"] = step_mm
+    table["step_px"] = resolution * step_mm * np.cos(tmax)
+    return labels, table

@@ -1,0 +1,137 @@
+"""Taichi runtime: initialised once per process, nowhere else.
+
+``init(arch)`` is the only place in tpath that calls ``ti.init``. ``"auto"``
+tries CUDA, then Vulkan, then the CPU, and the arch Taichi actually chose is
+read back and kept for provenance. The offline cache is on, so a second
+process loads the compiled kernels from disk instead of compiling again.
+
+Environment:
+
+- ``TPATH_ARCH``: default arch when ``init`` is called without one.
+- ``TPATH_THREADS``: CPU threads per process (default: all cores); batch
+  workers set it so that workers x threads never exceed the cores.
+- ``TPATH_CACHE_DIR``: the offline kernel cache folder (default Taichi's own,
+  ``~/.cache/taichi``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import logging
+import os
+
+from .errors import ConfigError
+
+# Taichi's version check wants the network and its banner goes to stdout:
+# both off before taichi is imported anywhere.
+os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
+os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")
+
+log = logging.getLogger(__name__)
+
+ARCHES = ("auto", "cpu", "cuda", "vulkan")
+
+_state: dict[str, object] = {"arch": None, "threads": None}
+
+
+def _import_taichi():
+    import taichi as ti
+
+    return ti
+
+
+def init(arch: str | None = None, *, threads: int | None = None) -> str:
+    """Initialise Taichi once for this process and return the arch in use.
+
+    Parameters
+    ----------
+    arch : {"auto", "cpu", "cuda", "vulkan"}, optional
+        Wanted backend; default ``$TPATH_ARCH`` or ``"auto"``. A second call
+        returns the arch already chosen (asking for another one raises).
+    threads : int, optional
+        CPU threads Taichi may use; default ``$TPATH_THREADS`` or all cores.
+
+    Returns
+    -------
+    str
+        The arch Taichi runs on: ``"x64"``/``"arm64"`` (CPU), ``"cuda"`` or
+        ``"vulkan"``.
+    """
+    want = (arch or os.environ.get("TPATH_ARCH") or "auto").lower()
+    if want not in ARCHES:
+        raise ConfigError(f"arch: expected one of {', '.join(ARCHES)}, got {want!r}")
+    if _state["arch"] is not None:
+        got = str(_state["arch"])
+        if arch is not None and want != "auto" and not _matches(want, got):
+            raise ConfigError(
+                f"arch: Taichi already runs on {got} in this process; cannot switch to {want}"
+            )
+        return got
+    ti = _import_taichi()
+    if threads is None:
+        env = os.environ.get("TPATH_THREADS")
+        threads = int(env) if env else (os.cpu_count() or 1)
+    threads = max(1, int(threads))
+    kwargs = dict(
+        offline_cache=True,
+        cpu_max_num_threads=threads,
+        log_level=ti.ERROR,
+        default_fp=ti.f32,
+        default_ip=ti.i32,
+    )
+    cache_dir = os.environ.get("TPATH_CACHE_DIR")
+    if cache_dir:
+        kwargs["offline_cache_file_path"] = cache_dir
+    candidates = {"auto": ["cuda", "vulkan", "cpu"]}.get(want, [want])
+    last_error: Exception | None = None
+    for name in candidates:
+        try:
+            with contextlib.redirect_stdout(io.StringIO()):  # "[Taichi] Starting on ..."
+                ti.init(arch=getattr(ti, name), enable_fallback=(name == "cpu"), **kwargs)
+            chosen = ti.lang.impl.current_cfg().arch.name
+        except Exception as exc:  # a missing driver raises RuntimeError & co.
+            last_error = exc
+            continue
+        if want == "auto" and name != "cpu" and not _matches(name, chosen):
+            # Taichi fell back silently; try the next candidate explicitly.
+            ti.reset()
+            continue
+        if want != "auto" and not _matches(want, chosen):
+            raise ConfigError(f"arch: {want} was asked for but Taichi could only start {chosen}")
+        _state["arch"] = chosen
+        _state["threads"] = threads
+        log.info("taichi initialised on %s with %d CPU threads", chosen, threads)
+        return chosen
+    raise ConfigError(f"arch: could not initialise Taichi on {want}: {last_error}")
+
+
+def _matches(want: str, chosen: str) -> bool:
+    if want == "cpu":
+        return chosen in ("x64", "arm64")
+    return want == chosen
+
+
+def ensure_init() -> str:
+    """Initialise with the defaults unless already done; return the arch."""
+    return str(_state["arch"]) if _state["arch"] is not None else init()
+
+
+def arch() -> str | None:
+    """The arch in use, or None before :func:`init`."""
+    return None if _state["arch"] is None else str(_state["arch"])
+
+
+def threads() -> int | None:
+    """CPU threads given to Taichi, or None before :func:`init`."""
+    return None if _state["threads"] is None else int(_state["threads"])
+
+
+def is_gpu() -> bool:
+    """True when kernels run on CUDA or Vulkan."""
+    return arch() in ("cuda", "vulkan")
+
+
+def taichi_version() -> str:
+    ti = _import_taichi()
+    return ".".join(str(v) for v in ti.__version__)

@@ -1,0 +1,215 @@
+"""Scallop and gouge check on the Z-map (SPEC 3): sweep the ball along the path.
+
+The machined surface is the lower envelope of the balls whose centres run
+along the cutting and linking moves of a path (``Toolpath.center``; rapid
+moves are in the air and are not swept). Each move is sampled so that
+consecutive ball centres are at most ``spacing_px / resolution`` mm apart
+(3D distance), and the envelope is taken at every pixel centre of the Z-map
+(Taichi kernel ``tpath.kernels.sweep``):
+
+    machined(x, y) = min over balls with d <= R of (c_z - sqrt(R^2 - d^2)),
+
+d the horizontal distance from the pixel centre to the ball centre, NaN
+where no ball reaches. The design surface is the Z-map itself (``zm.z``).
+
+Sampling errors, both tiny: between two ball samples s apart the true sweep
+lies lower than the sampled envelope by at most about s^2 / (8 R) (a scallop
+slightly overestimated); a chord between two path points L apart on a convex
+surface of radius rho dips below the offset surface by L^2 / (8 (rho + R)),
+a numerical gouge. Normals estimated from the Z-map (Sobel) that are off by
+delta rad leave a gouge of about R delta^2 / 2. ``check`` reports what it
+measures, nothing is clipped away except negative gouge.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from . import runtime
+from .errors import ConfigError
+from .inclination import gradient
+from .toolpath import CUT, LINK, Toolpath
+from .zmap import ZMap
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class VerifyResult:
+    """Outcome of :func:`check`.
+
+    machined : (H, W) float32 mm, the swept lower envelope, NaN where no ball reaches.
+    scallop : (H, W) float32 mm, machined - design on mask pixels that a ball
+        reaches (positive = material left, negative = gouge), NaN elsewhere.
+    interior : (H, W) bool, mask pixels at least ``step_mm`` from the mask border.
+    max_scallop_mm : largest scallop height over the interior pixels that a
+        ball reaches, measured along the surface normal: max of
+        ``scallop * cos(theta)``, theta the Z-map inclination (Sobel); NaN
+        when there are none. (h is a normal distance; the vertical gap over a
+        slope is h / cos(theta).)
+    max_scallop_vertical_mm : the same maximum of the vertical ``scallop``.
+    max_gouge_mm : max(0, largest design - machined over all reached mask
+        pixels), vertical (an upper bound of the gouge along the normal).
+    uncut_area_mm2 : area (mm^2) of interior pixels that no ball reaches.
+    scallop_limit_mm : the scallop height h the path was planned for.
+    n_balls : number of ball positions swept.
+    """
+
+    machined: np.ndarray
+    scallop: np.ndarray
+    interior: np.ndarray
+    max_scallop_mm: float
+    max_scallop_vertical_mm: float
+    max_gouge_mm: float
+    uncut_area_mm2: float
+    scallop_limit_mm: float
+    n_balls: int
+
+    @property
+    def within_scallop(self) -> bool:
+        """True when the interior scallop does not exceed the limit (NaN counts as True: nothing measured)."""
+        return not (self.max_scallop_mm > self.scallop_limit_mm)
+
+
+def ball_centres(center: np.ndarray, move: np.ndarray, *, max_step_mm: float) -> np.ndarray:
+    """Ball centres sampled along the CUT and LINK moves of a path.
+
+    center : (N, 3) float64 mm, the ball centres of the path points;
+    move : (N,) uint8 move codes (the move into each point).
+    A move into point i (CUT or LINK, i >= 1) from point i - 1 of length L is
+    split into n = max(1, ceil(L / max_step_mm)) equal steps; its start is
+    emitted only when the previous move was not swept (it is the end of the
+    previous swept move otherwise). Returns (M, 3) float64 mm.
+    """
+    if not max_step_mm > 0:
+        raise ConfigError(f"sweep spacing: expected > 0 mm, got {max_step_mm!r}")
+    c = np.ascontiguousarray(center, dtype=np.float64).reshape(-1, 3)
+    mv = np.asarray(move).reshape(-1)
+    if mv.shape[0] != c.shape[0]:
+        raise ValueError(f"center and move: expected the same length, got {c.shape[0]} and {mv.shape[0]}")
+    n_pts = c.shape[0]
+    swept = np.zeros(n_pts, dtype=bool)
+    if n_pts > 1:
+        swept[1:] = (mv[1:] == CUT) | (mv[1:] == LINK)
+    seg = np.flatnonzero(swept)
+    if seg.size == 0:
+        return np.zeros((0, 3))
+    a = c[seg - 1]
+    d = c[seg] - a
+    length = np.linalg.norm(d, axis=1)
+    n = np.maximum(1, np.ceil(length / max_step_mm)).astype(np.int64)
+    with_start = (~swept[seg - 1]).astype(np.int64)
+    counts = n + with_start
+    starts = np.cumsum(counts) - counts
+    owner = np.repeat(np.arange(seg.size), counts)
+    k = np.arange(int(counts.sum()), dtype=np.int64) - np.repeat(starts, counts) + np.repeat(1 - with_start, counts)
+    t = k / n[owner]
+    return a[owner] + t[:, None] * d[owner]
+
+
+def sweep_balls(
+    centres: np.ndarray, *, radius_mm: float, origin_mm: tuple[float, float], shape: tuple[int, int], resolution: float
+) -> np.ndarray:
+    """Lower envelope of balls on a pixel grid (Taichi kernel).
+
+    centres : (M, 3) float64 mm (rows with NaN/inf are skipped); returns
+    (H, W) float32 mm, NaN where no ball reaches.
+    """
+    from .kernels import sweep as ksweep
+
+    if not radius_mm > 0:
+        raise ConfigError(f"tool.radius_mm: expected > 0, got {radius_mm!r}")
+    runtime.ensure_init()
+    cen = np.ascontiguousarray(centres, dtype=np.float64).reshape(-1, 3)
+    finite = np.isfinite(cen).all(axis=1)
+    if not finite.all():
+        log.warning("sweep: %d ball centres are not finite and are skipped", int((~finite).sum()))
+        cen = np.ascontiguousarray(cen[finite])
+    h, w = int(shape[0]), int(shape[1])
+    out = np.full((h, w), ksweep.EMPTY, dtype=np.float32)
+    if cen.shape[0] and h and w:
+        ksweep.sweep_balls(cen, float(radius_mm), float(origin_mm[0]), float(origin_mm[1]), float(resolution), out)
+    out[out >= np.float32(ksweep.EMPTY)] = np.nan
+    return out
+
+
+def sweep(zm: ZMap, toolpath: Toolpath, *, radius_mm: float, spacing_px: float = 0.5) -> np.ndarray:
+    """Machined height image of a path on the Z-map's pixel grid.
+
+    The ball centres (``toolpath.center``) of CUT and LINK moves are sampled
+    at most ``spacing_px / zm.resolution`` mm apart. Returns (H, W) float32 mm,
+    NaN where no ball reaches.
+    """
+    return _sweep(zm, toolpath, radius_mm=radius_mm, spacing_px=spacing_px)[0]
+
+
+def _sweep(zm: ZMap, toolpath: Toolpath, *, radius_mm: float, spacing_px: float) -> tuple[np.ndarray, int]:
+    if not spacing_px > 0:
+        raise ConfigError(f"evaluation.sweep_spacing_px: expected > 0, got {spacing_px!r}")
+    cen = ball_centres(toolpath.center, toolpath.move, max_step_mm=spacing_px / zm.resolution)
+    img = sweep_balls(cen, radius_mm=radius_mm, origin_mm=zm.origin_mm, shape=zm.shape, resolution=zm.resolution)
+    return img, int(cen.shape[0])
+
+
+def interior_mask(mask: np.ndarray, *, min_distance_px: float) -> np.ndarray:
+    """Mask pixels whose distance to the mask border is at least ``min_distance_px``.
+
+    The distance (px) is from the pixel centre to the nearest pixel centre
+    outside the mask (exact EDT, ``scipy.ndimage.distance_transform_edt``);
+    the outside of the image counts as outside the mask. A mask pixel next to
+    the background is 1 px from the border.
+    """
+    m = np.pad(np.asarray(mask, dtype=bool), 1, constant_values=False)
+    dist = ndimage.distance_transform_edt(m)[1:-1, 1:-1]
+    return np.asarray(mask, dtype=bool) & (dist >= min_distance_px)
+
+
+def check(
+    zm: ZMap,
+    toolpath: Toolpath,
+    *,
+    radius_mm: float,
+    scallop_mm: float,
+    step_mm: float,
+    spacing_px: float = 0.5,
+) -> VerifyResult:
+    """Scallop and gouge check of a path against the Z-map design surface.
+
+    radius_mm : ball radius R; scallop_mm : the planned scallop height h;
+    step_mm : the side step ds, which sets the interior (mask pixels at least
+    ``step_mm * zm.resolution`` px from the mask border, where a boundary pass
+    may legitimately leave more); spacing_px : ball sample spacing (px).
+    """
+    machined, n_balls = _sweep(zm, toolpath, radius_mm=radius_mm, spacing_px=spacing_px)
+    mask = np.asarray(zm.mask, dtype=bool)
+    design = np.asarray(zm.z, dtype=np.float32)
+    reached = mask & np.isfinite(machined) & np.isfinite(design)
+    scallop = np.full(machined.shape, np.nan, dtype=np.float32)
+    scallop[reached] = machined[reached] - design[reached]
+    interior = interior_mask(mask, min_distance_px=step_mm * zm.resolution)
+    inner = interior & reached
+    if inner.any():
+        gx, gy = gradient(design, mask, resolution=zm.resolution)
+        cos_theta = 1.0 / np.sqrt(1.0 + gx[inner].astype(np.float64) ** 2 + gy[inner].astype(np.float64) ** 2)
+        max_scallop_v = float(scallop[inner].max())
+        max_scallop = float(np.max(scallop[inner] * cos_theta))
+    else:
+        max_scallop_v = max_scallop = float("nan")
+    max_gouge = max(0.0, float(-scallop[reached].min())) if reached.any() else 0.0
+    uncut = float(np.count_nonzero(interior & ~np.isfinite(machined))) * zm.pixel_area_mm2
+    log.info("verify: max scallop %.4f mm (vertical %.4f), max gouge %.5f mm, uncut %.2f mm^2", max_scallop, max_scallop_v, max_gouge, uncut)
+    return VerifyResult(
+        machined=machined,
+        scallop=scallop,
+        interior=interior,
+        max_scallop_mm=max_scallop,
+        max_scallop_vertical_mm=max_scallop_v,
+        max_gouge_mm=max_gouge,
+        uncut_area_mm2=uncut,
+        scallop_limit_mm=float(scallop_mm),
+        n_balls=n_balls,
+    )

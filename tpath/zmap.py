@@ -1,0 +1,179 @@
+"""Z-map image of a surface (SPEC 1 and 2.3): the height of the surface on the ray through each pixel centre.
+
+With the surface's XY bounds [xmin, xmax] x [ymin, ymax], resolution sigma
+(px/mm) and margin Delta (mm): x0 = xmin - Delta, y0 = ymin - Delta,
+W = ceil((xmax - xmin + 2 Delta) sigma), H = ceil((ymax - ymin + 2 Delta) sigma).
+Arrays are indexed [iy, ix]; the centre of pixel (iy, ix) is
+(x0 + (ix + 0.5)/sigma, y0 + (iy + 0.5)/sigma); row 0 is the lowest Y.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import runtime
+from .errors import ConfigError, SurfaceError
+
+
+@dataclass
+class ZMap:
+    """A Z-map image.
+
+    z : (H, W) float32, mm; NaN where the ray misses the surface.
+    mask : (H, W) bool; True where the ray hits the surface.
+    origin_mm : (x0, y0), mm, the lower-left corner of pixel (0, 0).
+    resolution : px/mm.
+    """
+
+    z: np.ndarray
+    mask: np.ndarray
+    origin_mm: tuple[float, float]
+    resolution: float
+    margin_mm: float = 0.0
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return tuple(self.z.shape)  # type: ignore[return-value]
+
+    @property
+    def pixel_area_mm2(self) -> float:
+        return 1.0 / self.resolution**2
+
+    def xy_of(self, rows: np.ndarray, cols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """WCS x, y (mm) of (fractional) pixel coordinates; integer values are pixel centres."""
+        x = self.origin_mm[0] + (np.asarray(cols, dtype=np.float64) + 0.5) / self.resolution
+        y = self.origin_mm[1] + (np.asarray(rows, dtype=np.float64) + 0.5) / self.resolution
+        return x, y
+
+    def pixel_of(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Fractional (row, col) of WCS points (mm); the inverse of :meth:`xy_of`."""
+        col = (np.asarray(x, dtype=np.float64) - self.origin_mm[0]) * self.resolution - 0.5
+        row = (np.asarray(y, dtype=np.float64) - self.origin_mm[1]) * self.resolution - 0.5
+        return row, col
+
+    def centres(self) -> tuple[np.ndarray, np.ndarray]:
+        """WCS x (W,) and y (H,) of the pixel centres."""
+        h, w = self.shape
+        x = self.origin_mm[0] + (np.arange(w) + 0.5) / self.resolution
+        y = self.origin_mm[1] + (np.arange(h) + 0.5) / self.resolution
+        return x, y
+
+
+def image_geometry(
+    bounds_xy: tuple[float, float, float, float], resolution: float, margin: float, *, max_pixels: int | None = None
+) -> tuple[float, float, int, int]:
+    """(x0, y0, W, H) of the image for XY bounds (xmin, ymin, xmax, ymax) in mm."""
+    if not (resolution > 0 and math.isfinite(resolution)):
+        raise ConfigError(f"image.resolution_px_per_mm: expected > 0, got {resolution!r}")
+    if not (margin >= 0 and math.isfinite(margin)):
+        raise ConfigError(f"image.margin_mm: expected >= 0, got {margin!r}")
+    xmin, ymin, xmax, ymax = (float(v) for v in bounds_xy)
+    x0, y0 = xmin - margin, ymin - margin
+    w = max(1, int(math.ceil((xmax - xmin + 2 * margin) * resolution)))
+    h = max(1, int(math.ceil((ymax - ymin + 2 * margin) * resolution)))
+    if max_pixels is not None and w * h > max_pixels:
+        raise ConfigError(
+            f"image: {w} x {h} = {w * h} pixels exceeds image.max_pixels = {max_pixels} "
+            f"(part {xmax - xmin:.1f} x {ymax - ymin:.1f} mm at {resolution:g} px/mm); lower the resolution"
+        )
+    return x0, y0, w, h
+
+
+def _work_items(verts: np.ndarray, faces: np.ndarray, x0: float, y0: float, res: float, h: int):
+    from .kernels import raster
+
+    n = faces.shape[0]
+    rows = np.empty(n, dtype=np.int32)
+    first = np.empty(n, dtype=np.int32)
+    raster.row_counts(verts, faces, x0, y0, res, h, rows, first)
+    item_face = np.repeat(np.arange(n, dtype=np.int32), rows)
+    starts = np.cumsum(rows, dtype=np.int64) - rows
+    item_row = (np.arange(item_face.shape[0], dtype=np.int64) - np.repeat(starts, rows) + np.repeat(first, rows)).astype(
+        np.int32
+    )
+    return item_face, item_row
+
+
+def _as_arrays(surface) -> tuple[np.ndarray, np.ndarray]:
+    verts = np.ascontiguousarray(surface.vertices, dtype=np.float64)
+    faces = np.ascontiguousarray(surface.faces, dtype=np.int32)
+    if verts.ndim != 2 or verts.shape[1] != 3 or faces.ndim != 2 or faces.shape[1] != 3:
+        raise SurfaceError(
+            f"{getattr(surface, 'name', 'surface')}: expected vertices (V, 3) and faces (F, 3), "
+            f"got {verts.shape} and {faces.shape}"
+        )
+    return verts, faces
+
+
+def rasterise(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    *,
+    origin_mm: tuple[float, float],
+    shape: tuple[int, int],
+    resolution: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Z-map of a triangle soup on a given pixel grid.
+
+    vertices : (V, 3) float64 mm; faces : (F, 3) int32.
+    Returns z (H, W) float32 (NaN outside) and mask (H, W) bool.
+    """
+    from .kernels import raster
+
+    runtime.ensure_init()
+    verts = np.ascontiguousarray(vertices, dtype=np.float64)
+    tris = np.ascontiguousarray(faces, dtype=np.int32)
+    h, w = int(shape[0]), int(shape[1])
+    x0, y0 = float(origin_mm[0]), float(origin_mm[1])
+    z = np.full((h, w), raster.NEG_INF, dtype=np.float32)
+    mask = np.empty((h, w), dtype=np.uint8)
+    if tris.shape[0]:
+        item_face, item_row = _work_items(verts, tris, x0, y0, resolution, h)
+        if item_face.shape[0]:
+            raster.rasterise(verts, tris, item_face, item_row, x0, y0, float(resolution), z)
+    raster.finish(z, mask)
+    return z, mask.astype(bool)
+
+
+def zmap(surface, resolution: float = 10.0, margin: float = 1.0, *, max_pixels: int | None = None) -> ZMap:
+    """Rasterise a :class:`tpath.Surface` into a :class:`ZMap` (Taichi kernel).
+
+    The pixel height is the highest surface point on the vertical ray through
+    the pixel centre (the first hit of a ray cast along -Z), equal to exact
+    ray casting up to float32 rounding.
+    """
+    verts, faces = _as_arrays(surface)
+    b = np.array([verts[:, 0].min(), verts[:, 1].min(), verts[:, 0].max(), verts[:, 1].max()])
+    x0, y0, w, h = image_geometry(tuple(b), resolution, margin, max_pixels=max_pixels)
+    z, mask = rasterise(verts, faces, origin_mm=(x0, y0), shape=(h, w), resolution=resolution)
+    return ZMap(z=z, mask=mask, origin_mm=(x0, y0), resolution=float(resolution), margin_mm=float(margin))
+
+
+def hidden_faces(surface, zm: ZMap, *, tol_mm: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """For each face: pixel centres it covers and those where the Z-map lies above it.
+
+    Only upward faces (n_z > 0 in the file's winding) are counted. An upward
+    face hidden under another face is an overhang (SPEC 2.2).
+
+    Returns covered (F,) int32 and hidden (F,) int32.
+    """
+    from .kernels import raster
+
+    runtime.ensure_init()
+    verts, faces = _as_arrays(surface)
+    h, w = zm.shape
+    covered = np.zeros(faces.shape[0], dtype=np.int32)
+    hidden = np.zeros(faces.shape[0], dtype=np.int32)
+    if tol_mm is None:
+        span = float(np.ptp(verts, axis=0).max()) if verts.size else 1.0
+        tol_mm = max(1e-6, 1e-5 * span)
+    z = np.where(zm.mask, zm.z, np.float32(raster.NEG_INF)).astype(np.float32)
+    item_face, item_row = _work_items(verts, faces, zm.origin_mm[0], zm.origin_mm[1], zm.resolution, h)
+    if item_face.shape[0]:
+        raster.occlusion(
+            verts, faces, item_face, item_row, zm.origin_mm[0], zm.origin_mm[1], zm.resolution, float(tol_mm), z, covered, hidden
+        )
+    return covered, hidden
