@@ -82,6 +82,11 @@ def _not_finite(v: ti.f32) -> ti.i32:
 
 
 @ti.func
+def _bad_label(lab: ti.i32, n_lab: ti.i32) -> ti.i32:
+    return ti.select((lab < -1) | (lab >= n_lab), 1, 0)
+
+
+@ti.func
 def _above_mask(v0: ti.f64, v1: ti.f64, v2: ti.f64, v3: ti.f64, lev: ti.f64) -> ti.i32:
     m = 0
     if v0 > lev:
@@ -154,20 +159,25 @@ def count_segments(field: ti.types.ndarray(dtype=ti.f32, ndim=2),
                    cand: ti.types.ndarray(dtype=ti.i32, ndim=2),
                    row_cand: ti.types.ndarray(dtype=ti.i32, ndim=1),
                    row_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
-                   row_bad: ti.types.ndarray(dtype=ti.i32, ndim=1)):
+                   row_bad: ti.types.ndarray(dtype=ti.i32, ndim=1),
+                   row_bad_label: ti.types.ndarray(dtype=ti.i32, ndim=1)):
     """First pass, parallel over cell rows r (H-1 of them).
 
     cand[r, :row_cand[r]] receives the columns of row r's cells that cross
-    at least one level; row_count[r] the segments of row r;
-    row_bad[r] the non-finite corners of its used cells. cand: (H-1, W-1) int32.
+    at least one level; row_count[r] the segments of row r; row_bad[r] the
+    non-finite corners of its used cells; row_bad_label[r] the pixels of rows
+    r, r+1 whose label is < -1 or >= len(offset) (never used).
+    cand: (H-1, W-1) int32.
     """
     h = field.shape[0]
     w = field.shape[1]
+    n_lab = offset.shape[0]
     for r in range(h - 1):
         n_c = 0
         bad = 0
         la = labels[r, 0]
         ld = labels[r + 1, 0]
+        bad_lab = _bad_label(la, n_lab) + _bad_label(ld, n_lab)
         fa = field[r, 0]
         fd = field[r + 1, 0]
         nfa = _not_finite(fa)
@@ -183,7 +193,8 @@ def count_segments(field: ti.types.ndarray(dtype=ti.f32, ndim=2),
             fe = field[r + 1, c + 1]
             nfb = _not_finite(fb)
             nfe = _not_finite(fe)
-            if la >= 0 and lb == la and lc == la and ld == la:
+            bad_lab += _bad_label(lb, n_lab) + _bad_label(lc, n_lab)
+            if la >= 0 and la < n_lab and lb == la and lc == la and ld == la:
                 nf = nfa + nfb + nfd + nfe
                 if nf != 0:
                     bad += nf
@@ -206,6 +217,7 @@ def count_segments(field: ti.types.ndarray(dtype=ti.f32, ndim=2),
             nfd = nfe
         row_cand[r] = n_c
         row_bad[r] = bad
+        row_bad_label[r] = bad_lab
         # exact count over the candidates
         cnt = 0
         for j in range(n_c):

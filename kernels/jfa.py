@@ -67,6 +67,30 @@ def jfa_init(seeds: ti.types.ndarray(dtype=ti.u8, ndim=2), near: ti.types.ndarra
         near[i, j] = p
 
 
+@ti.func
+def _jfa_pixel(src: ti.template(), i: ti.i32, j: ti.i32, h: ti.i32, w: ti.i32, step: ti.i32) -> ti.i32:
+    """Nearest of the seeds src holds at (i, j) and its 8 neighbours at offset step."""
+    p0 = src[i, j]
+    best = p0
+    bd = BIG
+    if p0 >= 0:
+        bd = _d2(p0, i, j)
+    for di in ti.static(range(-1, 2)):
+        y = i + di * step
+        if 0 <= y < h:
+            for dj in ti.static(range(-1, 2)):
+                if ti.static(di != 0 or dj != 0):
+                    x = j + dj * step
+                    if 0 <= x < w:
+                        p = src[y, x]
+                        if p >= 0:
+                            d = _d2(p, i, j)
+                            if d < bd or (d == bd and p < best):
+                                best = p
+                                bd = d
+    return best
+
+
 @ti.kernel
 def jfa_step(
     src: ti.types.ndarray(dtype=ti.i32, ndim=2),
@@ -77,33 +101,42 @@ def jfa_step(
 ):
     """One jump-flooding pass of offset ``step`` px from src into dst, (H, W) int32 packed seeds.
 
-    changed : (1,) int32; when ``count``, incremented by the number of
-    pixels whose seed differs between src and dst (the caller zeroes it).
+    Parallel over pixels (the GPU layout). changed : (1,) int32; when
+    ``count``, incremented by the number of pixels whose seed differs
+    between src and dst (the caller zeroes it).
     """
     h = src.shape[0]
     w = src.shape[1]
     for i, j in src:
-        p0 = src[i, j]
-        best = p0
-        bd = BIG
-        if p0 >= 0:
-            bd = _d2(p0, i, j)
-        for di in ti.static(range(-1, 2)):
-            for dj in ti.static(range(-1, 2)):
-                if ti.static(di != 0 or dj != 0):
-                    y = i + di * step
-                    x = j + dj * step
-                    if 0 <= y < h and 0 <= x < w:
-                        p = src[y, x]
-                        if p >= 0:
-                            d = _d2(p, i, j)
-                            if d < bd or (d == bd and p < best):
-                                best = p
-                                bd = d
+        best = _jfa_pixel(src, i, j, h, w, step)
         dst[i, j] = best
         if ti.static(count):
-            if best != p0:
+            if best != src[i, j]:
                 changed[0] += 1
+
+
+@ti.kernel
+def jfa_step_rows(
+    src: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    dst: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    step: ti.i32,
+    changed: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    count: ti.template(),
+):
+    """:func:`jfa_step` parallel over rows, a row scanned by one thread (the CPU layout; same result)."""
+    h = src.shape[0]
+    w = src.shape[1]
+    for i in range(h):
+        n = 0
+        for j in range(w):
+            best = _jfa_pixel(src, i, j, h, w, step)
+            dst[i, j] = best
+            if ti.static(count):
+                if best != src[i, j]:
+                    n += 1
+        if ti.static(count):
+            if n > 0:
+                changed[0] += n
 
 
 @ti.kernel

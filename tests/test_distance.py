@@ -180,11 +180,12 @@ def test_jfa_kernels_equal_numpy_twin(name):
     np.testing.assert_array_equal(idx, ridx)
 
 
-def test_jfa_device_buffers_path_matches():
-    # the GPU path (Taichi ndarrays, ping-pong on the device) run on this arch
+@pytest.mark.parametrize("gpu", [False, True])
+def test_jfa_gpu_and_cpu_layouts_agree(gpu):
+    # the GPU path (Taichi ndarrays, per-pixel step kernel) run on this arch
     s = CASES["disks_171x389"]()
-    d0, i0 = nearest_seed(s, method="jfa")
-    d1, i1 = _jfa(s.view(np.uint8), True, device_buffers=True)
+    d0, i0 = ref.jfa_reference(s)
+    d1, i1 = _jfa(s.view(np.uint8), True, gpu=gpu)
     np.testing.assert_array_equal(d0, d1)
     np.testing.assert_array_equal(i0, i1)
 

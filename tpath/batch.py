@@ -74,6 +74,7 @@ import inspect
 import logging
 import math
 import os
+import queue as _queue
 import re
 import shlex
 import socket
@@ -1011,6 +1012,7 @@ def _execute_dask(run: _Run, todo: list[PartSource], address: str, *, timeout_s,
         config_json = run.config.to_json()
         queue = list(reversed(todo))
         active: dict[Any, tuple[PartSource, float]] = {}
+        finished: _queue.Queue = _queue.Queue()
         t_exec = time.monotonic()
 
         def submit(src: PartSource) -> None:
@@ -1031,6 +1033,7 @@ def _execute_dask(run: _Run, todo: list[PartSource], address: str, *, timeout_s,
             fut = client.submit(plan_remote, payload, key=f"tpath-plan-{src.part_id}-{os.urandom(4).hex()}",
                                 pure=False, retries=0)
             active[fut] = (src, time.monotonic())
+            fut.add_done_callback(finished.put)
 
         while queue or active:
             while queue and len(active) < slots:
@@ -1040,11 +1043,14 @@ def _execute_dask(run: _Run, todo: list[PartSource], address: str, *, timeout_s,
             wait_s = None
             if timeout_s is not None:
                 wait_s = max(0.05, min(t + timeout_s for _, t in active.values()) - time.monotonic())
-            try:
-                done = distributed.wait(list(active), timeout=wait_s, return_when="FIRST_COMPLETED").done
-            except TimeoutError:
-                done = set()
+            done = []
+            with contextlib.suppress(_queue.Empty):
+                done.append(finished.get(timeout=wait_s))
+                while True:
+                    done.append(finished.get_nowait())
             for fut in done:
+                if fut not in active:  # cancelled after a timeout
+                    continue
                 src, t_sub = active.pop(fut)
                 try:
                     res = fut.result()

@@ -159,9 +159,9 @@ def summary_table(summary) -> list[Table]:
 def run_command(
     dir: Annotated[Path, typer.Argument(help="Catalogue folder: every supported surface file below it is a part.",
                                         show_default=False)],
-    out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Output folder [default: DIR.tpath beside DIR].")] = None,
-    workers: Annotated[Optional[int], typer.Option("--workers", "-w", help="Local worker processes [default: the cores]; 0 plans in this process.")] = None,
-    scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Run on a Dask cluster instead: tcp://HOST:PORT (needs tpath[dask]).")] = None,
+    out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Output folder (default: DIR.tpath beside DIR).")] = None,
+    workers: Annotated[Optional[int], typer.Option("--workers", "-w", help="Local worker processes (default: the cores); 0 plans in this process.")] = None,
+    scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Run on a Dask cluster instead: tcp://HOST:PORT (needs the dask extra: pip install tpath\\[dask]).")] = None,
     force: Annotated[bool, typer.Option("--force", help="Plan every part again, even up-to-date ones.")] = False,
     timeout: Annotated[Optional[float], typer.Option("--timeout", help="Per-part time limit, seconds; a part past it is recorded as failed.")] = None,
     gcode: Annotated[bool, typer.Option("--gcode", help="Also write OUT/gcode/<part_id>.ngc for every ok part.")] = False,

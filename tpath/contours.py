@@ -106,15 +106,6 @@ def _check_levels_input(field, labels, step_px, offset_px, n_levels_max, saddle)
         raise ConfigError(
             f"offset_px: expected {step_px.shape[0]} values like step_px, got {offset_px.shape[0]}"
         )
-    lab_max = int(labels.max()) if labels.size else -1
-    lab_min = int(labels.min()) if labels.size else -1
-    if lab_min < -1:
-        raise ConfigError(f"labels: expected region ids >= 0 or -1 outside, got {lab_min}")
-    if lab_max >= step_px.shape[0]:
-        raise ConfigError(
-            f"step_px: expected at least {lab_max + 1} values (labels go up to {lab_max}), "
-            f"got {step_px.shape[0]}"
-        )
     if not (np.all(np.isfinite(step_px)) and np.all(step_px > 0)):
         raise ConfigError(f"step_px: expected finite values > 0, got min {np.min(step_px, initial=np.inf)}")
     if not np.all(np.isfinite(offset_px)):
@@ -129,6 +120,15 @@ def _check_levels_input(field, labels, step_px, offset_px, n_levels_max, saddle)
     if saddle not in SADDLE_RULES:
         raise ConfigError(f"saddle: expected one of {', '.join(SADDLE_RULES)}, got {saddle!r}")
     return field, labels, step_px, offset_px, n_max
+
+
+def _raise_bad_labels(labels: np.ndarray, n_labels: int):
+    lab_min, lab_max = int(labels.min()), int(labels.max())
+    if lab_min < -1:
+        raise ConfigError(f"labels: expected region ids >= 0 or -1 outside, got {lab_min}")
+    raise ConfigError(
+        f"step_px: expected at least {lab_max + 1} values (labels go up to {lab_max}), got {n_labels}"
+    )
 
 
 def extract_levels(
@@ -170,6 +170,8 @@ def extract_levels(
     )
     h, w = field.shape
     if h < 2 or w < 2 or step_px.size == 0 or n_max == 0:
+        if labels.size and (labels.min() < -1 or labels.max() >= step_px.shape[0]):
+            _raise_bad_labels(labels, step_px.shape[0])
         return Polylines.empty()
     runtime.ensure_init()
     from .kernels import contour as kc
@@ -179,8 +181,11 @@ def extract_levels(
     row_cand = np.empty(h - 1, np.int32)
     row_count = np.empty(h - 1, np.int32)
     row_bad = np.empty(h - 1, np.int32)
+    row_bad_label = np.empty(h - 1, np.int32)
     kc.count_segments(field, labels, offset_px, step_px, inv_step, n_max,
-                      cand, row_cand, row_count, row_bad)
+                      cand, row_cand, row_count, row_bad, row_bad_label)
+    if row_bad_label.any():
+        _raise_bad_labels(labels, step_px.shape[0])
     if row_bad.any():
         raise ConfigError("field: expected finite values wherever labels >= 0, got NaN or inf")
     row_offset = np.zeros(h, np.int64)

@@ -114,7 +114,7 @@ def _run(seeds, method: str, *, want_index: bool) -> tuple[np.ndarray, np.ndarra
     runtime.ensure_init()
     if kind == "exact":
         return _exact(s.view(np.uint8), want_index)
-    return _jfa(s.view(np.uint8), want_index, device_buffers=runtime.is_gpu())
+    return _jfa(s.view(np.uint8), want_index, gpu=runtime.is_gpu())
 
 
 def _dummy() -> np.ndarray:
@@ -159,14 +159,16 @@ def _jfa_steps(h: int, w: int) -> list[int]:
     return steps + [2, 1]
 
 
-def _jfa(seeds_u8: np.ndarray, want_index: bool, *, device_buffers: bool) -> tuple[np.ndarray, np.ndarray | None]:
-    """Jump flooding; ``device_buffers`` keeps the ping-pong buffers in Taichi ndarrays (GPU)."""
+def _jfa(seeds_u8: np.ndarray, want_index: bool, *, gpu: bool) -> tuple[np.ndarray, np.ndarray | None]:
+    """Jump flooding. ``gpu``: ping-pong buffers in Taichi ndarrays (on the device) and the
+    per-pixel step kernel; else numpy buffers and the per-row step kernel (CPU)."""
     import taichi as ti
 
     from .kernels import jfa as k
 
     h, w = seeds_u8.shape
-    if device_buffers:
+    step_kernel = k.jfa_step if gpu else k.jfa_step_rows
+    if gpu:
         s = ti.ndarray(ti.u8, (h, w))
         s.from_numpy(seeds_u8)
         a = ti.ndarray(ti.i32, (h, w))
@@ -183,21 +185,21 @@ def _jfa(seeds_u8: np.ndarray, want_index: bool, *, device_buffers: bool) -> tup
         index = np.empty((h, w), dtype=np.int32) if want_index else _dummy()
     k.jfa_init(s, a)
     for step in _jfa_steps(h, w):
-        k.jfa_step(a, b, step, changed, False)
+        step_kernel(a, b, step, changed, False)
         a, b = b, a
     # correction: steps of 1 until nothing changes; each change lowers a
     # pixel's (distance, packed seed) pair, so this ends.
     n_fix = 0
     while True:
         changed[0] = 0
-        k.jfa_step(a, b, 1, changed, True)
+        step_kernel(a, b, 1, changed, True)
         a, b = b, a
         n_fix += 1
         if int(changed[0]) == 0:
             break
     log.debug("jump flooding %dx%d: %d correction passes", h, w, n_fix)
     k.jfa_finish(s, a, dist, index, want_index)
-    if device_buffers:
+    if gpu:
         return dist.to_numpy(), (index.to_numpy() if want_index else None)
     return dist, (index if want_index else None)
 

@@ -122,7 +122,10 @@ class _Frame:
             weights = [1.0]
         else:
             valid = self.m[i0] & self.m[i0 + 1]
-            rows = [(self.z[i0], self.g_feed[i0], self.g_cross[i0]), (self.z[i0 + 1], self.g_feed[i0 + 1], self.g_cross[i0 + 1])]
+            rows = [
+                (self.z[i0], self.g_feed[i0], self.g_cross[i0]),
+                (self.z[i0 + 1], self.g_feed[i0 + 1], self.g_cross[i0 + 1]),
+            ]
             weights = [1.0 - f, f]
         out = []
         for q in range(3):
@@ -139,8 +142,8 @@ class _Frame:
             return None
         return float(np.min(1.0 / np.sqrt(1.0 + gc[valid] ** 2)))
 
-    def to_xyz(self, u: np.ndarray, v: float, a_feed: np.ndarray, a_cross: np.ndarray, a_z: np.ndarray) -> np.ndarray:
-        """(N, 3) WCS vectors from feed/cross/z components (positions: u, v in mm)."""
+    def to_xyz(self, a_feed: np.ndarray, a_cross: np.ndarray, a_z: np.ndarray) -> np.ndarray:
+        """(N, 3) WCS vectors (or points, mm) from their feed, cross and z components."""
         if self.direction == "x":
             return np.stack([a_feed, a_cross, a_z], axis=-1)
         return np.stack([a_cross, a_feed, a_z], axis=-1)
@@ -279,10 +282,10 @@ def isoplanar(zm: ZMap, diffs: Differentials, config: Config, *, direction: str)
             u = frame.u[sl]
             zz, gfs, gcs = z[sl], gf[sl], gc[sl]
             ones = np.ones_like(u)
-            cc = frame.to_xyz(u, v, u, v * ones, zz)
+            cc = frame.to_xyz(u, v * ones, zz)
             gx, gy = (gfs, gcs) if direction == "x" else (gcs, gfs)
             n = normals(gx, gy)
-            t = frame.to_xyz(u, v, sign * ones, 0.0 * ones, sign * gfs)
+            t = frame.to_xyz(sign * ones, 0.0 * ones, sign * gfs)
             t = t - np.sum(t * n, axis=1, keepdims=True) * n
             t = _unit(t)
             ax = math.cos(lam) * n + math.sin(lam) * t
@@ -353,7 +356,12 @@ def isoplanar(zm: ZMap, diffs: Differentials, config: Config, *, direction: str)
         curves=np.array(curves, dtype=CURVE_DTYPE),
     )
     log.info(
-        "isoplanar %s: %d passes, %d segments, %d points, step %.3f mm", direction, n_pass, len(segments), tp.n_points, ds
+        "isoplanar %s: %d passes, %d segments, %d points, step %.3f mm",
+        direction,
+        n_pass,
+        len(segments),
+        tp.n_points,
+        ds,
     )
     return tp
 

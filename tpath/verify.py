@@ -12,6 +12,18 @@ consecutive ball centres are at most ``spacing_px / resolution`` mm apart
 d the horizontal distance from the pixel centre to the ball centre, NaN
 where no ball reaches. The design surface is the Z-map itself (``zm.z``).
 
+Scallop is reported two ways: the image ``scallop`` and
+``max_scallop_vertical_mm`` are the vertical gap machined - design, while
+``max_scallop_mm`` is measured along the surface normal, gap * cos(theta)
+(first order), as the scallop height h of Eq. 6-7 is. Over a slope theta the
+vertical gap is h / cos(theta): 0.35 mm for h = 0.25 mm at 45 deg. Note also
+that the side step ds = 2 sqrt(h (2R - h)) is exact on a plane only: on a
+convex surface of normal curvature radius rho across the passes the same 3D
+step leaves about h (1 + R/rho) (concave: h (1 - R/rho)).
+
+The interior excludes a band of ``step_mm`` along the mask border (exact
+EDT, scipy), where the outermost pass legitimately leaves more.
+
 Sampling errors, both tiny: between two ball samples s apart the true sweep
 lies lower than the sampled envelope by at most about s^2 / (8 R) (a scallop
 slightly overestimated); a chord between two path points L apart on a convex
@@ -201,7 +213,13 @@ def check(
         max_scallop_v = max_scallop = float("nan")
     max_gouge = max(0.0, float(-scallop[reached].min())) if reached.any() else 0.0
     uncut = float(np.count_nonzero(interior & ~np.isfinite(machined))) * zm.pixel_area_mm2
-    log.info("verify: max scallop %.4f mm (vertical %.4f), max gouge %.5f mm, uncut %.2f mm^2", max_scallop, max_scallop_v, max_gouge, uncut)
+    log.info(
+        "verify: max scallop %.4f mm (vertical %.4f), max gouge %.5f mm, uncut %.2f mm^2",
+        max_scallop,
+        max_scallop_v,
+        max_gouge,
+        uncut,
+    )
     return VerifyResult(
         machined=machined,
         scallop=scallop,

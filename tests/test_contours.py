@@ -1,0 +1,353 @@
+"""Level-set contours (marching squares, all levels in one pass) and chordal thinning."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy import ndimage
+from skimage.measure import find_contours
+
+from tpath._reference import extract_levels_reference, thin_reference
+from tpath.contours import (
+    Polylines,
+    extract_levels,
+    point_segment_distance,
+    polyline_deviation,
+    thin,
+)
+from tpath.errors import ConfigError
+
+
+# ----------------------------------------------------------------------------- helpers
+def signed_area_xy(p: np.ndarray) -> float:
+    """Shoelace area of a closed (row, col) polygon with x = col, y = row."""
+    x, y = p[:, 1], p[:, 0]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def segments_of(pl: Polylines, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """(a, b) end points of every segment of curve k (closing segment included)."""
+    p = pl.curve(k)
+    if pl.closed[k]:
+        return p, np.roll(p, -1, axis=0)
+    return p[:-1], p[1:]
+
+
+def smooth_field(shape, sigma, seed) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    f = ndimage.gaussian_filter(rng.normal(size=shape), sigma)
+    return (f / f.std()).astype(np.float32)
+
+
+def edge_value(field: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Linear interpolation of the field along the grid edge each (row, col) point lies on."""
+    f = field.astype(np.float64)
+    r, c = p[:, 0], p[:, 1]
+    on_row = r == np.floor(r)
+    out = np.empty(len(p))
+    rr, cc = r[on_row].astype(np.int64), c[on_row]
+    c0 = np.minimum(np.floor(cc).astype(np.int64), f.shape[1] - 2)
+    t = cc - c0
+    out[on_row] = f[rr, c0] + t * (f[rr, c0 + 1] - f[rr, c0])
+    rr, cc = r[~on_row], c[~on_row].astype(np.int64)
+    r0 = np.minimum(np.floor(rr).astype(np.int64), f.shape[0] - 2)
+    t = rr - r0
+    out[~on_row] = f[r0, cc] + t * (f[r0 + 1, cc] - f[r0, cc])
+    return out
+
+
+def assert_same_polylines(a: Polylines, b: Polylines) -> None:
+    for name in ("start", "count", "closed", "level_index", "label", "level"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    np.testing.assert_array_equal(a.points, b.points)
+
+
+# ----------------------------------------------------------------------------- exact answers
+def test_plane_vertices_lie_exactly_on_the_level_lines():
+    # values are multiples of 1/16, exact in float32, so interpolation is exact
+    a, b, c = 0.375, 0.8125, -3.0
+    rows, cols = np.mgrid[0:48, 0:64].astype(np.float64)
+    field = (a * rows + b * cols + c).astype(np.float32)
+    labels = np.zeros(field.shape, np.int32)
+    step, off = 0.3, 0.05  # ~4 levels cross each cell
+    pl = extract_levels(field, labels, step_px=[step], offset_px=[off])
+    expected_levels = np.arange(int(np.ceil((field.max() - off) / step)))
+    expected_levels = expected_levels[off + expected_levels * step > field.min()]
+    np.testing.assert_array_equal(np.unique(pl.level_index), expected_levels)
+    # one open curve per level, from border to border
+    assert len(pl) == expected_levels.size and not pl.closed.any()
+    assert np.all(np.diff(pl.level_index) > 0)
+    for k in range(len(pl)):
+        p = pl.curve(k)
+        np.testing.assert_allclose(a * p[:, 0] + b * p[:, 1] + c, pl.level[k], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(pl.level[k], off + pl.level_index[k] * step, rtol=0, atol=0)
+        for end in (p[0], p[-1]):
+            assert end[0] in (0, 47) or end[1] in (0, 63)
+        # higher field on the left in XY: left normal (-drow, dcol) . grad (b, a) > 0
+        d = np.diff(p, axis=0)
+        assert np.all(-d[:, 0] * b + d[:, 1] * a > 0)
+
+
+def cone(shape=(128, 128), centre=(63.3, 64.7), radius=60.0):
+    rows, cols = np.mgrid[0 : shape[0], 0 : shape[1]].astype(np.float64)
+    r = np.hypot(rows - centre[0], cols - centre[1])
+    labels = np.where(r < radius, 0, -1).astype(np.int32)
+    field = np.where(labels >= 0, radius - r, np.nan).astype(np.float32)
+    return field, labels, r
+
+
+def test_cone_gives_one_closed_circle_per_level():
+    field, labels, _ = cone()
+    centre, radius = np.array([63.3, 64.7]), 60.0
+    step, off = 7.0, 3.5
+    pl = extract_levels(field, labels, step_px=[step], offset_px=[off], n_levels_max=8)
+    np.testing.assert_array_equal(pl.level_index, np.arange(8))  # exactly one curve per level
+    assert pl.closed.all()
+    for k in range(len(pl)):
+        p = pl.curve(k)
+        rad = np.hypot(p[:, 0] - centre[0], p[:, 1] - centre[1])
+        assert np.abs(rad - (radius - pl.level[k])).max() <= 0.05
+        # closed curves do not repeat their first point; no zero-length steps
+        a, b = segments_of(pl, k)
+        assert np.linalg.norm(b - a, axis=1).min() > 0
+        # counter-clockwise in XY around the maximum
+        assert signed_area_xy(p) > 0
+        np.testing.assert_allclose(signed_area_xy(p), np.pi * (radius - pl.level[k]) ** 2, rtol=1e-2)
+
+
+def test_orientation_is_consistent_around_minima_too():
+    _, labels, r = cone()
+    bowl = np.where(labels >= 0, r, 0).astype(np.float32)  # minimum at the centre
+    pl = extract_levels(bowl, labels, step_px=[6.0], offset_px=[5.0], n_levels_max=8)
+    assert len(pl) == 8 and pl.closed.all()
+    assert all(signed_area_xy(pl.curve(k)) < 0 for k in range(len(pl)))
+
+
+def test_n_levels_max_and_empty_results():
+    field, labels, _ = cone()
+    assert len(extract_levels(field, labels, step_px=[7.0], offset_px=[3.5], n_levels_max=0)) == 0
+    assert len(extract_levels(field, labels, step_px=[7.0], offset_px=[100.0])) == 0
+    none = extract_levels(field, np.full_like(labels, -1), step_px=[7.0], offset_px=[3.5])
+    assert len(none) == 0 and none.points.shape == (0, 2)
+    pl = extract_levels(field, labels, step_px=[7.0], offset_px=[3.5], n_levels_max=3)
+    np.testing.assert_array_equal(pl.level_index, [0, 1, 2])
+
+
+# ----------------------------------------------------------------------------- skimage
+def _canonical(curves):
+    out = []
+    for c in curves:
+        if len(c) > 2 and np.array_equal(c[0], c[-1]):
+            c = c[:-1]
+            j = np.lexsort((c[:, 1], c[:, 0]))[0]
+            out.append(("closed", np.roll(c, -j, axis=0)))
+        else:
+            out.append(("open", c))
+    return sorted(out, key=lambda t: (t[0], len(t[1]), tuple(t[1][0])))
+
+
+def _saddle_cells(field, level):
+    f = field.astype(np.float64)
+    m = ((f[:-1, :-1] > level) * 1 + (f[:-1, 1:] > level) * 2 + (f[1:, 1:] > level) * 4
+         + (f[1:, :-1] > level) * 8)
+    return int(np.count_nonzero((m == 5) | (m == 10)))
+
+
+def test_matches_skimage_curve_for_curve_with_its_saddle_rule():
+    field = smooth_field((90, 110), 3.0, seed=7)
+    labels = np.zeros(field.shape, np.int32)
+    step, off = 0.1, -2.5
+    pl = extract_levels(field, labels, step_px=[step], offset_px=[off], saddle="low")
+    n_saddle = 0
+    for i in np.unique(pl.level_index):
+        lev = off + i * step
+        n_saddle += _saddle_cells(field, lev)
+        ref = _canonical(find_contours(field.astype(np.float64), lev))  # fully_connected="low"
+        ours = [pl.curve(k) for k in np.flatnonzero(pl.level_index == i)]
+        ours = _canonical([np.vstack([c, c[:1]]) if cl else c
+                           for c, cl in zip(ours, pl.closed[pl.level_index == i])])
+        assert len(ours) == len(ref)
+        for (ka, ca), (kb, cb) in zip(ours, ref):
+            assert ka == kb and ca.shape == cb.shape  # same direction and start after rotation
+            np.testing.assert_allclose(ca, cb, rtol=0, atol=1e-9)
+    assert n_saddle > 0  # the comparison covered saddle cells
+
+
+def test_mean_saddle_rule_keeps_skimage_vertices():
+    field = smooth_field((80, 80), 2.5, seed=11)
+    labels = np.zeros(field.shape, np.int32)
+    step, off = 0.125, -3.0
+    pl = extract_levels(field, labels, step_px=[step], offset_px=[off])  # saddle="mean"
+    ref = extract_levels_reference(field, labels, step_px=[step], offset_px=[off])
+    assert_same_polylines(pl, ref)
+    n_saddle = 0
+    for i in np.unique(pl.level_index):
+        lev = off + i * step
+        n_saddle += _saddle_cells(field, lev)
+        sk = find_contours(field.astype(np.float64), lev)
+        sk_pts = np.unique(np.vstack(sk), axis=0)
+        ours = pl.points[np.repeat(pl.level_index == i, pl.count)]
+        d_ours = np.abs(ours[:, None, :] - sk_pts[None]).max(-1).min(1)
+        d_sk = np.abs(sk_pts[:, None, :] - ours[None]).max(-1).min(1)
+        assert d_ours.max() <= 1e-6 and d_sk.max() <= 1e-6
+        assert len(ours) == len(sk_pts)  # no vertex repeated, none missing
+        if _saddle_cells(field, lev) == 0:  # the rules only differ in saddle cells
+            sk_closed = sum(np.array_equal(c[0], c[-1]) for c in sk)
+            assert int(pl.closed[pl.level_index == i].sum()) == sk_closed
+    assert n_saddle > 0
+
+
+# ----------------------------------------------------------------------------- labels
+def two_label_problem(seed=3):
+    field = smooth_field((70, 90), 3.0, seed=seed)
+    labels = np.full(field.shape, -1, np.int32)
+    labels[2:68, 2:45] = 0
+    labels[2:68, 45:88] = 1
+    labels[30:40, 20:30] = -1  # a hole
+    field[labels < 0] = np.nan
+    return field, labels
+
+
+def test_labels_use_their_own_levels_and_never_cross():
+    field, labels = two_label_problem()
+    step = np.array([0.2, 0.35])
+    off = np.array([-2.9, -3.1])
+    pl = extract_levels(field, labels, step_px=step, offset_px=off)
+    assert set(np.unique(pl.label)) == {0, 1}
+    assert np.all(np.diff(pl.label) >= 0)
+    np.testing.assert_array_equal(pl.level, off[pl.label] + pl.level_index * step[pl.label])
+    lab = labels
+    for k in range(len(pl)):
+        a, b = segments_of(pl, k)
+        mid = 0.5 * (a + b)
+        r, c = np.floor(mid[:, 0]).astype(int), np.floor(mid[:, 1]).astype(int)
+        for dr, dc in ((0, 0), (0, 1), (1, 0), (1, 1)):
+            assert np.all(lab[r + dr, c + dc] == pl.label[k])
+        p = pl.curve(k)
+        assert np.all((p[:, 0] == np.floor(p[:, 0])) | (p[:, 1] == np.floor(p[:, 1])))
+        np.testing.assert_allclose(edge_value(field, p), pl.level[k], rtol=0, atol=1e-9)
+    # the same answer as each label on its own
+    for r_lab in (0, 1):
+        alone = extract_levels(field, np.where(labels == r_lab, labels, -1), step_px=step, offset_px=off)
+        sel = pl.label == r_lab
+        assert alone.count.tolist() == pl.count[sel].tolist()
+        np.testing.assert_array_equal(alone.points, pl.points[np.repeat(sel, pl.count)])
+
+
+def test_deterministic_ordering():
+    field, labels = two_label_problem(seed=5)
+    kw = dict(step_px=[0.25, 0.5], offset_px=[-3.0, -3.0])
+    a = extract_levels(field, labels, **kw)
+    b = extract_levels(field.copy(), labels.copy(), **kw)
+    assert_same_polylines(a, b)
+    key = np.lexsort((a.level_index, a.label))
+    np.testing.assert_array_equal(key, np.arange(len(a)))
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    h=st.integers(2, 40),
+    w=st.integers(2, 40),
+    seed=st.integers(0, 2**31 - 1),
+    quantise=st.booleans(),
+    saddle=st.sampled_from(["mean", "low", "high"]),
+)
+def test_kernel_equals_twin(h, w, seed, quantise, saddle):
+    rng = np.random.default_rng(seed)
+    field = ndimage.gaussian_filter(rng.normal(size=(h, w)), rng.uniform(0.5, 3.0)).astype(np.float32)
+    if quantise:  # corners exactly on a level: zero-length steps must go
+        field = (np.round(field * 16) / 16).astype(np.float32)
+    blocks = rng.integers(-1, 3, size=(h // 6 + 1, w // 6 + 1))
+    labels = np.kron(blocks, np.ones((6, 6), int))[:h, :w].astype(np.int32)
+    step = rng.uniform(0.02, 0.4, 3)
+    off = rng.uniform(-1.0, 0.0, 3)
+    if quantise:
+        step, off = np.full(3, 0.0625), np.full(3, -1.0)
+    a = extract_levels(field, labels, step_px=step, offset_px=off, saddle=saddle)
+    b = extract_levels_reference(field, labels, step_px=step, offset_px=off, saddle=saddle)
+    assert_same_polylines(a, b)
+    # no zero-length steps, closed curves never repeat their first point
+    for k in range(len(a)):
+        p, q = segments_of(a, k)
+        assert np.all(np.any(p != q, axis=1))
+
+
+def test_bad_inputs_raise_config_errors():
+    field, labels, _ = cone()
+    with pytest.raises(ConfigError, match="step_px"):
+        extract_levels(field, labels, step_px=[0.0], offset_px=[1.0])
+    with pytest.raises(ConfigError, match="step_px"):
+        extract_levels(field, labels + 1, step_px=[1.0], offset_px=[1.0])
+    with pytest.raises(ConfigError, match="labels"):
+        extract_levels(field, labels[:-1], step_px=[1.0], offset_px=[1.0])
+    with pytest.raises(ConfigError, match="offset_px"):
+        extract_levels(field, labels, step_px=[1.0], offset_px=[1.0, 2.0])
+    bad = field.copy()
+    bad[64, 64] = np.nan
+    with pytest.raises(ConfigError, match="field"):
+        extract_levels(bad, labels, step_px=[1.0], offset_px=[1.0])
+    with pytest.raises(ConfigError, match="saddle"):
+        extract_levels(field, labels, step_px=[1.0], offset_px=[1.0], saddle="middle")
+
+
+# ----------------------------------------------------------------------------- thinning
+def test_straight_polyline_collapses_to_its_end_points():
+    t = np.linspace(0.0, 1.0, 101)
+    p = np.stack([3 + 10 * t, -2 + 5 * t, 1 + 2 * t], axis=1)
+    keep = thin(p, [0], [101], [False], tolerance=1e-9)
+    np.testing.assert_array_equal(np.flatnonzero(keep), [0, 100])
+
+
+def test_circle_keeps_few_points_within_tolerance():
+    n, radius, tol = 3000, 40.0, 0.01
+    th = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    p = np.stack([radius * np.cos(th), radius * np.sin(th), 0.1 * np.sin(3 * th)], axis=1)
+    keep = thin(p, [0], [n], [True], tolerance=tol)
+    assert keep[0]
+    dev = polyline_deviation(p, [0], [n], [True], keep)
+    assert dev[0] <= tol
+    ideal = np.pi / np.arccos(1 - tol / radius)  # fewest chords of sagitta tol
+    assert ideal <= keep.sum() <= 1.15 * ideal
+
+
+def test_thin_small_cases():
+    p = np.array([[0.0, 0, 0], [1, 0, 0], [1, 1e-3, 0], [9, 9, 9], [9, 9, 9.001], [9, 9.001, 9]])
+    keep = thin(p, [0, 3], [2, 3], [False, True], tolerance=0.1)
+    # open polyline of 2 points keeps both; a loop within tolerance of its first point keeps it alone;
+    # point 2 belongs to no polyline
+    np.testing.assert_array_equal(keep, [True, True, False, True, False, False])
+    assert thin(np.zeros((0, 3)), [], [], [], tolerance=0.1).shape == (0,)
+    with pytest.raises(ConfigError, match="tolerance"):
+        thin(p, [0], [2], [False], tolerance=-1.0)
+    with pytest.raises(ConfigError, match="start, count"):
+        thin(p, [5], [3], [False], tolerance=0.1)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    counts=st.lists(st.integers(0, 40), min_size=1, max_size=6),
+    seed=st.integers(0, 2**31 - 1),
+    tol=st.floats(1e-3, 3.0),
+    closed_bits=st.integers(0, 63),
+)
+def test_thin_kernel_equals_twin_and_respects_tolerance(counts, seed, tol, closed_bits):
+    rng = np.random.default_rng(seed)
+    count = np.array(counts, np.int64)
+    start = np.concatenate([[0], np.cumsum(count)[:-1]]).astype(np.int64)
+    closed = np.array([(closed_bits >> k) & 1 == 1 for k in range(len(count))])
+    p = np.cumsum(rng.normal(size=(int(count.sum()), 3)), axis=0)
+    keep = thin(p, start, count, closed, tolerance=tol)
+    np.testing.assert_array_equal(keep, thin_reference(p, start, count, closed, tolerance=tol))
+    assert np.all(polyline_deviation(p, start, count, closed, keep) <= tol)
+    for s, n, cl in zip(start, count, closed):
+        if n:
+            assert keep[s] and (cl or keep[s + n - 1])
+
+
+def test_point_segment_distance():
+    a, b = np.array([0.0, 0, 0]), np.array([2.0, 0, 0])
+    p = np.array([[1.0, 1, 0], [-1, 0, 0], [3, 0, 4], [1, 0, 0]])
+    np.testing.assert_allclose(point_segment_distance(p, a, b), [1.0, 1.0, np.sqrt(17), 0.0])
+    np.testing.assert_allclose(point_segment_distance(p, a, a), np.linalg.norm(p, axis=1))

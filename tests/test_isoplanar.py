@@ -1,0 +1,266 @@
+"""Iso-planar zig-zag benchmarks: pass spacing, contact points, lead angle, links, coverage, scallop."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from tpath.config import Config
+from tpath.errors import ConfigError, PlanningError
+from tpath.inclination import Differentials, differentials, normals
+from tpath.isoplanar import isoplanar
+from tpath.machine import tool_axis
+from tpath.toolpath import CUT, LINK, RAPID
+from tpath.verify import check, interior_mask
+from tpath.zmap import ZMap
+
+A, B = 0.25, -0.5  # tilted plane z = A x + B y
+RES = 10.0
+
+
+def grid(f, *, xlim, ylim, res=RES, mask_fn=None):
+    w = int(round((xlim[1] - xlim[0]) * res))
+    h = int(round((ylim[1] - ylim[0]) * res))
+    x = xlim[0] + (np.arange(w) + 0.5) / res
+    y = ylim[0] + (np.arange(h) + 0.5) / res
+    X, Y = np.meshgrid(x, y)
+    mask = np.ones((h, w), bool) if mask_fn is None else mask_fn(X, Y)
+    z = np.where(mask, f(X, Y), np.nan).astype(np.float32)
+    return ZMap(z=z, mask=mask, origin_mm=(xlim[0], ylim[0]), resolution=float(res)), X, Y
+
+
+def exact_plane_diffs(zm):
+    """Differentials of z = A x + B y given exactly (not estimated)."""
+    full = lambda v: np.where(zm.mask, np.float32(v), np.float32(np.nan))  # noqa: E731
+    return Differentials(full(A), full(B), full(math.atan(math.hypot(A, B))), full(0.0))
+
+
+@pytest.fixture(scope="module")
+def plane():
+    zm, _, _ = grid(lambda x, y: A * x + B * y, xlim=(0.0, 30.0), ylim=(0.0, 20.0))
+    return zm, exact_plane_diffs(zm)
+
+
+@pytest.mark.parametrize("direction", ["x", "y"])
+def test_tilted_plane_spacing_surface_axis_and_moves(plane, direction):
+    zm, diffs = plane
+    cfg = Config()
+    ds = cfg.tool.step_mm
+    lam = math.radians(cfg.evaluation.lead_angle_deg)
+    tp = isoplanar(zm, diffs, cfg, direction=direction)
+
+    # -- pass positions: exactly ds cos(atan |cross slope|) apart -----------------
+    cross = abs(B) if direction == "x" else abs(A)
+    spacing = ds * math.cos(math.atan(cross))
+    lv = (tp.curves["level_px"] + 0.5) / RES  # cross position (mm) of each pass
+    gaps = np.diff(lv)
+    np.testing.assert_allclose(gaps[:-1], spacing, rtol=0, atol=1e-12 * ds * len(lv))
+    assert 0 < gaps[-1] <= spacing + 1e-12
+    extent = 20.0 if direction == "x" else 30.0  # the mask's pixel centres span [0.05, extent - 0.05]
+    assert lv[0] - 0.05 == pytest.approx(0.5 * spacing, abs=1e-12)  # half a step in
+    assert (extent - 0.05) - lv[-1] <= 0.5 * spacing + 1e-12
+    np.testing.assert_array_equal(tp.curves["curve_id"], np.arange(len(lv)))
+    assert (tp.curves["region_id"] == -1).all() and (tp.region_id == -1).all()
+
+    # -- move structure ----------------------------------------------------------
+    assert tp.move[0] == RAPID and tp.move[-1] == RAPID
+    on_curve = tp.curve_id >= 0
+    for row in tp.curves:
+        s, n = int(row["start"]), int(row["count"])
+        assert tp.move[s] == LINK and (tp.move[s + 1 : s + n] == CUT).all()
+        assert (tp.curve_id[s : s + n] == row["curve_id"]).all()
+    assert on_curve.sum() == tp.curves["count"].sum()
+    assert np.isin(tp.move[~on_curve], [LINK, RAPID]).all()
+    # short pass-to-pass connections (<= 2 ds) are feed links: only the first
+    # approach and the final retract are rapids
+    assert np.count_nonzero(tp.move == RAPID) == 2
+
+    # -- contact points on the plane, normals exact --------------------------------
+    cut = on_curve
+    cc = tp.cc[cut]
+    np.testing.assert_allclose(cc[:, 2], A * cc[:, 0] + B * cc[:, 1], rtol=0, atol=1e-4)
+    n_exact = normals(np.float32(A), np.float32(B))
+    np.testing.assert_allclose(tp.normal[cut], np.broadcast_to(n_exact, cc.shape), rtol=0, atol=1e-12)
+    # samples at the pixel centres along the feed direction, pass on a constant cross coordinate
+    feed, crossc = (0, 1) if direction == "x" else (1, 0)
+    pix = (cc[:, feed] * RES - 0.5)
+    np.testing.assert_allclose(pix, np.round(pix), rtol=0, atol=1e-9)
+    for row in tp.curves:
+        s, n = int(row["start"]), int(row["count"])
+        assert np.ptp(tp.cc[s : s + n, crossc]) == 0.0
+        step = np.diff(tp.cc[s : s + n, feed])
+        np.testing.assert_allclose(np.abs(step), 1.0 / RES, rtol=1e-9)
+        # zig-zag: even passes run towards +feed, odd passes towards -feed
+        want = 1.0 if row["curve_id"] % 2 == 0 else -1.0
+        assert (np.sign(step) == want).all()
+
+    # -- the tool axis: lead angle lambda towards the feed, in the plane of n and t --
+    ax = tp.axis[cut]
+    nn = tp.normal[cut]
+    np.testing.assert_allclose(np.linalg.norm(ax, axis=1), 1.0, rtol=0, atol=1e-12)
+    ang = np.arccos(np.clip(np.sum(ax * nn, axis=1), -1.0, 1.0))
+    np.testing.assert_allclose(ang, lam, rtol=0, atol=1e-9)
+    slope = A if direction == "x" else B
+    sign = np.where(tp.curve_id[cut] % 2 == 0, 1.0, -1.0)
+    t = np.zeros_like(cc)
+    t[:, feed] = sign
+    t[:, 2] = sign * slope
+    t /= np.linalg.norm(t, axis=1, keepdims=True)  # the pass's unit tangent in the feed direction
+    np.testing.assert_allclose(np.sum(ax * np.cross(nn, t), axis=1), 0.0, atol=1e-12)  # coplanar
+    np.testing.assert_allclose(np.sum(ax * t, axis=1), math.sin(lam), atol=1e-12)  # tilted forwards
+
+    # -- machine angles reproduce the axis; ball centres, tips -------------------------
+    np.testing.assert_allclose(tool_axis(tp.b_rad, tp.c_rad), tp.axis, atol=1e-9)
+    np.testing.assert_allclose(tp.center, tp.cc + cfg.tool.radius_mm * tp.normal, atol=1e-12)
+    assert np.abs(np.diff(tp.c_rad)).max() < math.pi  # continuous C
+
+
+def test_retracts_reach_the_clearance_height(plane):
+    zm, diffs = plane
+    cfg = Config().replace(**{"planner.max_link_mm": 0.5})  # every connection retracts
+    tp = isoplanar(zm, diffs, cfg, direction="x")
+    n_curves = len(tp.curves)
+    rapid = np.flatnonzero(tp.move == RAPID)
+    assert rapid.size == 2 * (n_curves - 1) + 2  # up + across per connection, first and last
+    top = float(np.nanmax(zm.z)) + cfg.planner.clearance_mm + cfg.tool.radius_mm
+    np.testing.assert_allclose(tp.center[rapid, 2], top, atol=1e-9)
+    # each plunge is a vertical LINK down onto the start of the next pass
+    starts = tp.curves["start"][1:].astype(int)
+    assert (tp.move[starts] == LINK).all() and (tp.move[starts - 1] == RAPID).all()
+    np.testing.assert_allclose(tp.center[starts - 1, :2], tp.center[starts, :2], atol=1e-12)
+
+
+def test_split_passes_hop_with_a_retract():
+    # a plane with a 6 mm wide slot through the middle along Y: every X pass splits in two
+    zm, _, _ = grid(
+        lambda x, y: 0.1 * x, xlim=(0.0, 20.0), ylim=(0.0, 10.0), mask_fn=lambda X, Y: np.abs(X - 10.0) > 3.0
+    )
+    diffs = differentials(zm.z, zm.mask, resolution=RES)
+    cfg = Config()
+    tp = isoplanar(zm, diffs, cfg, direction="x")
+    ids, counts = np.unique(tp.curves["curve_id"], return_counts=True)
+    assert (counts == 2).all() and len(ids) >= 4
+    for pid in ids:
+        rows = tp.curves[tp.curves["curve_id"] == pid]
+        first, second = rows[0], rows[1]
+        end = int(first["start"] + first["count"])
+        assert second["start"] == end + 2
+        np.testing.assert_array_equal(tp.move[end : end + 3], [RAPID, RAPID, LINK])
+        # no cutting point in the slot
+        assert np.all(np.abs(tp.cc[tp.curve_id == pid, 0] - 10.0) > 3.0)
+    res = check(zm, tp, radius_mm=cfg.tool.radius_mm, scallop_mm=cfg.tool.scallop_mm, step_mm=cfg.tool.step_mm)
+    assert res.max_gouge_mm <= 1e-4
+
+
+def test_pole_holds_the_previous_c():
+    # on z = tan(lambda) x the axis of the +X passes is vertical (a pole); C must hold
+    lam = 10.0
+    slope = math.tan(math.radians(lam))
+    zm, _, _ = grid(lambda x, y: slope * x, xlim=(0.0, 20.0), ylim=(0.0, 10.0))
+    full = lambda v: np.full(zm.shape, np.float32(v))  # noqa: E731
+    diffs = Differentials(full(slope), full(0.0), full(math.radians(lam)), full(0.0))
+    cfg = Config().replace(**{"evaluation.lead_angle_deg": lam})
+    tp = isoplanar(zm, diffs, cfg, direction="x")
+    pole = np.hypot(tp.axis[:, 0], tp.axis[:, 1]) < cfg.planner.pole_tolerance
+    first = int(np.flatnonzero(~pole)[0])
+    assert pole.sum() > 100 and pole[0] and first > 100  # the approach and the whole first pass
+    np.testing.assert_array_equal(tp.c_rad[:first], tp.c_rad[first])  # leading poles: the first defined C
+    i = np.flatnonzero(pole)
+    i = i[i > first]
+    assert i.size > 100
+    np.testing.assert_array_equal(tp.c_rad[i], tp.c_rad[i - 1])
+    assert np.isfinite(tp.machine).all()
+
+
+def dome(rho=25.0, top=10.0, r_mask=18.0):
+    return grid(
+        lambda x, y: top - (x * x + y * y) / (2 * rho),
+        xlim=(-20.0, 20.0),
+        ylim=(-20.0, 20.0),
+        mask_fn=lambda X, Y: X**2 + Y**2 <= r_mask**2,
+    )
+
+
+@pytest.fixture(scope="module")
+def dome_paths():
+    zm, X, Y = dome()
+    diffs = differentials(zm.z, zm.mask, resolution=RES)
+    cfg = Config()
+    return zm, diffs, cfg, {d: isoplanar(zm, diffs, cfg, direction=d) for d in "xy"}
+
+
+@pytest.mark.parametrize("direction", ["x", "y"])
+def test_dome_is_covered(dome_paths, direction):
+    zm, _, cfg, paths = dome_paths
+    tp = paths[direction]
+    ds = cfg.tool.step_mm
+    # every mask pixel lies within half a step of a pass plane (the far edge included)
+    rows, cols = np.nonzero(zm.mask)
+    px, py = zm.xy_of(rows, cols)
+    across = py if direction == "x" else px
+    levels = np.unique(tp.curves["level_px"] + 0.5) / RES + (zm.origin_mm[1] if direction == "x" else zm.origin_mm[0])
+    to_plane = np.abs(across[:, None] - levels[None, :]).min(axis=1)
+    assert to_plane.max() <= ds / 2 + 1e-9
+    # every interior pixel (>= ds from the mask border, as in the check) within
+    # half a step plus a pixel of a cutting point of a pass
+    inner = interior_mask(zm.mask, min_distance_px=ds * RES)
+    rows, cols = np.nonzero(inner)
+    px, py = zm.xy_of(rows, cols)
+    cut = tp.curve_id >= 0
+    dist, _ = cKDTree(tp.cc[cut, :2]).query(np.stack([px, py], 1))
+    assert dist.max() <= ds / 2 + 1.0 / RES
+    # passes get closer where the cross slope is steep, never further than ds
+    gaps = np.diff(np.unique(tp.curves["level_px"])) / RES
+    assert gaps.max() <= ds + 1e-12 and gaps.min() >= 0.05 * ds
+
+
+def convex_scallop(ds, r, rho):
+    """Scallop between two balls of radius r tangent to a cylinder of radius rho at arc length ds apart."""
+    half = ds / (2 * rho)
+    c = rho + r
+    return c * math.cos(half) - math.sqrt(r * r - (c * math.sin(half)) ** 2) - rho
+
+
+@pytest.mark.parametrize("direction", ["x", "y"])
+def test_dome_scallop_and_gouge(dome_paths, direction):
+    zm, _, cfg, paths = dome_paths
+    r, h, ds = cfg.tool.radius_mm, cfg.tool.scallop_mm, cfg.tool.step_mm
+    res = check(zm, paths[direction], radius_mm=r, scallop_mm=h, step_mm=ds, spacing_px=0.5)
+    # ds keeps a flat-plane scallop of exactly h; on a convex surface (curvature
+    # radius >= rho = 25 mm) the same 3D step leaves at most the cylinder value
+    # (0.2747 mm), plus the sampling error of the check (< 2e-3)
+    bound = convex_scallop(ds, r, 25.0)
+    assert h < bound < 0.275
+    assert 0.9 * h < res.max_scallop_mm <= bound + 2e-3
+    assert res.max_gouge_mm <= 1e-4
+    assert res.uncut_area_mm2 == 0.0
+
+
+def test_bowl_holds_the_scallop_height():
+    zm, _, _ = grid(
+        lambda x, y: (x * x + y * y) / 50.0,
+        xlim=(-20.0, 20.0),
+        ylim=(-20.0, 20.0),
+        mask_fn=lambda X, Y: X**2 + Y**2 <= 18.0**2,
+    )
+    diffs = differentials(zm.z, zm.mask, resolution=RES)
+    cfg = Config()
+    tp = isoplanar(zm, diffs, cfg, direction="y")
+    res = check(zm, tp, radius_mm=cfg.tool.radius_mm, scallop_mm=cfg.tool.scallop_mm, step_mm=cfg.tool.step_mm)
+    # concave: the same step leaves less than on the plane
+    assert 0.8 * cfg.tool.scallop_mm < res.max_scallop_mm <= cfg.tool.scallop_mm + 2e-3
+    assert res.max_gouge_mm <= 1e-4 and res.uncut_area_mm2 == 0.0
+
+
+def test_bad_direction_and_empty_mask(plane):
+    zm, diffs = plane
+    with pytest.raises(ConfigError, match="direction"):
+        isoplanar(zm, diffs, Config(), direction="z")
+    nan = np.full((5, 5), np.nan, np.float32)
+    empty = ZMap(z=nan, mask=np.zeros((5, 5), bool), origin_mm=(0.0, 0.0), resolution=1.0)
+    d = Differentials(*(np.full((5, 5), np.nan, np.float32) for _ in range(4)))
+    with pytest.raises(PlanningError, match="mask is empty"):
+        isoplanar(empty, d, Config(), direction="x")

@@ -1,0 +1,182 @@
+"""The whole plan on analytic surfaces: exact answers for the tool path (SPEC 2, issue items 6-7)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import trimesh
+
+import tpath
+from tpath.config import Config
+from tpath.distance import distance_field
+from tpath.errors import ProjectabilityError
+from tpath.machine import tool_axis
+from tpath.surface import Surface
+from tpath.toolpath import CUT, LINK, RAPID
+
+FAST = {"evaluation.benchmarks": False, "evaluation.verify": False}
+
+
+def cfg(**kw) -> Config:
+    return Config().replace(**{**FAST, **kw})
+
+
+def coverage_px(result) -> np.ndarray:
+    """Distance (px) from every pixel centre to the nearest cutting-move sample of the path."""
+    im = result.image
+    tp = result.toolpath
+    res = im.resolution_px_per_mm
+    # sample every cutting segment at 0.25 px
+    a, b = tp.cc[:-1], tp.cc[1:]
+    cut = tp.move[1:] == CUT
+    a, b = a[cut], b[cut]
+    n = np.maximum(1, np.ceil(np.linalg.norm(b - a, axis=1) * res * 4)).astype(int)
+    t = np.concatenate([np.arange(k) / k for k in n])
+    rep = np.repeat(np.arange(len(n)), n)
+    p = a[rep] + (b[rep] - a[rep]) * t[:, None]
+    col = (p[:, 0] - im.origin_mm[0]) * res - 0.5
+    row = (p[:, 1] - im.origin_mm[1]) * res - 0.5
+    seeds = np.zeros(im.mask.shape, bool)
+    seeds[np.rint(row).astype(int), np.rint(col).astype(int)] = True
+    return distance_field(seeds)
+
+
+def assert_covered(r, d):
+    """Every region pixel within half a step of a cut (+1 px for rasterising the path); pixels of
+    the outer half-step band at convex corners of a region within step/sqrt(2) (tpath.curves)."""
+    from tpath.curves import region_field
+
+    idf = region_field(r.image.labels)
+    m = r.image.mask
+    step = r.regions["step_px"][np.maximum(r.image.labels, 0)]
+    band = idf < 0.5 * step
+    assert np.all(d[m & ~band] <= 0.5 * step[m & ~band] + 1.0)
+    assert np.all(d[m & band] <= step[m & band] / math.sqrt(2) + 1.0)
+
+
+def test_tilted_plane_exact_path():
+    a, b = 0.35, 0.2
+    f = lambda x, y: a * x + b * y  # noqa: E731
+    s = Surface.from_function(f, (0, 30), (0, 20), 16)
+    r = tpath.plan(s, cfg(**{"image.resolution_px_per_mm": 5.0}))
+    assert r.ok and r.metrics["n_regions"] == 1
+    tp = r.toolpath
+    theta = math.atan(math.hypot(a, b))
+    cut = tp.move == CUT
+    # every CC point on the surface, every normal exact
+    assert np.max(np.abs(tp.cc[cut, 2] - f(tp.cc[cut, 0], tp.cc[cut, 1]))) < 1e-4
+    n_exact = np.array([-a, -b, 1.0]) / math.sqrt(1 + a * a + b * b)
+    assert np.max(np.abs(tp.normal[cut] - n_exact)) < 1e-4
+    # B is the inclination, C the normal's azimuth: the axis is the normal
+    assert np.allclose(tp.b_rad[tp.region_id >= 0], r.regions["beta_rad"][0])
+    assert abs(r.regions["beta_rad"][0] - theta) < 1e-4
+    assert r.metrics["max_deviation_rad"] < 1e-3
+    assert np.allclose(tp.axis, tool_axis(tp.b_rad, tp.c_rad), atol=1e-12)
+    # center and tip as SPEC 6 defines them
+    assert np.allclose(tp.center, tp.cc + 2.0 * tp.normal)
+    assert np.allclose(tp.tip, tp.center - 2.0 * tp.axis)
+    # path length is the sum of the cutting segments
+    seg = np.linalg.norm(np.diff(tp.cc, axis=0), axis=1)
+    assert math.isclose(r.metrics["path_length_mm"], seg[tp.move[1:] == CUT].sum(), rel_tol=1e-12)
+    assert math.isclose(r.metrics["link_length_mm"], np.linalg.norm(np.diff(tp.tip, axis=0), axis=1)[tp.move[1:] == LINK].sum(), rel_tol=1e-12)
+    # moves: starts with a rapid, ends with a retract, every curve's first point is reached by a feed move
+    assert tp.move[0] == RAPID and tp.move[-1] == RAPID
+    assert np.all(tp.move[tp.curves["start"]] == LINK)
+    # coverage: every surface pixel within half a step (+ 1 px for rasterising the path) of a cut
+    assert_covered(r, coverage_px(r))
+    assert r.metrics["uncovered_area_mm2"] == 0.0
+
+
+def test_sphere_cap_regions_fixed_b_and_on_surface():
+    rs = 40.0
+    f = lambda x, y: np.sqrt(rs**2 - x**2 - y**2) - 20.0  # noqa: E731
+    s = Surface.from_function(f, (-25, 25), (-25, 25), 101)
+    r = tpath.plan(s, cfg(**{"image.resolution_px_per_mm": 5.0}))
+    tp = r.toolpath
+    assert r.metrics["n_regions"] >= 2
+    for reg in r.regions:
+        on = tp.region_id == reg["region_id"]
+        assert np.all(tp.b_rad[on] == reg["beta_rad"])  # B fixed per region
+        assert reg["theta_max_rad"] - reg["theta_min_rad"] <= 0.4 + 0.05
+    cut = tp.move == CUT
+    # on the mesh (exact ray casting at the CC points' x, y), up to bilinear interpolation of
+    # the Z-map across facet edges; and within the mesh's own chordal error of the sphere
+    p = tp.cc[cut]
+    loc, ri, _ = s.mesh.ray.intersects_location(
+        np.c_[p[:, :2], np.full(len(p), 100.0)], np.tile([0.0, 0.0, -1.0], (len(p), 1)), multiple_hits=False
+    )
+    z_mesh = np.full(len(p), np.nan)
+    z_mesh[ri] = loc[:, 2]
+    assert np.nanmax(np.abs(p[:, 2] - z_mesh)) < 2e-3
+    assert np.max(np.abs(p[:, 2] - f(p[:, 0], p[:, 1]))) < 1e-2
+    # B moves monotonically: regions in order of beta
+    b_cut = tp.b_rad[cut]
+    assert np.all(np.diff(b_cut) >= -1e-12)
+    assert np.allclose(tp.axis, tool_axis(tp.b_rad, tp.c_rad), atol=1e-12)
+    assert r.metrics["uncovered_area_mm2"] == 0.0
+
+
+def test_c0_ridge_is_never_crossed():
+    f = lambda x, y: 12.0 - 0.7 * np.abs(x) + 0.05 * y  # noqa: E731
+    s = Surface.from_function(f, (-15, 15), (-10, 10), 61)
+    r = tpath.plan(s, cfg(**{"image.resolution_px_per_mm": 5.0}))
+    tp = r.toolpath
+    assert r.metrics["n_regions"] >= 2
+    side = np.sign(tp.cc[:, 0])
+    moving = tp.move[1:] != RAPID
+    crossing = moving & (side[1:] * side[:-1] < 0)
+    assert not crossing.any()  # no cut or feed link crosses x = 0
+    for c in tp.curves:
+        sl = slice(c["start"], c["start"] + c["count"])
+        assert len(set(np.sign(tp.cc[sl, 0]))) == 1
+
+
+def test_dumbbell_tops_get_extra_contours():
+    # a flat dumbbell: two discs joined by a neck; the discs' centres are local maxima of Id
+    res, pix = 10.0, 0.1
+    h, w = 200, 420
+    yy, xx = (np.mgrid[0:h, 0:w] + 0.5) * pix
+    disc = ((xx - 10) ** 2 + (yy - 10) ** 2 < 8.6**2) | ((xx - 32) ** 2 + (yy - 10) ** 2 < 8.6**2)
+    neck = (np.abs(yy - 10) < 2.5) & (xx > 10) & (xx < 32)
+    mask = disc | neck
+    s = Surface.from_heightmap(np.zeros((h, w)), pixel_mm=pix, mask=mask, name="dumbbell")
+    r = tpath.plan(s, cfg(**{"image.resolution_px_per_mm": res}))
+    assert r.metrics["uncovered_area_mm2"] == 0.0
+    levels = r.toolpath.curves["level_px"]
+    step = r.regions["step_px"][0]
+    regular = np.isclose((levels / step - 0.5) % 1.0, 0.0, atol=1e-6) | np.isclose((levels / step - 0.5) % 1.0, 1.0, atol=1e-6)
+    assert (~regular).any()  # coverage contours were added
+    assert_covered(r, coverage_px(r))
+
+
+def test_closed_solid_top_skin_and_overhang():
+    box = trimesh.creation.box(extents=(20, 20, 4))
+    top = trimesh.creation.box(extents=(10, 10, 2))
+    top.apply_translation([0, 0, 6])  # floats above the middle of the big box
+    both = trimesh.util.concatenate([box, top])
+    s = Surface.from_arrays(both.vertices, both.faces, name="overhang")
+    assert s.watertight
+    with pytest.raises(ProjectabilityError) as err:
+        tpath.plan(s, cfg(**{"image.resolution_px_per_mm": 5.0}))
+    assert "not projectable" in str(err.value)
+    # hidden upward area: 10 x 10 of the big box's top out of 400 + 100 of upward area
+    assert abs(err.value.overhang_area_fraction - 100 / 500) < 0.02
+    r = tpath.plan(s, cfg(**{"image.resolution_px_per_mm": 5.0, "planner.allow_overhang": True}))
+    assert r.ok and not r.mesh_info["projectable"] and r.warnings
+    single = tpath.plan(Surface.from_arrays(box.vertices, box.faces, name="box"), cfg(**{"image.resolution_px_per_mm": 5.0}))
+    assert single.mesh_info["projectable"] and single.mesh_info["overhang_area_fraction"] == 0.0
+    cut = single.toolpath.move == CUT
+    assert np.allclose(single.toolpath.cc[cut, 2], 2.0)
+
+
+def test_folded_open_surface_is_rejected_with_fraction():
+    # a plane folded back under itself: the lower sheet faces down
+    v = np.array([[0, 0, 0], [10, 0, 0], [10, 10, 0], [0, 10, 0], [0, 0, -1], [10, 0, -1], [10, 10, -1], [0, 10, -1]], float)
+    f = np.array([[0, 1, 2], [0, 2, 3], [4, 6, 5], [4, 7, 6]])
+    v[4:, 0] *= 0.5  # the folded sheet is half the size
+    s = Surface.from_arrays(v, f, name="fold")
+    with pytest.raises(ProjectabilityError) as err:
+        tpath.plan(s, cfg(**{"image.resolution_px_per_mm": 5.0}))
+    assert abs(err.value.overhang_area_fraction - 50 / 150) < 1e-9
