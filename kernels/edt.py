@@ -4,33 +4,35 @@ Algorithm (Felzenszwalb & Huttenlocher 2012, "Distance transforms of sampled
 functions", specialised to a binary image):
 
 1. Column pass, parallel over blocks of ``block`` adjacent columns: a
-   forward and a backward sweep down each column give ``near_row[i, j]``,
-   the row of the nearest seed in column ``j`` (ties to the lower row), or
+   forward and a backward sweep down each column give ``out[i, j]``, the
+   row of the nearest seed in column ``j`` (ties to the lower row), or
    ``NONE`` when the column holds no seed. A block of adjacent columns is
    swept together, one image row at a time, so the sweeps read and write
    whole cache lines (``block=1`` is the layout for a GPU).
 2. Row pass, parallel over chunks of rows: for each row ``i`` the lower
-   envelope of the parabolas ``f_q(x) = (i - near_row[i, q])**2 + (x - q)**2``
+   envelope of the parabolas ``f_q(x) = (i - out[i, q])**2 + (x - q)**2``
    of the columns ``q`` that hold a seed, built left to right with a stack
    (``v`` columns, ``z`` breakpoints), then read back left to right.
 
-Each chunk of rows owns one row of the scratch arrays ``v``, ``fv``, ``z``
-(shape ``(n_chunks, W + 1)``), so no two threads share memory and the
-result does not depend on thread order.
+Each chunk of rows owns one row of the scratch arrays ``v``, ``rv``, ``fv``,
+``z`` (shape ``(n_chunks, W + 1)``), so no two threads share memory and the
+result does not depend on thread order. The result is written over the
+column pass's output row by row, as float32 bit patterns (no second image).
 
-Precision: squared distances are integers, carried exactly in float64; the
-parabola intersections are float64 quotients of exact integers, whose
-distinct values stay distinct and ordered for any image below 2**20 px a
-side, so the envelope is the exact one. The distance is ``sqrt`` in float64
-rounded once to float32: it equals ``np.float32`` of the exact distance
-(bit for bit ``scipy.ndimage.distance_transform_edt(~seeds)`` cast to
-float32). Checked on x64 (CPU). CUDA runs the same code (float64 there
-too); Vulkan needs a device with shaderFloat64.
+Precision: squared distances are integers, exact in float64, and the
+parabola intersections are float64 quotients of exact integers. A rounded
+intersection can only change which of two parabolas is taken at a pixel
+where their squared distances differ by less than 1, i.e. where they are
+equal (sides below 2**25 px; tpath allows 32767), so the envelope's values
+are exact. The distance is ``sqrt`` in float64 rounded once to float32:
+bit for bit ``np.float32(scipy.ndimage.distance_transform_edt(~seeds))``.
+Checked on x64 (CPU). CUDA runs the same code (float64 there too); Vulkan
+needs a device with shaderFloat64.
 """
 
 import taichi as ti
 
-NONE = -(1 << 30)  # near_row of a column without a seed
+NONE = -(1 << 30)  # column pass value of a column without a seed
 
 
 @ti.kernel
@@ -100,7 +102,7 @@ def edt_exact(
                         v[c, 0] = q
                         rv[c, 0] = r
                         fv[c, 0] = fq
-                        z[c, 0] = -1.0e300
+                        z[c, 0] = -ti.math.inf
                     else:
                         hq = fq + qf * qf
                         vk = ti.cast(v[c, k], ti.f64)

@@ -1,20 +1,24 @@
 """Jump flooding distance field and Roberts boundary pixels (SPEC 2.6).
 
 Jump flooding (Rong & Tan 2006): every pixel keeps the nearest seed found so
-far, packed as ``(row << 16) | col`` (-1 = none yet). A pass of step ``k``
+far, packed as ``(row << 16) | col`` (-1 = none yet); only the edge seeds
+start (see :func:`jfa_init`), seed pixels get distance 0 at the end. A pass of step ``k``
 offers each pixel the seeds held by its 8 neighbours at offsets
 ``(+-k | 0, +-k | 0)`` and keeps the nearest (ties: the smaller packed
 value, so the result does not depend on thread order). Passes read one
 buffer and write the other (ping-pong), never the one they read. The host
 runs the steps N/2, N/4, ..., 1 (N = the smallest power of two >= the
 larger side), then a correction: the steps 2 and 1 again (JFA+2) and then
-more steps of 1 until no pixel changes (each pass counts its changes; the
-count does not depend on thread order).
+more steps of 1 until no pixel changes. After the first of those, the
+steps of 1 run on a work list (the pixels next to the last changes): the
+same result as full passes. Lists are filled in thread order, but every
+listed pixel is computed from the same state, so the result is not.
 
-Precision: the packed seed is exact and the distance is computed from it in
-float32 (``sqrt`` of an exact integer below 2**24 for sides < 2896, else
-rounded once more); what jump flooding can get wrong is which seed is
-nearest. The error bound measured by the tests is stated there. Checked on
+Precision: the packed seed is exact and the distance is float32 ``sqrt`` of
+the exact squared distance (correctly rounded below 2**24 px^2, i.e. 4096
+px; beyond, the integer is rounded to float32 first, 3e-8 relative); what
+jump flooding can get wrong is which seed is nearest: the error bound the
+tests measure is stated in tests/test_distance.py (at most 0.5 px). Checked on
 x64 (CPU); written for CUDA and Vulkan (int32 and float32 only).
 
 Roberts boundary: a region pixel (label >= 0) is a boundary pixel when any
@@ -91,19 +95,28 @@ def _jfa_pixel(src: ti.template(), i: ti.i32, j: ti.i32, h: ti.i32, w: ti.i32, s
     return best
 
 
+@ti.func
+def _note_change(i: ti.i32, j: ti.i32, w: ti.i32, n_changed: ti.template(), changed: ti.template()):
+    slot = ti.atomic_add(n_changed[0], 1)
+    if slot < changed.shape[0]:
+        changed[slot] = i * w + j
+
+
 @ti.kernel
 def jfa_step(
     src: ti.types.ndarray(dtype=ti.i32, ndim=2),
     dst: ti.types.ndarray(dtype=ti.i32, ndim=2),
     step: ti.i32,
+    n_changed: ti.types.ndarray(dtype=ti.i32, ndim=1),
     changed: ti.types.ndarray(dtype=ti.i32, ndim=1),
     count: ti.template(),
 ):
     """One jump-flooding pass of offset ``step`` px from src into dst, (H, W) int32 packed seeds.
 
-    Parallel over pixels (the GPU layout). changed : (1,) int32; when
-    ``count``, incremented by the number of pixels whose seed differs
-    between src and dst (the caller zeroes it).
+    Parallel over pixels (the GPU layout). When ``count``: n_changed (1,)
+    int32 (zeroed by the caller) is raised by the number of pixels whose
+    seed differs between src and dst, and the first ``len(changed)`` of
+    them are listed in changed (flat ``i * W + j``, in no fixed order).
     """
     h = src.shape[0]
     w = src.shape[1]
@@ -112,7 +125,7 @@ def jfa_step(
         dst[i, j] = best
         if ti.static(count):
             if best != src[i, j]:
-                changed[0] += 1
+                _note_change(i, j, w, n_changed, changed)
 
 
 @ti.kernel
@@ -120,6 +133,7 @@ def jfa_step_rows(
     src: ti.types.ndarray(dtype=ti.i32, ndim=2),
     dst: ti.types.ndarray(dtype=ti.i32, ndim=2),
     step: ti.i32,
+    n_changed: ti.types.ndarray(dtype=ti.i32, ndim=1),
     changed: ti.types.ndarray(dtype=ti.i32, ndim=1),
     count: ti.template(),
 ):
@@ -127,16 +141,95 @@ def jfa_step_rows(
     h = src.shape[0]
     w = src.shape[1]
     for i in range(h):
-        n = 0
         for j in range(w):
             best = _jfa_pixel(src, i, j, h, w, step)
             dst[i, j] = best
             if ti.static(count):
                 if best != src[i, j]:
-                    n += 1
-        if ti.static(count):
-            if n > 0:
-                changed[0] += n
+                    _note_change(i, j, w, n_changed, changed)
+
+
+# Correction passes of step 1 on a work list. A pass of step 1 can change a
+# pixel only if the pass before changed it or one of its 8 neighbours, so
+# evaluating just those pixels (the "active" ones) gives the very result of
+# full passes, at the cost of the changes instead of the image.
+
+
+@ti.kernel
+def jfa_clear(a: ti.types.ndarray(dtype=ti.i32, ndim=2)):
+    """a[...] = 0."""
+    for i, j in a:
+        a[i, j] = 0
+
+
+@ti.kernel
+def jfa_expand(
+    changed: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    n_changed: ti.i32,
+    mark: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    active: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    n_active: ti.types.ndarray(dtype=ti.i32, ndim=1),
+):
+    """List once (mark: (H, W) int32, 0 = unlisted) each pixel of the 3x3 blocks around changed[:n_changed].
+
+    n_active (1,) int32, zeroed by the caller, ends as the number listed;
+    active must hold 9 * n_changed entries.
+    """
+    h = mark.shape[0]
+    w = mark.shape[1]
+    for t in range(n_changed):
+        p = changed[t]
+        i = p // w
+        j = p - i * w
+        for di in ti.static(range(-1, 2)):
+            for dj in ti.static(range(-1, 2)):
+                y = i + di
+                x = j + dj
+                if 0 <= y < h and 0 <= x < w:
+                    if ti.atomic_or(mark[y, x], 1) == 0:
+                        active[ti.atomic_add(n_active[0], 1)] = y * w + x
+
+
+@ti.kernel
+def jfa_relax(
+    near: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    active: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    n_active: ti.i32,
+    value: ti.types.ndarray(dtype=ti.i32, ndim=1),
+):
+    """value[t] = the step-1 pass result at pixel active[t] (near is only read)."""
+    h = near.shape[0]
+    w = near.shape[1]
+    for t in range(n_active):
+        p = active[t]
+        i = p // w
+        j = p - i * w
+        value[t] = _jfa_pixel(near, i, j, h, w, 1)
+
+
+@ti.kernel
+def jfa_commit(
+    near: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    active: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    n_active: ti.i32,
+    value: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    mark: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    n_changed: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    changed: ti.types.ndarray(dtype=ti.i32, ndim=1),
+):
+    """Write value back to near at the active pixels, unmark them and list those that changed.
+
+    n_changed (1,) int32 is zeroed by the caller; changed must hold n_active entries.
+    """
+    w = near.shape[1]
+    for t in range(n_active):
+        p = active[t]
+        i = p // w
+        j = p - i * w
+        mark[i, j] = 0
+        if value[t] != near[i, j]:
+            near[i, j] = value[t]
+            changed[ti.atomic_add(n_changed[0], 1)] = p
 
 
 @ti.kernel

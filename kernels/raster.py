@@ -1,18 +1,32 @@
-"""Triangle rasterisation into a Z-map (SPEC 2.3).
+"""Triangle rasterisation into a Z-map (SPEC 2.3), binned by bands of image rows.
 
-Algorithm: the work is split into (triangle, image row) items so that one
-large triangle does not serialise on one thread. Each item scans the pixel
-centres of its row inside the triangle's bounding box, tests them with edge
-functions evaluated in float64, and writes the triangle's height there with
-``ti.atomic_max`` (the highest surface point on the ray through the centre,
-i.e. the first hit of a ray cast along -Z). The result does not depend on
-thread order.
+Algorithm: the image is cut into bands of ``band_rows`` consecutive rows.
+``bin_count`` / ``bin_fill`` list, for every band, the triangles whose
+bounding box reaches one of its pixel-centre rows (a counting sort; the
+order inside a band depends on thread order, the result does not: it is a
+maximum). ``raster_bands`` then runs one band per task: it fills the band's
+rows with ``NEG_INF``, scans every listed triangle on the band's rows and
+keeps the highest height per pixel centre (the first hit of a ray cast along
+-Z), then writes the mask and NaN for the band. A band is owned by one
+thread, so there are no atomics, and its rows stay in cache from the fill to
+the mask. ``occlusion_bands`` walks the same bins to count, per upward face,
+the centres it covers and those where the Z-map lies above it.
 
-Fill rule: an edge function is always evaluated with the edge's vertices in
-ascending index order and its sign flipped as needed, so the two triangles
-that share an edge compute bit-identical values of opposite sign; a centre
-exactly on a shared edge is given to one of them by a top-left rule, so
-there are no holes and no double hits.
+On each row a triangle is scanned only over the columns its three edge lines
+can admit (each edge's half-plane turned into a column interval, widened by
+the worst rounding of the edge function and one column), then every centre
+there is tested exactly.
+
+Fill rule: an edge function is always evaluated with the edge's lower-index
+vertex as its origin, ``e = P (py - ly) - Q (px - lx)`` with ``(P, Q)`` the
+edge's direction in the counter-clockwise triangle; the two triangles that
+share an edge compute bit-identical values of opposite sign (IEEE rounding
+is symmetric in sign, and both run the same instructions). A centre exactly
+on a shared edge is given to one of them by a top-left rule, so there are no
+holes and no double hits. Pixel centres come from host tables ``xs`` (W,)
+and ``ys`` (H,) (``x0 + (i + 0.5) / sigma`` in float64), the same numbers
+for every triangle. Bounding boxes are widened by 1e-6 px so that a centre
+exactly on a vertex or a horizontal edge is always tested.
 
 Precision: edge functions and heights in float64, heights stored as
 float32. Checked on x64 (CPU); CUDA uses the same code (float64 there too).
@@ -21,6 +35,12 @@ float32. Checked on x64 (CPU); CUDA uses the same code (float64 there too).
 import taichi as ti
 
 NEG_INF = -3.0e38
+#: bounding boxes are widened by this many px before rounding to centres
+BOX_SLACK_PX = 1.0e-6
+#: relative bound on the rounding of an edge function (thousands of ulps)
+EDGE_SLACK = 1.0e-12
+#: rows of a triangle narrower than this (columns) are scanned over the whole box
+SPAN_MIN_COLS = 6
 
 
 @ti.func
@@ -29,115 +49,257 @@ def _edge(ax: ti.f64, ay: ti.f64, bx: ti.f64, by: ti.f64, px: ti.f64, py: ti.f64
 
 
 @ti.func
-def _edge_canon(
-    verts: ti.template(), ia: ti.i32, ib: ti.i32, px: ti.f64, py: ti.f64
-) -> ti.f64:
-    """Edge function of (a -> b) at p, computed in ascending vertex order."""
-    lo = ti.min(ia, ib)
-    hi = ti.max(ia, ib)
-    e = _edge(verts[lo, 0], verts[lo, 1], verts[hi, 0], verts[hi, 1], px, py)
-    if ia > ib:
-        e = -e
-    return e
-
-
-@ti.func
-def _owns(e: ti.f64, dx: ti.f64, dy: ti.f64) -> ti.i32:
-    """Top-left rule for a CCW triangle: inside if e > 0, or e == 0 on a top or left edge.
-
-    (dx, dy) is the edge direction in canonical order times its sign, i.e. the
-    direction a -> b of the CCW edge.
-    """
-    inside = 0
-    if e > 0.0:
-        inside = 1
-    elif e == 0.0:
-        # top edge: horizontal, going left (dx < 0) ; left edge: going down (dy < 0)
-        if (dy == 0.0 and dx < 0.0) or dy < 0.0:
-            inside = 1
-    return inside
+def _box(verts: ti.template(), i0: ti.i32, i1: ti.i32, i2: ti.i32, o: ti.f64, res: ti.f64, n: ti.i32, axis: ti.template()):
+    """First and last pixel-centre index (clamped to [0, n-1]) inside the triangle's extent along ``axis``."""
+    lo = ti.min(verts[i0, axis], verts[i1, axis], verts[i2, axis])
+    hi = ti.max(verts[i0, axis], verts[i1, axis], verts[i2, axis])
+    a = ti.max(0, ti.cast(ti.ceil((lo - o) * res - 0.5 - BOX_SLACK_PX), ti.i32))
+    b = ti.min(n - 1, ti.cast(ti.floor((hi - o) * res - 0.5 + BOX_SLACK_PX), ti.i32))
+    return a, b
 
 
 @ti.kernel
-def row_counts(
+def bin_count(
     verts: ti.types.ndarray(dtype=ti.f64, ndim=2),
     faces: ti.types.ndarray(dtype=ti.i32, ndim=2),
     x0: ti.f64,
     y0: ti.f64,
     res: ti.f64,
     height: ti.i32,
-    rows: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    first_row: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    width: ti.i32,
+    band_rows: ti.i32,
+    band_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    tri_r0: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    tri_r1: ti.types.ndarray(dtype=ti.i32, ndim=1),
 ):
-    """Rows of pixel centres each triangle's bounding box spans (0 if none)."""
-    for f in range(faces.shape[0]):
-        ymin = ti.min(verts[faces[f, 0], 1], verts[faces[f, 1], 1], verts[faces[f, 2], 1])
-        ymax = ti.max(verts[faces[f, 0], 1], verts[faces[f, 1], 1], verts[faces[f, 2], 1])
-        r0 = ti.max(0, ti.cast(ti.ceil((ymin - y0) * res - 0.5), ti.i32))
-        r1 = ti.min(height - 1, ti.cast(ti.floor((ymax - y0) * res - 0.5), ti.i32))
-        n = r1 - r0 + 1
-        if n < 0:
-            n = 0
-        rows[f] = n
-        first_row[f] = r0
+    """Per face: first/last centre row it may cover (tri_r1 < tri_r0: none); per band: faces listed.
 
-
-@ti.kernel
-def rasterise(
-    verts: ti.types.ndarray(dtype=ti.f64, ndim=2),
-    faces: ti.types.ndarray(dtype=ti.i32, ndim=2),
-    item_face: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    item_row: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    x0: ti.f64,
-    y0: ti.f64,
-    res: ti.f64,
-    zmap: ti.types.ndarray(dtype=ti.f32, ndim=2),
-):
-    """Atomic-max the height of each (triangle, row) item's covered pixel centres into zmap.
-
-    zmap must be filled with NEG_INF first.
+    band_count (n_bands,) must be zero on entry. Faces with a zero
+    projected area or no centre column in the image cover nothing.
     """
-    width = zmap.shape[1]
-    for it in range(item_face.shape[0]):
-        f = item_face[it]
-        iy = item_row[it]
+    for f in range(faces.shape[0]):
         i0 = faces[f, 0]
         i1 = faces[f, 1]
         i2 = faces[f, 2]
         a2 = _edge(verts[i0, 0], verts[i0, 1], verts[i1, 0], verts[i1, 1], verts[i2, 0], verts[i2, 1])
-        if a2 < 0.0:  # make the projected triangle counter-clockwise
-            i1, i2 = i2, i1
-            a2 = -a2
-        if a2 > 0.0:
-            xmin = ti.min(verts[i0, 0], verts[i1, 0], verts[i2, 0])
-            xmax = ti.max(verts[i0, 0], verts[i1, 0], verts[i2, 0])
-            c0 = ti.max(0, ti.cast(ti.ceil((xmin - x0) * res - 0.5), ti.i32))
-            c1 = ti.min(width - 1, ti.cast(ti.floor((xmax - x0) * res - 0.5), ti.i32))
-            py = y0 + (ti.cast(iy, ti.f64) + 0.5) / res
-            for ix in range(c0, c1 + 1):
-                px = x0 + (ti.cast(ix, ti.f64) + 0.5) / res
-                e0 = _edge_canon(verts, i1, i2, px, py)  # opposite v0
-                e1 = _edge_canon(verts, i2, i0, px, py)  # opposite v1
-                e2 = _edge_canon(verts, i0, i1, px, py)  # opposite v2
-                ok = _owns(e0, verts[i2, 0] - verts[i1, 0], verts[i2, 1] - verts[i1, 1])
-                ok = ok & _owns(e1, verts[i0, 0] - verts[i2, 0], verts[i0, 1] - verts[i2, 1])
-                ok = ok & _owns(e2, verts[i1, 0] - verts[i0, 0], verts[i1, 1] - verts[i0, 1])
-                if ok == 1:
-                    z = (e0 * verts[i0, 2] + e1 * verts[i1, 2] + e2 * verts[i2, 2]) / (e0 + e1 + e2)
-                    ti.atomic_max(zmap[iy, ix], ti.cast(z, ti.f32))
+        r0, r1 = _box(verts, i0, i1, i2, y0, res, height, 1)
+        c0, c1 = _box(verts, i0, i1, i2, x0, res, width, 0)
+        if a2 == 0.0 or c1 < c0:
+            r1 = r0 - 1
+        tri_r0[f] = r0
+        tri_r1[f] = r1
+        if r1 >= r0:
+            for b in range(r0 // band_rows, r1 // band_rows + 1):
+                ti.atomic_add(band_count[b], 1)
 
 
 @ti.kernel
-def occlusion(
+def bin_fill(
+    tri_r0: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    tri_r1: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    band_rows: ti.i32,
+    band_start: ti.types.ndarray(dtype=ti.i64, ndim=1),
+    band_fill: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    band_tris: ti.types.ndarray(dtype=ti.i32, ndim=1),
+):
+    """band_tris[band_start[b]:band_start[b + 1]] = the faces of band b (any order); band_fill zero on entry."""
+    for f in range(tri_r0.shape[0]):
+        r0 = tri_r0[f]
+        r1 = tri_r1[f]
+        if r1 >= r0:
+            for b in range(r0 // band_rows, r1 // band_rows + 1):
+                k = ti.atomic_add(band_fill[b], 1)
+                band_tris[band_start[b] + k] = f
+
+
+@ti.func
+def _edge_setup(verts: ti.template(), ia: ti.i32, ib: ti.i32):
+    """(lx, ly, P, Q, tl) of the CCW edge a -> b: origin at the lower-index vertex, direction b - a.
+
+    tl = 1 when a centre exactly on the edge belongs to this triangle (top-left rule:
+    a top edge is horizontal going left, a left edge goes down).
+    """
+    lo = ti.min(ia, ib)
+    hi = ti.max(ia, ib)
+    lx = verts[lo, 0]
+    ly = verts[lo, 1]
+    dx = verts[hi, 0] - lx
+    dy = verts[hi, 1] - ly
+    if ia > ib:
+        dx = -dx
+        dy = -dy
+    tl = 0
+    if (dy == 0.0 and dx < 0.0) or dy < 0.0:
+        tl = 1
+    return lx, ly, dx, dy, tl
+
+
+@ti.func
+def _owns(e: ti.f64, tl: ti.i32) -> ti.i32:
+    r = 0
+    if e > 0.0 or (e == 0.0 and tl == 1):
+        r = 1
+    return r
+
+
+@ti.func
+def _narrow(e0: ti.f64, q: ti.f64, p: ti.f64, py: ti.f64, ly: ti.f64, xabs: ti.f64, lx: ti.f64, res: ti.f64,
+            t_lo: ti.i32, t_hi: ti.i32, n: ti.i32):
+    """Columns t (offsets from the first box column) where e0 - q t / res may reach >= 0, given rounding."""
+    d = -q / res  # change of the edge function per column
+    slack = EDGE_SLACK * (ti.abs(p) * (ti.abs(py) + ti.abs(ly)) + ti.abs(q) * (xabs + ti.abs(lx))) + 1.0e-300
+    lim = ti.cast(n + 2, ti.f64)
+    if d > 0.0:
+        t = ti.max(ti.min(-(e0 + slack) / d, lim), -2.0)
+        t_lo = ti.max(t_lo, ti.cast(ti.ceil(t), ti.i32) - 1)
+    elif d < 0.0:
+        t = ti.max(ti.min((e0 + slack) / (-d), lim), -2.0)
+        t_hi = ti.min(t_hi, ti.cast(ti.floor(t), ti.i32) + 1)
+    elif e0 + slack < 0.0:
+        t_hi = -1
+    return t_lo, t_hi
+
+
+@ti.func
+def _scan(
+    verts: ti.template(),
+    faces: ti.template(),
+    f: ti.i32,
+    xs: ti.template(),
+    ys: ti.template(),
+    r_lo: ti.i32,
+    r_hi: ti.i32,
+    x0: ti.f64,
+    res: ti.f64,
+    zmap: ti.template(),
+    mask: ti.template(),
+    tol: ti.f64,
+    occl: ti.template(),
+):
+    """Scan face f on rows r_lo..r_hi (inclusive).
+
+    occl = 0: keep the highest height per covered centre in zmap.
+    occl = 1: count (covered, hidden) centres of f if it faces up in the file's
+    winding, zmap being read only (hidden: mask set and zmap > z + tol).
+    """
+    width = zmap.shape[1]
+    cov = 0
+    hid = 0
+    i0 = faces[f, 0]
+    i1 = faces[f, 1]
+    i2 = faces[f, 2]
+    a2 = _edge(verts[i0, 0], verts[i0, 1], verts[i1, 0], verts[i1, 1], verts[i2, 0], verts[i2, 1])
+    up = a2 > 0.0
+    if a2 < 0.0:  # make the projected triangle counter-clockwise
+        i1, i2 = i2, i1
+    go = a2 != 0.0
+    if ti.static(occl):
+        go = up
+    if go:
+        c0, c1 = _box(verts, i0, i1, i2, x0, res, width, 0)
+        z0 = verts[i0, 2]
+        z1 = verts[i1, 2]
+        z2 = verts[i2, 2]
+        # e0: edge i1 -> i2 (opposite v0), e1: i2 -> i0, e2: i0 -> i1
+        lx0, ly0, p0, q0, tl0 = _edge_setup(verts, i1, i2)
+        lx1, ly1, p1, q1, tl1 = _edge_setup(verts, i2, i0)
+        lx2, ly2, p2, q2, tl2 = _edge_setup(verts, i0, i1)
+        xa = xs[c0]
+        xabs = ti.max(ti.abs(xa), ti.abs(xs[c1]))
+        narrow = c1 - c0 + 1 >= SPAN_MIN_COLS
+        for iy in range(r_lo, r_hi + 1):
+            py = ys[iy]
+            a0 = p0 * (py - ly0)
+            a1 = p1 * (py - ly1)
+            a2r = p2 * (py - ly2)
+            ca = c0
+            cb = c1
+            if narrow:
+                n = c1 - c0
+                t_lo = 0
+                t_hi = n
+                t_lo, t_hi = _narrow(a0 - q0 * (xa - lx0), q0, p0, py, ly0, xabs, lx0, res, t_lo, t_hi, n)
+                t_lo, t_hi = _narrow(a1 - q1 * (xa - lx1), q1, p1, py, ly1, xabs, lx1, res, t_lo, t_hi, n)
+                t_lo, t_hi = _narrow(a2r - q2 * (xa - lx2), q2, p2, py, ly2, xabs, lx2, res, t_lo, t_hi, n)
+                ca = c0 + ti.max(t_lo, 0)
+                cb = c0 + ti.min(t_hi, n)
+            for ix in range(ca, cb + 1):
+                px = xs[ix]
+                e0 = a0 - q0 * (px - lx0)
+                e1 = a1 - q1 * (px - lx1)
+                e2 = a2r - q2 * (px - lx2)
+                if _owns(e0, tl0) & _owns(e1, tl1) & _owns(e2, tl2):
+                    z = (e0 * z0 + e1 * z1 + e2 * z2) / (e0 + e1 + e2)
+                    if ti.static(occl):
+                        cov += 1
+                        if mask[iy, ix] != 0 and ti.cast(zmap[iy, ix], ti.f64) > z + tol:
+                            hid += 1
+                    else:
+                        zf = ti.cast(z, ti.f32)
+                        if zf > zmap[iy, ix]:
+                            zmap[iy, ix] = zf
+    return cov, hid
+
+
+@ti.kernel
+def raster_bands(
     verts: ti.types.ndarray(dtype=ti.f64, ndim=2),
     faces: ti.types.ndarray(dtype=ti.i32, ndim=2),
-    item_face: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    item_row: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    xs: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    ys: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    band_start: ti.types.ndarray(dtype=ti.i64, ndim=1),
+    band_tris: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    tri_r0: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    tri_r1: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    band_rows: ti.i32,
     x0: ti.f64,
-    y0: ti.f64,
+    res: ti.f64,
+    zmap: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    mask: ti.types.ndarray(dtype=ti.u8, ndim=2),
+):
+    """The Z-map (H, W) float32 mm, NaN outside, and its mask (H, W) uint8, one band per task.
+
+    xs (W,), ys (H,) float64: pixel-centre coordinates (mm). zmap and mask
+    need no initialisation.
+    """
+    h = zmap.shape[0]
+    w = zmap.shape[1]
+    for b in range(band_start.shape[0] - 1):
+        ra = b * band_rows
+        rb = ti.min(ra + band_rows, h) - 1
+        for iy in range(ra, rb + 1):
+            for ix in range(w):
+                zmap[iy, ix] = NEG_INF
+        k = band_start[b]
+        while k < band_start[b + 1]:  # int64 index (a while loop: range() would be int32)
+            f = band_tris[k]
+            _scan(verts, faces, f, xs, ys, ti.max(tri_r0[f], ra), ti.min(tri_r1[f], rb), x0, res, zmap, mask, 0.0, 0)
+            k += 1
+        for iy in range(ra, rb + 1):
+            for ix in range(w):
+                if zmap[iy, ix] > -1.0e38:
+                    mask[iy, ix] = 1
+                else:
+                    mask[iy, ix] = 0
+                    zmap[iy, ix] = ti.math.nan
+
+
+@ti.kernel
+def occlusion_bands(
+    verts: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    faces: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    xs: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    ys: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    band_start: ti.types.ndarray(dtype=ti.i64, ndim=1),
+    band_tris: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    tri_r0: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    tri_r1: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    band_rows: ti.i32,
+    x0: ti.f64,
     res: ti.f64,
     tol: ti.f64,
     zmap: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    mask: ti.types.ndarray(dtype=ti.u8, ndim=2),
     covered: ti.types.ndarray(dtype=ti.i32, ndim=1),
     hidden: ti.types.ndarray(dtype=ti.i32, ndim=1),
 ):
@@ -145,50 +307,19 @@ def occlusion(
 
     Only faces whose normal points up (n_z > 0, from the vertex order) are
     counted: those are the ones that would have to be machined from +Z.
+    covered, hidden (F,) int32 must be zero on entry (integer sums, so the
+    result does not depend on thread order).
     """
-    width = zmap.shape[1]
-    for it in range(item_face.shape[0]):
-        f = item_face[it]
-        iy = item_row[it]
-        # upward-facing in the file's own winding?
-        j0 = faces[f, 0]
-        j1 = faces[f, 1]
-        j2 = faces[f, 2]
-        nz = _edge(verts[j0, 0], verts[j0, 1], verts[j1, 0], verts[j1, 1], verts[j2, 0], verts[j2, 1])
-        i0 = faces[f, 0]
-        i1 = faces[f, 1]
-        i2 = faces[f, 2]
-        a2 = _edge(verts[i0, 0], verts[i0, 1], verts[i1, 0], verts[i1, 1], verts[i2, 0], verts[i2, 1])
-        if a2 < 0.0:  # make the projected triangle counter-clockwise
-            i1, i2 = i2, i1
-            a2 = -a2
-        if a2 > 0.0 and nz > 0.0:
-            xmin = ti.min(verts[i0, 0], verts[i1, 0], verts[i2, 0])
-            xmax = ti.max(verts[i0, 0], verts[i1, 0], verts[i2, 0])
-            c0 = ti.max(0, ti.cast(ti.ceil((xmin - x0) * res - 0.5), ti.i32))
-            c1 = ti.min(width - 1, ti.cast(ti.floor((xmax - x0) * res - 0.5), ti.i32))
-            py = y0 + (ti.cast(iy, ti.f64) + 0.5) / res
-            for ix in range(c0, c1 + 1):
-                px = x0 + (ti.cast(ix, ti.f64) + 0.5) / res
-                e0 = _edge_canon(verts, i1, i2, px, py)
-                e1 = _edge_canon(verts, i2, i0, px, py)
-                e2 = _edge_canon(verts, i0, i1, px, py)
-                ok = _owns(e0, verts[i2, 0] - verts[i1, 0], verts[i2, 1] - verts[i1, 1])
-                ok = ok & _owns(e1, verts[i0, 0] - verts[i2, 0], verts[i0, 1] - verts[i2, 1])
-                ok = ok & _owns(e2, verts[i1, 0] - verts[i0, 0], verts[i1, 1] - verts[i0, 1])
-                if ok == 1:
-                    z = (e0 * verts[i0, 2] + e1 * verts[i1, 2] + e2 * verts[i2, 2]) / (e0 + e1 + e2)
-                    ti.atomic_add(covered[f], 1)
-                    if ti.cast(zmap[iy, ix], ti.f64) > z + tol:
-                        ti.atomic_add(hidden[f], 1)
-
-
-@ti.kernel
-def finish(zmap: ti.types.ndarray(dtype=ti.f32, ndim=2), mask: ti.types.ndarray(dtype=ti.u8, ndim=2)):
-    """Mask = pixels some triangle covered; NaN elsewhere in the Z-map."""
-    for i, j in zmap:
-        if zmap[i, j] > -1.0e38:
-            mask[i, j] = 1
-        else:
-            mask[i, j] = 0
-            zmap[i, j] = ti.math.nan
+    h = zmap.shape[0]
+    for b in range(band_start.shape[0] - 1):
+        ra = b * band_rows
+        rb = ti.min(ra + band_rows, h) - 1
+        k = band_start[b]
+        while k < band_start[b + 1]:
+            f = band_tris[k]
+            cov, hid = _scan(verts, faces, f, xs, ys, ti.max(tri_r0[f], ra), ti.min(tri_r1[f], rb), x0, res, zmap, mask, tol, 1)
+            if cov > 0:
+                ti.atomic_add(covered[f], cov)
+            if hid > 0:
+                ti.atomic_add(hidden[f], hid)
+            k += 1

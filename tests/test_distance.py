@@ -181,11 +181,14 @@ def test_jfa_kernels_equal_numpy_twin(name):
 
 
 @pytest.mark.parametrize("gpu", [False, True])
-def test_jfa_gpu_and_cpu_layouts_agree(gpu):
-    # the GPU path (Taichi ndarrays, per-pixel step kernel) run on this arch
+@pytest.mark.parametrize("cap", [None, 8, 60, 300])
+def test_jfa_layouts_and_work_list_equal_full_passes(gpu, cap):
+    # gpu=True: the GPU path (Taichi ndarrays, per-pixel step kernel) on this
+    # arch; small caps switch between full passes and the work list (8: full
+    # passes only), and every mix gives the twin's full-pass result
     s = CASES["disks_171x389"]()
     d0, i0 = ref.jfa_reference(s)
-    d1, i1 = _jfa(s.view(np.uint8), True, gpu=gpu)
+    d1, i1 = _jfa(s.view(np.uint8), True, gpu=gpu, cap=cap)
     np.testing.assert_array_equal(d0, d1)
     np.testing.assert_array_equal(i0, i1)
 

@@ -282,11 +282,12 @@ class RunSummary:
     workers: int
     threads: int
     scheduler: str | None
-    #: wall seconds of the run's own work: discovery_s, resume_s (reading old
-    #: part files, hashing), read_s (parent reads for Dask), write_s (part and
-    #: G-code files, all workers), catalogue_s, startup_s (until the first
-    #: worker is ready), execute_s (first dispatch to last result), plan_s
-    #: (sum of planning time over parts)
+    #: seconds. In the parent: discovery_s, resume_s (reading old part files,
+    #: hashing), read_s (reading sources for Dask), catalogue_s, startup_s
+    #: (until the first local worker is ready), execute_s (first dispatch to
+    #: last result). Summed over the workers: source_s (reading and hashing
+    #: sources), serialise_s (HDF5 file images), write_s (part and G-code
+    #: files), gcode_s (G-code text), plan_s (``plan_part``).
     timings: dict[str, float] = field(default_factory=dict)
 
     @property
@@ -320,14 +321,15 @@ class RunSummary:
 
     @property
     def overhead_s(self) -> float:
-        """The run's own work on the critical path: discovery, resume, reads,
-        catalogue, plus part/G-code writing spread over the workers."""
+        """Wall time of the run's own work: discovery, resume check, reads and
+        catalogue in the parent, plus the workers' source reading/hashing,
+        serialising and writing spread over the workers (G-code excluded:
+        it is output that was asked for, not overhead)."""
         t = self.timings
         par = max(1, self.workers)
-        return (
-            t.get("discovery_s", 0.0) + t.get("resume_s", 0.0) + t.get("read_s", 0.0)
-            + t.get("catalogue_s", 0.0) + t.get("write_s", 0.0) / par
-        )
+        parent = t.get("discovery_s", 0.0) + t.get("resume_s", 0.0) + t.get("read_s", 0.0) + t.get("catalogue_s", 0.0)
+        workers = t.get("source_s", 0.0) + t.get("serialise_s", 0.0) + t.get("write_s", 0.0)
+        return parent + workers / par
 
     @property
     def overhead_fraction(self) -> float:
@@ -702,7 +704,8 @@ class _Run:
         self.total, self.skipped = total, skipped
         self.done = self.failed = 0
         self.t0 = time.monotonic()
-        self.timings = {"write_s": 0.0, "catalogue_s": 0.0, "read_s": 0.0, "plan_s": 0.0}
+        self.timings = {"write_s": 0.0, "serialise_s": 0.0, "gcode_s": 0.0, "source_s": 0.0, "catalogue_s": 0.0,
+                        "read_s": 0.0, "plan_s": 0.0}
         self._cat_last = time.monotonic()
         self._cat_cost = 0.0
         self._cat_new = 0
@@ -719,8 +722,10 @@ class _Run:
         self.records.append(rec)
         self.done += 1
         self.failed += not rec.ok
-        self.timings["write_s"] += timings.get("write_s", 0.0)
-        self.timings["plan_s"] += timings.get("plan_s", 0.0)
+        for key in ("write_s", "plan_s", "serialise_s", "gcode_s"):
+            self.timings[key] += timings.get(key, 0.0)
+        # reading and hashing the source inside the workers
+        self.timings["source_s"] += timings.get("read_s", 0.0) + timings.get("hash_s", 0.0)
         if rec.ok:
             part_log.info("ok      %s (%.2f s)", rec.source_path, timings.get("plan_s", rec.elapsed_s))
         else:

@@ -19,6 +19,7 @@ from typing import Annotated, Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from .errors import TpathError
@@ -111,12 +112,12 @@ class _RichProgress:
         if ev.kind == "start":
             self.progress.start()
             if ev.skipped:
-                self.progress.console.print(f"{ev.skipped} part(s) up to date, skipped")
+                self.progress.console.print(f"{ev.skipped} part(s) up to date, skipped", highlight=False)
             self.task = self.progress.add_task("plan", total=max(ev.total, 0), failed=0, last="")
         elif ev.kind == "part" and self.task is not None and ev.record is not None:
             r = ev.record
             if not r.ok:
-                self.progress.console.print(f"[red]failed[/] {r.source_path}: {r.error}", markup=True,
+                self.progress.console.print(f"[red]failed[/] {escape(r.source_path)}: {escape(r.error)}",
                                             highlight=False)
             self.progress.update(self.task, completed=ev.done, failed=ev.failed, last=r.source_path)
         elif ev.kind == "end":

@@ -34,10 +34,11 @@ class ToolConfig:
 
     radius_mm: float = 2.0
     scallop_mm: float = 0.25
-    #: "exact": ds = 2 sqrt(h (2R - h)) (a flat-plane scallop of exactly h);
-    #: "paper": ds = sqrt(8 h R), Eq. 7, its small-h limit (leaves 0.268 mm
-    #: at the paper's R = 2, h = 0.25).
-    step_formula: str = "exact"
+    #: "curvature": the exact step for h across the largest convex curvature of
+    #: each region (tpath.stepover); "exact": ds = 2 sqrt(h (2R - h)), exact on a
+    #: plane; "paper": ds = sqrt(8 h R), Eq. 7, its small-h limit (leaves
+    #: 0.268 mm on a plane at the paper's R = 2, h = 0.25).
+    step_formula: str = "curvature"
     number: int = 1
 
     def __post_init__(self) -> None:
@@ -47,12 +48,14 @@ class ToolConfig:
             raise ConfigError(
                 f"tool.scallop_mm: expected below tool.radius_mm = {self.radius_mm}, got {self.scallop_mm}"
             )
-        if self.step_formula not in ("exact", "paper"):
-            raise ConfigError(f"tool.step_formula: expected 'exact' or 'paper', got {self.step_formula!r}")
+        if self.step_formula not in ("curvature", "exact", "paper"):
+            raise ConfigError(
+                f"tool.step_formula: expected 'curvature', 'exact' or 'paper', got {self.step_formula!r}"
+            )
 
     @property
     def step_mm(self) -> float:
-        """Side step ds (mm) between adjacent CC curves for scallop h."""
+        """Side step ds (mm) between adjacent CC curves for scallop h on a plane."""
         r, h = self.radius_mm, self.scallop_mm
         if self.step_formula == "paper":
             return math.sqrt(8.0 * h * r)

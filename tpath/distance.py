@@ -159,45 +159,70 @@ def _jfa_steps(h: int, w: int) -> list[int]:
     return steps + [2, 1]
 
 
-def _jfa(seeds_u8: np.ndarray, want_index: bool, *, gpu: bool) -> tuple[np.ndarray, np.ndarray | None]:
-    """Jump flooding. ``gpu``: ping-pong buffers in Taichi ndarrays (on the device) and the
-    per-pixel step kernel; else numpy buffers and the per-row step kernel (CPU)."""
+def _jfa(
+    seeds_u8: np.ndarray, want_index: bool, *, gpu: bool, cap: int | None = None
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Jump flooding. ``gpu``: buffers in Taichi ndarrays (on the device) and the per-pixel
+    step kernel; else numpy buffers and the per-row step kernel (CPU). Same result.
+    ``cap``: work-list capacity in pixels (default max(4096, H * W / 8)); tests lower it."""
     import taichi as ti
 
     from .kernels import jfa as k
 
     h, w = seeds_u8.shape
+    if cap is None:
+        cap = max(1 << 12, (h * w) // 8)
     step_kernel = k.jfa_step if gpu else k.jfa_step_rows
     if gpu:
-        s = ti.ndarray(ti.u8, (h, w))
+
+        def new(shape, dtype):
+            return ti.ndarray(dtype, shape)
+
+        s = new((h, w), ti.u8)
         s.from_numpy(seeds_u8)
-        a = ti.ndarray(ti.i32, (h, w))
-        b = ti.ndarray(ti.i32, (h, w))
-        changed = ti.ndarray(ti.i32, (1,))
-        dist = ti.ndarray(ti.f32, (h, w))
-        index = ti.ndarray(ti.i32, (h, w)) if want_index else ti.ndarray(ti.i32, (1, 1))
+        i32, f32 = ti.i32, ti.f32
     else:
+        new = np.empty
         s = seeds_u8
-        a = np.empty((h, w), dtype=np.int32)
-        b = np.empty((h, w), dtype=np.int32)
-        changed = np.zeros(1, dtype=np.int32)
-        dist = np.empty((h, w), dtype=np.float32)
-        index = np.empty((h, w), dtype=np.int32) if want_index else _dummy()
+        i32, f32 = np.int32, np.float32
+    a, b = new((h, w), i32), new((h, w), i32)
+    n_changed, n_active = new((1,), i32), new((1,), i32)
+    changed, active, value = new((cap,), i32), new((cap,), i32), new((cap,), i32)
+    dist = new((h, w), f32)
+    index = new((h, w), i32) if want_index else (new((1, 1), i32) if gpu else _dummy())
+
     k.jfa_init(s, a)
     for step in _jfa_steps(h, w):
-        step_kernel(a, b, step, changed, False)
+        step_kernel(a, b, step, n_changed, changed, False)
         a, b = b, a
-    # correction: steps of 1 until nothing changes; each change lowers a
-    # pixel's (distance, packed seed) pair, so this ends.
-    n_fix = 0
+    # correction: steps of 1 until nothing changes (each change lowers a
+    # pixel's (distance, packed seed) pair, so this ends); full passes while
+    # the changes are many, then on the work list, b serving as the marks.
+    full, n_pass = True, 0
     while True:
-        changed[0] = 0
-        step_kernel(a, b, 1, changed, True)
-        a, b = b, a
-        n_fix += 1
-        if int(changed[0]) == 0:
-            break
-    log.debug("jump flooding %dx%d: %d correction passes", h, w, n_fix)
+        n_pass += 1
+        if full:
+            n_changed[0] = 0
+            step_kernel(a, b, 1, n_changed, changed, True)
+            a, b = b, a
+            n = int(n_changed[0])
+            if n == 0:
+                break
+            if 9 * n <= cap:
+                full = False
+                k.jfa_clear(b)
+        else:
+            n_active[0] = 0
+            k.jfa_expand(changed, n, b, active, n_active)
+            m = int(n_active[0])
+            k.jfa_relax(a, active, m, value)
+            n_changed[0] = 0
+            k.jfa_commit(a, active, m, value, b, n_changed, changed)
+            n = int(n_changed[0])
+            if n == 0:
+                break
+            full = 9 * n > cap
+    log.debug("jump flooding %dx%d: %d correction passes", h, w, n_pass)
     k.jfa_finish(s, a, dist, index, want_index)
     if gpu:
         return dist.to_numpy(), (index.to_numpy() if want_index else None)

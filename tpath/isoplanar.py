@@ -127,6 +127,8 @@ class _Frame:
                 (self.z[i0 + 1], self.g_feed[i0 + 1], self.g_cross[i0 + 1]),
             ]
             weights = [1.0 - f, f]
+        for row in rows:  # a NaN height or slope inside the mask is no sample either
+            valid &= np.isfinite(row[0]) & np.isfinite(row[1]) & np.isfinite(row[2])
         out = []
         for q in range(3):
             acc = np.zeros(self.n_feed)
@@ -212,7 +214,8 @@ def drop_centre_z(zm: ZMap, x: np.ndarray, y: np.ndarray, *, radius_mm: float) -
     k = int(math.ceil(radius_mm * res)) + 1
     oy, ox = np.mgrid[-k : k + 1, -k : k + 1]
     oy, ox = oy.ravel(), ox.ravel()
-    z = np.where(zm.mask, np.asarray(zm.z, dtype=np.float64), -np.inf)
+    z = np.asarray(zm.z, dtype=np.float64)
+    z = np.where(np.asarray(zm.mask, dtype=bool) & np.isfinite(z), z, -np.inf)
     r2 = radius_mm * radius_mm
     chunk = max(1, 2_000_000 // oy.size)
     for s0 in range(0, x.size, chunk):
@@ -247,7 +250,9 @@ def _forward_fill_c(axis: np.ndarray, pole_tol: float) -> tuple[np.ndarray, np.n
     return b, c_out
 
 
-def isoplanar(zm: ZMap, diffs: Differentials, config: Config, *, direction: str) -> Toolpath:
+def isoplanar(
+    zm: ZMap, diffs: Differentials, config: Config, *, direction: str, step_mm: float | None = None
+) -> Toolpath:
     """Iso-planar zig-zag benchmark path on the Z-map (see module doc).
 
     zm : the Z-map; diffs : its differentials (gx, gy used, (H, W) float32 mm/mm);
@@ -261,7 +266,7 @@ def isoplanar(zm: ZMap, diffs: Differentials, config: Config, *, direction: str)
         raise PlanningError("isoplanar: the Z-map mask is empty; nothing to machine")
     frame = _Frame(zm, diffs, direction)
     radius = float(config.tool.radius_mm)
-    ds = float(config.tool.step_mm)
+    ds = float(config.tool.step_mm if step_mm is None else step_mm)
     lam = math.radians(config.evaluation.lead_angle_deg)
     max_link = 2.0 * ds if config.planner.max_link_mm is None else float(config.planner.max_link_mm)
     z_clear = float(np.max(np.asarray(zm.z, dtype=np.float64)[mask])) + config.planner.clearance_mm + radius

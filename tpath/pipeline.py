@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy import ndimage
 
 from . import runtime
 from .config import Config
@@ -35,6 +36,7 @@ from .machine import limit_violations
 from .orientation import orient_curves
 from .projectability import analyse
 from .regions import creases, partition
+from .stepover import convex_curvature, region_steps
 from .result import Benchmark, ImageResult, PartResult
 from .surface import Surface, load, orient_open_surface
 from .toolpath import CUT, LINK, RAPID, Toolpath
@@ -93,7 +95,7 @@ def path_metrics(tp: Toolpath, config: Config) -> dict[str, Any]:
     }
 
 
-def _verify(zm: ZMap, tp: Toolpath, config: Config) -> tuple[dict[str, float], np.ndarray | None]:
+def _verify(zm: ZMap, tp: Toolpath, config: Config, step_mm: float) -> tuple[dict[str, float], np.ndarray | None]:
     from .verify import check
 
     v = check(
@@ -162,6 +164,18 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
             step_mm=config.tool.step_mm,
             crease=crease,
         )
+        step_all = config.tool.step_mm
+        if config.tool.step_formula == "curvature" and len(regions):
+            kappa = convex_curvature(
+                diffs.gx, diffs.gy, zm.mask, resolution=zm.resolution, scale_mm=config.tool.radius_mm
+            )
+            near_crease = ndimage.binary_dilation(crease, iterations=max(1, int(config.tool.radius_mm * zm.resolution)))
+            _k, steps = region_steps(
+                labels, kappa, len(regions), radius_mm=config.tool.radius_mm, scallop_mm=config.tool.scallop_mm, exclude=near_crease
+            )
+            regions["step_mm"] = steps
+            regions["step_px"] = zm.resolution * steps * np.cos(regions["theta_max_rad"])
+            step_all = float(steps.min())
     with stages("distance"):
         field = region_field(labels)
     with stages("contours"):
@@ -196,14 +210,14 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
     scallop = None
     if config.evaluation.verify and tp.n_points:
         with stages("verify"):
-            vm, scallop = _verify(zm, tp, config)
+            vm, scallop = _verify(zm, tp, config, step_all)
             metrics.update(vm)
     if config.evaluation.benchmarks:
         from .isoplanar import isoplanar
 
         for direction in ("x", "y"):
             with stages(f"isoplanar_{direction}"):
-                btp = isoplanar(zm, diffs, config, direction=direction)
+                btp = isoplanar(zm, diffs, config, direction=direction, step_mm=step_all)
                 bm = path_metrics(btp, config)
                 bm["n_curves"] = int(len(np.unique(btp.curve_id[btp.curve_id >= 0])))
                 bm["n_regions"] = 1
@@ -211,7 +225,7 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
                 bm["max_scallop_mm"] = math.nan
                 bm["max_gouge_mm"] = math.nan
                 if config.evaluation.verify and btp.n_points:
-                    bm.update(_verify(zm, btp, config)[0])
+                    bm.update(_verify(zm, btp, config, step_all)[0])
                 benchmarks[f"isoplanar_{direction}"] = Benchmark(btp, bm)
     for w in warnings:
         log.warning("%s: %s", label, w)

@@ -82,19 +82,34 @@ def image_geometry(
     return x0, y0, w, h
 
 
-def _work_items(verts: np.ndarray, faces: np.ndarray, x0: float, y0: float, res: float, h: int):
+#: rows per band of the binned rasteriser (see tpath.kernels.raster)
+BAND_ROWS = 8
+
+
+def _bins(verts: np.ndarray, faces: np.ndarray, x0: float, y0: float, res: float, h: int, w: int, band_rows: int):
+    """Faces listed per band of ``band_rows`` image rows: (band_start (B+1,) int64, band_tris, tri_r0, tri_r1)."""
     from .kernels import raster
 
     n = faces.shape[0]
-    rows = np.empty(n, dtype=np.int32)
-    first = np.empty(n, dtype=np.int32)
-    raster.row_counts(verts, faces, x0, y0, res, h, rows, first)
-    item_face = np.repeat(np.arange(n, dtype=np.int32), rows)
-    starts = np.cumsum(rows, dtype=np.int64) - rows
-    item_row = (np.arange(item_face.shape[0], dtype=np.int64) - np.repeat(starts, rows) + np.repeat(first, rows)).astype(
-        np.int32
-    )
-    return item_face, item_row
+    n_bands = max(1, -(-h // band_rows))
+    count = np.zeros(n_bands, dtype=np.int32)
+    tri_r0 = np.empty(max(n, 1), dtype=np.int32)
+    tri_r1 = np.empty(max(n, 1), dtype=np.int32)
+    start = np.zeros(n_bands + 1, dtype=np.int64)
+    if n == 0:
+        return start, np.zeros(1, dtype=np.int32), tri_r0, tri_r1
+    raster.bin_count(verts, faces, x0, y0, res, h, w, band_rows, count, tri_r0, tri_r1)
+    np.cumsum(count, out=start[1:])
+    tris = np.empty(max(int(start[-1]), 1), dtype=np.int32)
+    if start[-1]:
+        count[:] = 0
+        raster.bin_fill(tri_r0, tri_r1, band_rows, start, count, tris)
+    return start, tris, tri_r0, tri_r1
+
+
+def _centres(o: float, res: float, n: int) -> np.ndarray:
+    """Pixel-centre coordinates o + (i + 0.5)/res, (n,) float64 mm."""
+    return o + (np.arange(n, dtype=np.float64) + 0.5) / res
 
 
 def _as_arrays(surface) -> tuple[np.ndarray, np.ndarray]:
@@ -128,14 +143,16 @@ def rasterise(
     tris = np.ascontiguousarray(faces, dtype=np.int32)
     h, w = int(shape[0]), int(shape[1])
     x0, y0 = float(origin_mm[0]), float(origin_mm[1])
-    z = np.full((h, w), raster.NEG_INF, dtype=np.float32)
+    res = float(resolution)
+    band_rows = BAND_ROWS
+    start, band_tris, tri_r0, tri_r1 = _bins(verts, tris, x0, y0, res, h, w, band_rows)
+    z = np.empty((h, w), dtype=np.float32)
     mask = np.empty((h, w), dtype=np.uint8)
-    if tris.shape[0]:
-        item_face, item_row = _work_items(verts, tris, x0, y0, resolution, h)
-        if item_face.shape[0]:
-            raster.rasterise(verts, tris, item_face, item_row, x0, y0, float(resolution), z)
-    raster.finish(z, mask)
-    return z, mask.astype(bool)
+    raster.raster_bands(
+        verts, tris, _centres(x0, res, w), _centres(y0, res, h), start, band_tris, tri_r0, tri_r1,
+        band_rows, x0, res, z, mask,
+    )
+    return z, mask.view(np.bool_)
 
 
 def zmap(surface, resolution: float = 10.0, margin: float = 1.0, *, max_pixels: int | None = None) -> ZMap:
@@ -170,10 +187,13 @@ def hidden_faces(surface, zm: ZMap, *, tol_mm: float | None = None) -> tuple[np.
     if tol_mm is None:
         span = float(np.ptp(verts, axis=0).max()) if verts.size else 1.0
         tol_mm = max(1e-6, 1e-5 * span)
-    z = np.where(zm.mask, zm.z, np.float32(raster.NEG_INF)).astype(np.float32)
-    item_face, item_row = _work_items(verts, faces, zm.origin_mm[0], zm.origin_mm[1], zm.resolution, h)
-    if item_face.shape[0]:
-        raster.occlusion(
-            verts, faces, item_face, item_row, zm.origin_mm[0], zm.origin_mm[1], zm.resolution, float(tol_mm), z, covered, hidden
+    x0, y0, res = float(zm.origin_mm[0]), float(zm.origin_mm[1]), float(zm.resolution)
+    start, band_tris, tri_r0, tri_r1 = _bins(verts, faces, x0, y0, res, h, w, BAND_ROWS)
+    if faces.shape[0] and start[-1]:
+        z = np.ascontiguousarray(zm.z, dtype=np.float32)
+        m = np.ascontiguousarray(zm.mask, dtype=np.bool_).view(np.uint8)
+        raster.occlusion_bands(
+            verts, faces, _centres(x0, res, w), _centres(y0, res, h), start, band_tris, tri_r0, tri_r1,
+            BAND_ROWS, x0, res, float(tol_mm), z, m, covered, hidden,
         )
     return covered, hidden

@@ -1,0 +1,46 @@
+"""Side step for a scallop height: flat formula and the exact convex-circle geometry."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from conftest import grid_zmap
+from tpath.inclination import differentials
+from tpath.stepover import convex_curvature, step_mm
+
+
+def cusp_height(r, rho, ds):
+    """Scallop between two balls of radius r tangent to a circle of radius rho, ds apart along it."""
+    phi = ds / rho
+    a = rho + r  # ball centres on a circle of radius a, half-angle phi/2 apart
+    # cusp on the bisector at distance t from the centre: |t e - a (cos, sin)| = r
+    c = math.cos(phi / 2)
+    t = a * c - math.sqrt(r * r - (a * math.sin(phi / 2)) ** 2)  # the lower intersection
+    return t - rho
+
+
+def test_flat_step_is_exact():
+    ds = step_mm(2.0, 0.25)
+    assert math.isclose(2.0 - math.sqrt(4.0 - (ds / 2) ** 2), 0.25, rel_tol=1e-12)
+
+
+@pytest.mark.parametrize("rho", [5.0, 20.0, 100.0])
+def test_convex_step_leaves_exactly_h(rho):
+    ds = step_mm(2.0, 0.25, 1.0 / rho)
+    assert ds < step_mm(2.0, 0.25)
+    assert math.isclose(cusp_height(2.0, rho, ds), 0.25, rel_tol=1e-9)
+
+
+def test_convex_curvature_of_a_sphere_at_ball_scale():
+    rs = 50.0
+    zm, X, Y = grid_zmap(lambda X, Y: np.sqrt(rs**2 - (X - 10) ** 2 - (Y - 10) ** 2))
+    d = differentials(zm.z, zm.mask, resolution=zm.resolution)
+    k = convex_curvature(d.gx, d.gy, zm.mask, resolution=zm.resolution, scale_mm=2.0)
+    c = k[60:140, 60:140]
+    assert np.all(np.abs(c - 1 / rs) < 0.1 / rs)  # within 10 %, slightly high (conservative) on slopes
+    bowl, *_ = grid_zmap(lambda X, Y: 0.01 * ((X - 10) ** 2 + (Y - 10) ** 2))
+    d = differentials(bowl.z, bowl.mask, resolution=bowl.resolution)
+    assert np.all(convex_curvature(d.gx, d.gy, bowl.mask, resolution=10.0, scale_mm=2.0) == 0)
