@@ -58,6 +58,21 @@ def _box(verts: ti.template(), i0: ti.i32, i1: ti.i32, i2: ti.i32, o: ti.f64, re
     return a, b
 
 
+@ti.func
+def _face_rows(verts: ti.template(), faces: ti.template(), f: ti.i32, x0: ti.f64, y0: ti.f64, res: ti.f64,
+               height: ti.i32, width: ti.i32):
+    """First and last centre row face f may cover (last < first: none)."""
+    i0 = faces[f, 0]
+    i1 = faces[f, 1]
+    i2 = faces[f, 2]
+    a2 = _edge(verts[i0, 0], verts[i0, 1], verts[i1, 0], verts[i1, 1], verts[i2, 0], verts[i2, 1])
+    r0, r1 = _box(verts, i0, i1, i2, y0, res, height, 1)
+    c0, c1 = _box(verts, i0, i1, i2, x0, res, width, 0)
+    if a2 == 0.0 or c1 < c0:
+        r1 = r0 - 1
+    return r0, r1
+
+
 @ti.kernel
 def bin_count(
     verts: ti.types.ndarray(dtype=ti.f64, ndim=2),
@@ -68,29 +83,27 @@ def bin_count(
     height: ti.i32,
     width: ti.i32,
     band_rows: ti.i32,
-    band_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    count: ti.types.ndarray(dtype=ti.i32, ndim=2),
     tri_r0: ti.types.ndarray(dtype=ti.i32, ndim=1),
     tri_r1: ti.types.ndarray(dtype=ti.i32, ndim=1),
 ):
-    """Per face: first/last centre row it may cover (tri_r1 < tri_r0: none); per band: faces listed.
+    """Per face: first/last centre row it may cover (tri_r1 < tri_r0: none).
 
-    band_count (n_bands,) must be zero on entry. Faces with a zero
-    projected area or no centre column in the image cover nothing.
+    count (C, n_bands), zero on entry: count[c, b] = faces of chunk c (the
+    faces c F / C .. (c + 1) F / C - 1) listed in band b. One task per
+    chunk, so no atomics. Faces with a zero projected area or no centre
+    column in the image cover nothing.
     """
-    for f in range(faces.shape[0]):
-        i0 = faces[f, 0]
-        i1 = faces[f, 1]
-        i2 = faces[f, 2]
-        a2 = _edge(verts[i0, 0], verts[i0, 1], verts[i1, 0], verts[i1, 1], verts[i2, 0], verts[i2, 1])
-        r0, r1 = _box(verts, i0, i1, i2, y0, res, height, 1)
-        c0, c1 = _box(verts, i0, i1, i2, x0, res, width, 0)
-        if a2 == 0.0 or c1 < c0:
-            r1 = r0 - 1
-        tri_r0[f] = r0
-        tri_r1[f] = r1
-        if r1 >= r0:
-            for b in range(r0 // band_rows, r1 // band_rows + 1):
-                ti.atomic_add(band_count[b], 1)
+    n = faces.shape[0]
+    n_chunks = count.shape[0]
+    for c in range(n_chunks):
+        for f in range((c * n) // n_chunks, ((c + 1) * n) // n_chunks):
+            r0, r1 = _face_rows(verts, faces, f, x0, y0, res, height, width)
+            tri_r0[f] = r0
+            tri_r1[f] = r1
+            if r1 >= r0:
+                for b in range(r0 // band_rows, r1 // band_rows + 1):
+                    count[c, b] += 1
 
 
 @ti.kernel
@@ -98,18 +111,24 @@ def bin_fill(
     tri_r0: ti.types.ndarray(dtype=ti.i32, ndim=1),
     tri_r1: ti.types.ndarray(dtype=ti.i32, ndim=1),
     band_rows: ti.i32,
-    band_start: ti.types.ndarray(dtype=ti.i64, ndim=1),
-    band_fill: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    offset: ti.types.ndarray(dtype=ti.i64, ndim=2),
     band_tris: ti.types.ndarray(dtype=ti.i32, ndim=1),
 ):
-    """band_tris[band_start[b]:band_start[b + 1]] = the faces of band b (any order); band_fill zero on entry."""
-    for f in range(tri_r0.shape[0]):
-        r0 = tri_r0[f]
-        r1 = tri_r1[f]
-        if r1 >= r0:
-            for b in range(r0 // band_rows, r1 // band_rows + 1):
-                k = ti.atomic_add(band_fill[b], 1)
-                band_tris[band_start[b] + k] = f
+    """Counting sort of the faces into bands, in face order within each band.
+
+    offset (C, n_bands): where chunk c writes its first face of band b (the
+    host's prefix sums of ``bin_count``'s counts); advanced in place.
+    """
+    n = tri_r0.shape[0]
+    n_chunks = offset.shape[0]
+    for c in range(n_chunks):
+        for f in range((c * n) // n_chunks, ((c + 1) * n) // n_chunks):
+            r0 = tri_r0[f]
+            r1 = tri_r1[f]
+            if r1 >= r0:
+                for b in range(r0 // band_rows, r1 // band_rows + 1):
+                    band_tris[offset[c, b]] = f
+                    offset[c, b] += 1
 
 
 @ti.func
@@ -161,6 +180,19 @@ def _narrow(e0: ti.f64, q: ti.f64, p: ti.f64, py: ti.f64, ly: ti.f64, xabs: ti.f
 
 
 @ti.func
+def _inside(px: ti.f64, a0: ti.f64, q0: ti.f64, lx0: ti.f64, tl0: ti.i32, a1: ti.f64, q1: ti.f64, lx1: ti.f64,
+            tl1: ti.i32, a2: ti.f64, q2: ti.f64, lx2: ti.f64, tl2: ti.i32) -> ti.i32:
+    """The exact test of one centre (row constants a_k = P_k (py - ly_k) given)."""
+    return _owns(a0 - q0 * (px - lx0), tl0) & _owns(a1 - q1 * (px - lx1), tl1) & _owns(a2 - q2 * (px - lx2), tl2)
+
+
+@ti.func
+def _is_nan(v: ti.f32) -> ti.i32:
+    """NaN by its bits (immune to fast-math)."""
+    return (ti.bit_cast(v, ti.i32) & 0x7FFFFFFF) > 0x7F800000
+
+
+@ti.func
 def _scan(
     verts: ti.template(),
     faces: ti.template(),
@@ -178,7 +210,13 @@ def _scan(
 ):
     """Scan face f on rows r_lo..r_hi (inclusive).
 
-    occl = 0: keep the highest height per covered centre in zmap.
+    On each row the covered centres form one run of columns (each computed
+    edge function is monotone along the row): its two ends are found by the
+    exact test, walking inwards from the predicted interval, and the run
+    in between is written without testing. Heights come from the plane of
+    the triangle in float64, clamped to the triangle's z range.
+
+    occl = 0: keep the highest height per covered centre in zmap (NaN = none yet).
     occl = 1: count (covered, hidden) centres of f if it faces up in the file's
     winding, zmap being read only (hidden: mask set and zmap > z + tol).
     """
@@ -197,9 +235,25 @@ def _scan(
         go = up
     if go:
         c0, c1 = _box(verts, i0, i1, i2, x0, res, width, 0)
-        z0 = verts[i0, 2]
-        z1 = verts[i1, 2]
-        z2 = verts[i2, 2]
+        vx0 = verts[i0, 0]
+        vy0 = verts[i0, 1]
+        vz0 = verts[i0, 2]
+        ux = verts[i1, 0] - vx0
+        uy = verts[i1, 1] - vy0
+        uz = verts[i1, 2] - vz0
+        wx = verts[i2, 0] - vx0
+        wy = verts[i2, 1] - vy0
+        wz = verts[i2, 2] - vz0
+        # z = z0 + (nx (x - x0) + ny (y - y0)) / nz: the numerator is summed before the one
+        # division, so a sliver's ill-conditioned nz scales the (small) height step only
+        nz = ux * wy - uy * wx
+        nx = uz * wy - uy * wz
+        ny = ux * wz - uz * wx
+        inv = ti.cast(0.0, ti.f64)
+        if nz != 0.0:
+            inv = 1.0 / nz
+        zlo = ti.min(vz0, verts[i1, 2], verts[i2, 2])
+        zhi = ti.max(vz0, verts[i1, 2], verts[i2, 2])
         # e0: edge i1 -> i2 (opposite v0), e1: i2 -> i0, e2: i0 -> i1
         lx0, ly0, p0, q0, tl0 = _edge_setup(verts, i1, i2)
         lx1, ly1, p1, q1, tl1 = _edge_setup(verts, i2, i0)
@@ -223,20 +277,28 @@ def _scan(
                 t_lo, t_hi = _narrow(a2r - q2 * (xa - lx2), q2, p2, py, ly2, xabs, lx2, res, t_lo, t_hi, n)
                 ca = c0 + ti.max(t_lo, 0)
                 cb = c0 + ti.min(t_hi, n)
-            for ix in range(ca, cb + 1):
-                px = xs[ix]
-                e0 = a0 - q0 * (px - lx0)
-                e1 = a1 - q1 * (px - lx1)
-                e2 = a2r - q2 * (px - lx2)
-                if _owns(e0, tl0) & _owns(e1, tl1) & _owns(e2, tl2):
-                    z = (e0 * z0 + e1 * z1 + e2 * z2) / (e0 + e1 + e2)
-                    if ti.static(occl):
-                        cov += 1
+            # first covered column of the run
+            while ca <= cb:
+                if _inside(xs[ca], a0, q0, lx0, tl0, a1, q1, lx1, tl1, a2r, q2, lx2, tl2):
+                    break
+                ca += 1
+            if ca <= cb:
+                while cb > ca:
+                    if _inside(xs[cb], a0, q0, lx0, tl0, a1, q1, lx1, tl1, a2r, q2, lx2, tl2):
+                        break
+                    cb -= 1
+                zr = ny * (py - vy0)
+                if ti.static(occl):
+                    cov += cb - ca + 1
+                    for ix in range(ca, cb + 1):
+                        z = ti.min(ti.max(vz0 + (zr + nx * (xs[ix] - vx0)) * inv, zlo), zhi)
                         if mask[iy, ix] != 0 and ti.cast(zmap[iy, ix], ti.f64) > z + tol:
                             hid += 1
-                    else:
-                        zf = ti.cast(z, ti.f32)
-                        if zf > zmap[iy, ix]:
+                else:
+                    for ix in range(ca, cb + 1):
+                        zf = ti.cast(ti.min(ti.max(vz0 + (zr + nx * (xs[ix] - vx0)) * inv, zlo), zhi), ti.f32)
+                        cur = zmap[iy, ix]
+                        if _is_nan(cur) or zf > cur:
                             zmap[iy, ix] = zf
     return cov, hid
 
@@ -255,12 +317,11 @@ def raster_bands(
     x0: ti.f64,
     res: ti.f64,
     zmap: ti.types.ndarray(dtype=ti.f32, ndim=2),
-    mask: ti.types.ndarray(dtype=ti.u8, ndim=2),
 ):
-    """The Z-map (H, W) float32 mm, NaN outside, and its mask (H, W) uint8, one band per task.
+    """The Z-map (H, W) float32 mm, NaN where no face covers the centre; one band per task.
 
-    xs (W,), ys (H,) float64: pixel-centre coordinates (mm). zmap and mask
-    need no initialisation.
+    xs (W,), ys (H,) float64: pixel-centre coordinates (mm). zmap needs no
+    initialisation; the host derives the mask as ``zmap == zmap``.
     """
     h = zmap.shape[0]
     w = zmap.shape[1]
@@ -269,19 +330,12 @@ def raster_bands(
         rb = ti.min(ra + band_rows, h) - 1
         for iy in range(ra, rb + 1):
             for ix in range(w):
-                zmap[iy, ix] = NEG_INF
+                zmap[iy, ix] = ti.math.nan
         k = band_start[b]
         while k < band_start[b + 1]:  # int64 index (a while loop: range() would be int32)
             f = band_tris[k]
-            _scan(verts, faces, f, xs, ys, ti.max(tri_r0[f], ra), ti.min(tri_r1[f], rb), x0, res, zmap, mask, 0.0, 0)
+            _scan(verts, faces, f, xs, ys, ti.max(tri_r0[f], ra), ti.min(tri_r1[f], rb), x0, res, zmap, zmap, 0.0, 0)
             k += 1
-        for iy in range(ra, rb + 1):
-            for ix in range(w):
-                if zmap[iy, ix] > -1.0e38:
-                    mask[iy, ix] = 1
-                else:
-                    mask[iy, ix] = 0
-                    zmap[iy, ix] = ti.math.nan
 
 
 @ti.kernel

@@ -26,7 +26,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tpath import batch, catalogue
-from tpath.batch import PartSource, UsageError, assign_part_ids, discover, part_id_for, run_catalogue
+from tpath.batch import UsageError, assign_part_ids, discover, part_id_for, run_catalogue
 from tpath.config import Config
 from tpath.errors import LockError
 from tpath.lock import RunLock
@@ -59,6 +59,8 @@ def fake_plan(data: bytes, *, suffix, name, config, source_path, sidecar_bytes=N
         time.sleep(120)
     if data.startswith(b"RAISE"):
         raise RuntimeError("fake planner bug")
+    if data.startswith(b"SLOW"):
+        time.sleep(0.05)
     if data.startswith(b"BAD"):
         return PartResult(part_id=name, status="failed", error=f"{source_path}: bad input", provenance={})
     side = len(sidecar_bytes) if sidecar_bytes is not None else -1
@@ -387,6 +389,26 @@ def test_resume_notices_a_changed_sidecar_and_a_corrupt_part_file(tmp_path):
     assert {r.part_id: r.metrics["n_curves"] for r in s.records}["h.npy"] == len('{"pixel_mm": 2}')
 
 
+def test_catalogue_is_rewritten_during_the_run(tmp_path, monkeypatch):
+    root = tmp_path / "cat"
+    for i in range(4):
+        _write(root / f"p{i}.stl", f"SLOW {i}")
+    out = tmp_path / "out"
+    monkeypatch.setattr(batch, "CATALOGUE_EVERY_PARTS", 1)
+    monkeypatch.setattr(batch, "CATALOGUE_MAX_SHARE", 0.0)  # no throttle: deterministic
+    seen = []
+
+    def progress(ev):
+        if ev.kind == "part" and (out / "catalogue.h5").exists():
+            a = catalogue.read_catalogue(out / "catalogue.h5")["attrs"]
+            seen.append((a["n_parts"], a["n_pending"]))
+
+    run_catalogue(root, out, Config(), workers=0, planner=FAKE, progress=progress)
+    # each part event sees the catalogue written after the previous part
+    assert seen == [(1, 3), (2, 2), (3, 1)]
+    check_catalogue(out, {f"p{i}.stl": "ok" for i in range(4)})
+
+
 def test_temporaries_of_a_killed_run_are_removed(tmp_path):
     root = tmp_path / "cat"
     _write(root / "a.stl", "a")
@@ -441,6 +463,15 @@ def dome_stl(path: Path, height: float = 10.0) -> Path:
     return path
 
 
+def wall_stl(path: Path) -> Path:
+    import trimesh
+
+    v = np.array([[0, 0, 0], [10, 0, 0], [10, 10, 0], [0, 10, 0], [10, 0, 5], [10, 10, 5]], float)
+    f = np.array([[0, 1, 2], [0, 2, 3], [1, 4, 5], [1, 5, 2]])
+    trimesh.Trimesh(v, f, process=False).export(path)
+    return path
+
+
 def check_part_file(path: Path, *, status: str) -> None:
     """SPEC 6, part file: root attrs, provenance; for ok parts every group and dataset."""
     with h5py.File(path, "r") as f:
@@ -489,16 +520,19 @@ def test_real_planner_good_and_bad_parts(tmp_path):
     _write(root / "truncated.stl", b"\0" * 80 + (1000).to_bytes(4, "little"))
     _write(root / "nan.obj", "v nan 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
     _write(root / "hm.png", b"\x89PNG not really")  # no sidecar
+    wall_stl(root / "wall.stl")  # a plane with a vertical wall: not projectable
     s = run_catalogue(root, None, small_config(), workers=0, gcode=True, arch="cpu")
     out = tmp_path / "parts.tpath"
     by = {r.part_id: r for r in s.records}
-    assert sorted(by) == ["dome.stl", "empty.stl", "hm.png", "nan.obj", "nested__dome_2.stl", "truncated.stl"]
-    assert s.exit_code == 1 and s.n_ok == 2
+    assert sorted(by) == ["dome.stl", "empty.stl", "hm.png", "nan.obj", "nested__dome_2.stl", "truncated.stl",
+                          "wall.stl"]
+    assert s.exit_code == 1 and s.n_ok == 2, [(r.part_id, r.error) for r in s.records]
     for pid, r in by.items():
         check_part_file(out / "parts" / f"{pid}.h5", status=r.status)
         if not r.ok:
             assert r.error.startswith(r.source_path + ":") and "\n" not in r.error
     assert "empty" in by["empty.stl"].error
+    assert "not projectable" in by["wall.stl"].error and "0.3333" in by["wall.stl"].error
     rows = check_catalogue(out, {k: r.status for k, r in by.items()})
     with h5py.File(out / "parts" / "dome.stl.h5", "r") as f:
         assert rows["dome.stl"]["n_points"] == f["metrics"].attrs["n_points"]
@@ -510,7 +544,7 @@ def test_real_planner_good_and_bad_parts(tmp_path):
     (out / "gcode" / "dome.stl.ngc").unlink()
     s2 = run_catalogue(root, None, small_config(), workers=0, gcode=True, arch="cpu")
     assert {r.part_id for r in s2.records if not r.skipped} == {"dome.stl", "empty.stl", "hm.png", "nan.obj",
-                                                                 "truncated.stl"}
+                                                                 "truncated.stl", "wall.stl"}
     assert (out / "gcode" / "dome.stl.ngc").read_text() == text
 
 

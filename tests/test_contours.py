@@ -236,6 +236,17 @@ def test_labels_use_their_own_levels_and_never_cross():
         np.testing.assert_array_equal(alone.points, pl.points[np.repeat(sel, pl.count)])
 
 
+def test_one_level_per_label_with_a_huge_step():
+    # the way the coverage pass asks for a single extra level per blob
+    field, labels = two_label_problem(seed=4)
+    off = np.array([0.3, -0.4])
+    pl = extract_levels(field, labels, step_px=[1e12, 1e12], offset_px=off)
+    ref = extract_levels_reference(field, labels, step_px=[1e12, 1e12], offset_px=off)
+    assert_same_polylines(pl, ref)
+    assert len(pl) > 0 and np.all(pl.level_index == 0)
+    np.testing.assert_array_equal(pl.level, off[pl.label])
+
+
 def test_deterministic_ordering():
     field, labels = two_label_problem(seed=5)
     kw = dict(step_px=[0.25, 0.5], offset_px=[-3.0, -3.0])

@@ -5,12 +5,14 @@ Bounds reached (x64 CPU, the cases below):
 - ``method="exact"``: bit for bit ``np.float32(scipy.ndimage.distance_transform_edt(~seeds))``
   (max abs error 0 px) on every case, and the nearest-seed index is a
   nearest seed (its distance equals scipy's).
-- ``method="jfa"`` (edge seeds, JFA+2, then steps of 1 until stable): max
-  error 0 px on the smooth band, random disks and random points at 256^2 to
-  512^2 tested here; the stated bound, asserted, is 0.5 px anywhere. Over
-  1024^2 and 2048^2 the worst seen was 0.031 px (one pixel of a smooth band);
-  plain JFA reaches 9 px on filled random disks when every seed pixel is
-  flooded, 0.34 px from edge seeds only, and JFA+2 0.26 px.
+- ``method="jfa"`` (edge seeds, JFA+2, then steps of 1 until stable): the
+  stated bound, asserted everywhere, is 0.5 px. Reached here: exact up to
+  float32 rounding (< 1e-4 px) on the smooth bands, random disks and random
+  points at 97 to 517 px a side, 0.028 px (2 pixels wrong) on the 1024^2
+  smooth band; ``JFA_REACHED_PX`` asserts those. Over 1024^2 to 4096^2 smooth
+  bands and random disks the worst seen was 0.031 px. For comparison, plain
+  JFA reaches 9 px on filled random disks when every seed pixel is flooded,
+  0.34 px from edge seeds only, and JFA+2 0.26 px.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from tpath import runtime
 from tpath.distance import _jfa, boundary_pixels, distance_field, nearest_seed, resolve_method
 
 JFA_BOUND_PX = 0.5
+JFA_REACHED_PX = {"band_1024": 0.03}  # other cases: 1e-4 (float32 rounding)
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -70,6 +73,7 @@ CASES = {
     "points_256": lambda: random_points(256, 256),
     "points_400x97": lambda: random_points(400, 97, p=0.003, seed=2),
 }
+JFA_CASES = {**CASES, "band_1024": lambda: smooth_band(1024, 1024)}
 
 
 # --------------------------------------------------------------------------- exact
@@ -162,12 +166,13 @@ def test_exact_property_equals_scipy(s, keep):
 
 
 # --------------------------------------------------------------------------- jfa
-@pytest.mark.parametrize("name", sorted(CASES))
+@pytest.mark.parametrize("name", sorted(JFA_CASES))
 def test_jfa_error_bound(name):
-    s = CASES[name]()
+    s = JFA_CASES[name]()
     d = distance_field(s, method="jfa")
     err = np.abs(d.astype(np.float64) - ndimage.distance_transform_edt(~s))
     assert err.max() <= JFA_BOUND_PX, err.max()
+    assert err.max() <= JFA_REACHED_PX.get(name, 1e-4), err.max()
     assert (d[s] == 0).all() and (d >= scipy_edt(s) - 1e-4).all()  # never below the truth
 
 

@@ -67,6 +67,7 @@ Faults
 from __future__ import annotations
 
 import contextlib
+import datetime as _dt
 import functools
 import hashlib
 import importlib
@@ -74,6 +75,7 @@ import inspect
 import logging
 import math
 import os
+import platform
 import queue as _queue
 import re
 import shlex
@@ -101,9 +103,11 @@ SIDECAR_SUFFIX = ".json"
 HEIGHTMAP_WITH_SIDECAR = (".npy", ".tif", ".tiff", ".png")
 MAX_PART_ID = 200
 #: catalogue.h5 is rewritten during a run after this many new parts (or
-#: 30 s), but never more often than 20x the time one rewrite takes
+#: 30 s), but it may take at most this share of the run's time (a rewrite
+#: waits 1/share times as long as the last one took)
 CATALOGUE_EVERY_PARTS = 10
 CATALOGUE_EVERY_S = 30.0
+CATALOGUE_MAX_SHARE = 0.05
 
 _ID_BAD = re.compile(r"[^A-Za-z0-9._-]")
 _SCHEDULER_RE = re.compile(r"^(tcp|tls)://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})$")
@@ -433,11 +437,7 @@ def _version(dist: str) -> str:
 
 def _failure_provenance(src: PartSource, config: Config, *, command: str, arch: str, elapsed_s: float) -> dict:
     """SPEC 6 provenance for a part the parent records as failed (no worker result)."""
-    import platform
-
     import numpy as np
-
-    import datetime as _dt
 
     now = _dt.datetime.now(_dt.timezone.utc)
     finished = now.strftime("%Y-%m-%dT%H:%M:%S.%fZ")
@@ -458,10 +458,12 @@ def _failure_provenance(src: PartSource, config: Config, *, command: str, arch: 
 
 def _plan_bytes(
     data: bytes, sidecar: bytes | None, meta: dict[str, Any], config: Config, planner: Callable[..., Any]
-) -> tuple[bytes, str | None, str, dict[str, float], Any]:
+) -> tuple[bytes, str | None, str, dict[str, float], str]:
     """Plan one part's bytes and serialise it: the code path of every worker.
 
-    Returns ``(part_file_image, gcode_text_or_None, gcode_error, timings, result)``.
+    Returns ``(part_file_image, gcode_text_or_None, gcode_error, timings, kind)``
+    with ``kind`` "ok", "planner" (a failed result) or "exception" (the
+    planner raised; turned into a failed result here).
     """
     from . import io as tio
 
@@ -602,7 +604,7 @@ def _cores() -> int:
 
 def default_out(root: Path) -> Path:
     """``DIR.tpath`` beside ``DIR``."""
-    root = Path(root).absolute()
+    root = Path(root).resolve()
     return root.parent / f"{root.name}.tpath"
 
 
@@ -752,7 +754,8 @@ class _Run:
     def maybe_catalogue(self, *, force: bool = False) -> None:
         now = time.monotonic()
         due = self._cat_new > 0 and (self._cat_new >= CATALOGUE_EVERY_PARTS or now - self._cat_last >= CATALOGUE_EVERY_S)
-        if not force and not (due and now - self._cat_last >= 20.0 * self._cat_cost):
+        wait = self._cat_cost / CATALOGUE_MAX_SHARE if CATALOGUE_MAX_SHARE > 0 else 0.0
+        if not force and not (due and now - self._cat_last >= wait):
             return
         t0 = time.perf_counter()
         pending = len(self.expected - set(self.rows))
@@ -824,7 +827,7 @@ def run_catalogue(
         raise UsageError(f"{root}: no such folder")
     if not root.is_dir():
         raise UsageError(f"{root}: not a folder (expected a catalogue folder of surface files)")
-    root = root.absolute()
+    root = root.resolve()
     out = Path(out).absolute() if out is not None else default_out(root)
     if out.resolve() == root.resolve():
         raise UsageError(f"{out}: OUT must not be DIR itself")
@@ -837,7 +840,7 @@ def run_catalogue(
     if timeout_s is not None and not timeout_s > 0:
         raise UsageError(f"--timeout: expected > 0 seconds, got {timeout_s}")
     _load_planner(planner)  # fail early on a bad planner spec
-    command = command or shlex.join(["tpath", "run", *sys.argv[1:]] if sys.argv else ["tpath", "run", str(root)])
+    command = command or (shlex.join(sys.argv) if sys.argv and sys.argv[0] else f"run_catalogue({str(root)!r})")
 
     lock = RunLock(out).acquire()
     handler = None
@@ -890,6 +893,8 @@ def run_catalogue(
                                                    planner=planner)
             elif workers == 0:
                 n_workers, threads = 0, cores
+                if timeout_s is not None:
+                    log.warning("--timeout is not enforced with --workers 0 (planning in this process)")
                 _execute_inline(run, todo, arch=arch, planner=planner)
             else:
                 want = cores if workers is None else workers

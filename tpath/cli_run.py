@@ -34,7 +34,7 @@ class _NoPartLines(logging.Filter):
         return record.name != _PART_LOGGER
 
 
-def _console_logging(verbose: int, quiet: bool, debug: bool) -> tuple[logging.Handler, int, bool]:
+def _console_logging(verbose: int, quiet: bool, debug: bool, err: Console) -> tuple[logging.Handler, int, bool]:
     level = logging.WARNING
     if verbose == 1:
         level = logging.INFO
@@ -42,8 +42,13 @@ def _console_logging(verbose: int, quiet: bool, debug: bool) -> tuple[logging.Ha
         level = logging.DEBUG
     if quiet:
         level = logging.ERROR
-    handler = logging.StreamHandler(sys.stderr)
-    handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
+    if err.is_terminal:  # log records render above the live progress bar
+        from rich.logging import RichHandler
+
+        handler: logging.Handler = RichHandler(console=err, show_path=False, show_time=False)
+    else:
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
     handler.setLevel(level)
     handler.addFilter(_NoPartLines())
     pkg = logging.getLogger("tpath")
@@ -159,7 +164,7 @@ def summary_table(summary) -> list[Table]:
 
 def run_command(
     dir: Annotated[Path, typer.Argument(help="Catalogue folder: every supported surface file below it is a part.",
-                                        show_default=False)],
+                                        show_default=False, metavar="DIR")],
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Output folder (default: DIR.tpath beside DIR).")] = None,
     workers: Annotated[Optional[int], typer.Option("--workers", "-w", help="Local worker processes (default: the cores); 0 plans in this process.")] = None,
     scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Run on a Dask cluster instead: tcp://HOST:PORT (needs the dask extra: pip install tpath\\[dask]).")] = None,
@@ -178,7 +183,7 @@ def run_command(
 
     err = Console(stderr=True)
     outc = Console()
-    handler, old_level, old_propagate = _console_logging(verbose, quiet, debug)
+    handler, old_level, old_propagate = _console_logging(verbose, quiet, debug, err)
     reporter = None
     try:
         try:
@@ -191,7 +196,7 @@ def run_command(
                 reporter = _PlainProgress(err)
             summary = run_catalogue(
                 dir, out, cfg, workers=workers, scheduler=scheduler, force=force, timeout_s=timeout,
-                gcode=gcode, arch=arch, progress=reporter, command=shlex.join(["tpath", "run", *sys.argv[1:]]),
+                gcode=gcode, arch=arch, progress=reporter, command=_command_line(),
             )
         except TpathError as exc:
             if reporter is not None:
@@ -199,6 +204,13 @@ def run_command(
             if debug:
                 raise
             typer.echo(f"tpath run: error: {' '.join(str(exc).split())}", err=True)
+            raise typer.Exit(2) from None
+        except OSError as exc:  # the output folder cannot be written (disk full, permissions)
+            if reporter is not None:
+                reporter.close()
+            if debug:
+                raise
+            typer.echo(f"tpath run: error: {exc}", err=True)
             raise typer.Exit(2) from None
         except KeyboardInterrupt:
             if reporter is not None:
@@ -219,7 +231,18 @@ def run_command(
         pkg.propagate = old_propagate
 
 
+_STANDALONE = {"on": False}
+
+
+def _command_line() -> str:
+    """The command as a person typed it, for provenance."""
+    if _STANDALONE["on"]:  # python -m tpath.cli_run DIR ...
+        return shlex.join(["tpath", "run", *sys.argv[1:]])
+    return shlex.join(["tpath", *sys.argv[1:]]) if sys.argv else "tpath run"
+
+
 def main() -> None:
+    _STANDALONE["on"] = True
     app = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
     app.command()(run_command)
     app()

@@ -93,6 +93,10 @@ class PlannerConfig:
     allow_overhang: bool = False
     #: cutting direction of closed curves seen from +Z: "ccw" or "cw"
     direction: str = "ccw"
+    #: Gaussian sigma (mm) of the inclination used to draw the regions' windows;
+    #: the facets of a mesh make theta piecewise constant, and its jagged
+    #: iso-lines would make jagged regions (0 = the raw Sobel inclination)
+    smooth_theta_mm: float = 0.5
     #: a slope-angle jump between neighbouring pixels above this is a C0 crease (rad, 15 deg)
     crease_angle_rad: float = 0.2618
     #: below this horizontal normal component the C angle is held (pole)
@@ -112,6 +116,7 @@ class PlannerConfig:
             raise ConfigError(f"planner.direction: expected 'ccw' or 'cw', got {self.direction!r}")
         _positive("planner.pole_tolerance", self.pole_tolerance, allow_zero=True)
         _positive("planner.crease_angle_rad", self.crease_angle_rad)
+        _positive("planner.smooth_theta_mm", self.smooth_theta_mm, allow_zero=True)
 
 
 @dataclass(frozen=True, kw_only=True)

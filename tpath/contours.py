@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import runtime
-from .errors import ConfigError
+from .errors import ConfigError, PlanningError
 
 log = logging.getLogger(__name__)
 
@@ -206,7 +206,7 @@ def extract_levels(
         cand, row_cand, row_offset, row_written, seg_cell, seg_level, seg_side, seg_pts,
     )
     if not np.array_equal(row_written, row_count):
-        raise RuntimeError("contour kernels disagree on the segment count (count vs emit pass)")
+        raise PlanningError("contour kernels disagree on the segment count (count vs emit pass)")
 
     nxt = np.empty(n, np.int32)
     has_prev = np.zeros(n, np.int32)
@@ -223,7 +223,7 @@ def extract_levels(
                       ch_seg, ch_start, ch_count, ch_closed, n_out)
     k = int(n_out[0])
     if int(n_out[1]) != out_pts.shape[0]:
-        raise RuntimeError("contour chaining wrote an unexpected number of points")
+        raise PlanningError("contour chaining wrote an unexpected number of points")
     ch_seg = ch_seg[:k]
     cell = seg_cell[ch_seg]
     rows = cell // (w - 1)

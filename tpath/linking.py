@@ -225,8 +225,10 @@ def link_toolpath(
     nrm = np.where(is_curve[:, None], curves.normal[ci], s_n[si])
     clear = ~is_curve & (s_kind[si] == 1)
     nrm = np.where(clear[:, None], axis, nrm)
+    on_surface = is_curve | (s_kind[si] == 0)
+    cc, nrm, n_lifted = lift_gouges(zm, cc, nrm, on_surface, radius_mm=R)
     table = np.array(curve_rows, dtype=CURVE_DTYPE)
-    return Toolpath.build(
+    tp = Toolpath.build(
         cc=cc,
         normal=nrm,
         axis=axis,
@@ -239,3 +241,45 @@ def link_toolpath(
         curve_id=curve_id,
         curves=table,
     )
+    tp.n_lifted = n_lifted  # type: ignore[attr-defined]
+    return tp
+
+
+def lift_gouges(zm: ZMap, cc: np.ndarray, normal: np.ndarray, sel: np.ndarray, *, radius_mm: float, tol_mm: float = 1e-6):
+    """Local gouge avoidance: lift each ball (centre cc + R n) to the drop-cutter height of the Z-map.
+
+    Where the ball tangent at cc would enter the surface elsewhere (a concave
+    bend tighter than R), its centre is raised until it only touches, and cc
+    and n become the touching point and the direction from it to the centre,
+    so that center = cc + R n still holds. Returns cc, n and the number of
+    lifted points.
+    """
+    from . import runtime
+    from .kernels import dropcutter
+
+    runtime.ensure_init()
+    idx = np.nonzero(sel)[0]
+    if idx.size == 0:
+        return cc, normal, 0
+    centre = cc[idx] + radius_mm * normal[idx]
+    z = np.where(zm.mask, zm.z, np.float32(-3.0e38)).astype(np.float32)
+    zc = np.empty(idx.size)
+    pix = np.empty((idx.size, 2), dtype=np.int32)
+    dropcutter.drop(
+        np.ascontiguousarray(centre[:, :2]), z, zm.origin_mm[0], zm.origin_mm[1], zm.resolution, float(radius_mm), zc, pix
+    )
+    lift = (zc > centre[:, 2] + tol_mm) & (pix[:, 0] >= 0)
+    if not lift.any():
+        return cc, normal, 0
+    cc = cc.copy()
+    normal = normal.copy()
+    li = idx[lift]
+    new_c = centre[lift].copy()
+    new_c[:, 2] = zc[lift]
+    px, py = zm.xy_of(pix[lift, 0], pix[lift, 1])
+    touch = np.stack([px, py, zm.z[pix[lift, 0], pix[lift, 1]].astype(np.float64)], 1)
+    n = (new_c - touch) / radius_mm
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    cc[li] = new_c - radius_mm * n
+    normal[li] = n
+    return cc, normal, int(lift.sum())

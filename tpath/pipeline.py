@@ -35,7 +35,7 @@ from .linking import link_toolpath
 from .machine import limit_violations
 from .orientation import orient_curves
 from .projectability import analyse
-from .regions import creases, partition
+from .regions import creases, partition, smooth_theta
 from .stepover import convex_curvature, region_steps
 from .result import Benchmark, ImageResult, PartResult
 from .surface import Surface, load, orient_open_surface
@@ -155,8 +155,11 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
         diffs = differentials(zm.z, zm.mask, resolution=zm.resolution)
     with stages("regions"):
         crease = creases(zm.z, zm.mask, resolution=zm.resolution, angle_rad=config.planner.crease_angle_rad)
+        theta_w = smooth_theta(
+            diffs.theta, zm.mask, sigma_px=config.planner.smooth_theta_mm * zm.resolution, barrier=crease
+        )
         labels, regions = partition(
-            diffs.theta,
+            theta_w,
             zm.mask,
             epsilon=config.planner.epsilon_rad,
             resolution=zm.resolution,
@@ -199,6 +202,7 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
     with stages("metrics"):
         metrics = path_metrics(tp, config)
         metrics.update(
+            n_gouge_lifted=int(getattr(tp, "n_lifted", 0)),
             n_regions=int(len(regions)),
             n_curves=int(curves.n_curves),
             uncovered_area_mm2=float(curves.uncovered_px) / zm.resolution**2,

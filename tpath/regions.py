@@ -67,6 +67,23 @@ def groups(theta: np.ndarray, mask: np.ndarray, *, epsilon: float) -> tuple[np.n
     return g, means
 
 
+def smooth_theta(theta: np.ndarray, mask: np.ndarray, *, sigma_px: float, barrier: np.ndarray | None = None) -> np.ndarray:
+    """Gaussian-smoothed inclination over the mask (normalised convolution), NaN outside.
+
+    Pixels of ``barrier`` (creases) neither give to nor take from the
+    average, so smoothing never reaches across a C0 ridge.
+    """
+    m = np.asarray(mask, dtype=bool)
+    if sigma_px <= 0:
+        return theta
+    support = m if barrier is None else m & ~barrier
+    t = np.where(support, theta, 0.0).astype(np.float32)
+    num = ndimage.gaussian_filter(t, sigma_px, mode="constant")
+    den = ndimage.gaussian_filter(support.astype(np.float32), sigma_px, mode="constant")
+    out = np.where(support & (den > 1e-6), num / np.maximum(den, 1e-6), theta)
+    return np.where(m, out, np.nan).astype(np.float32)
+
+
 def creases(z: np.ndarray, mask: np.ndarray, *, resolution: float, angle_rad: float) -> np.ndarray:
     """C0 ridges and valleys: pixels where the slope angle jumps by more than angle_rad.
 
@@ -205,6 +222,7 @@ def partition(
     min_region_area_mm2: float,
     step_mm: float,
     crease: np.ndarray | None = None,
+    theta_report: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Partition the inclination image into machining regions.
 
@@ -212,7 +230,9 @@ def partition(
     epsilon : rad; resolution : px/mm; min_region_area_mm2 : mm^2;
     step_mm : side step ds (mm) of the CC curves;
     crease : (H, W) bool, optional: C0 ridge pixels (:func:`creases`) that
-    no island may cross.
+    no island may cross; theta_report : (H, W) float32, optional: the
+    inclination the table reports (ranges, means, beta) when ``theta`` is a
+    smoothed copy used only to draw the windows.
 
     Returns ``labels`` (H, W) int32 (region id, -1 outside) and the regions
     table (structured array of ``REGION_DTYPE``, ``n_curves`` left 0), with
@@ -220,6 +240,12 @@ def partition(
     """
     mask = np.asarray(mask, dtype=bool)
     g, means = groups(theta, mask, epsilon=epsilon)
+    raw = theta if theta_report is None else theta_report
+    if theta_report is not None and means.size:
+        gi = g[mask]
+        cnt = np.bincount(gi, minlength=means.size)
+        sums = np.bincount(gi, weights=raw[mask].astype(np.float64), minlength=means.size)
+        means = np.divide(sums, cnt, out=np.full(means.size, np.nan), where=cnt > 0)
     islands, island_group = _islands(g, crease)
     min_px = float(min_region_area_mm2) * resolution**2
     labels, region_group = merge_small(islands, island_group, min_pixels=min_px)
@@ -229,7 +255,7 @@ def partition(
         return labels, table
     inside = labels >= 0
     lab = labels[inside]
-    t = theta[inside].astype(np.float64)
+    t = raw[inside].astype(np.float64)
     cnt = np.bincount(lab, minlength=n)
     tmin = np.full(n, np.inf)
     tmax = np.full(n, -np.inf)

@@ -87,23 +87,32 @@ BAND_ROWS = 8
 
 
 def _bins(verts: np.ndarray, faces: np.ndarray, x0: float, y0: float, res: float, h: int, w: int, band_rows: int):
-    """Faces listed per band of ``band_rows`` image rows: (band_start (B+1,) int64, band_tris, tri_r0, tri_r1)."""
+    """Faces listed per band of ``band_rows`` image rows, in face order.
+
+    Returns band_start (B + 1,) int64, band_tris (band_start[-1],) int32 (at
+    least one element), tri_r0, tri_r1 (F,) int32: the face's centre rows.
+    """
     from .kernels import raster
 
     n = faces.shape[0]
     n_bands = max(1, -(-h // band_rows))
-    count = np.zeros(n_bands, dtype=np.int32)
+    start = np.zeros(n_bands + 1, dtype=np.int64)
     tri_r0 = np.empty(max(n, 1), dtype=np.int32)
     tri_r1 = np.empty(max(n, 1), dtype=np.int32)
-    start = np.zeros(n_bands + 1, dtype=np.int64)
     if n == 0:
         return start, np.zeros(1, dtype=np.int32), tri_r0, tri_r1
+    # chunks of faces, each counted and sorted by one task (no atomics, face order kept)
+    n_chunks = max(1, min(n // 256, 16 * (runtime.threads() or 1)))
+    count = np.zeros((n_chunks, n_bands), dtype=np.int32)
     raster.bin_count(verts, faces, x0, y0, res, h, w, band_rows, count, tri_r0, tri_r1)
-    np.cumsum(count, out=start[1:])
+    per_band = count.sum(axis=0, dtype=np.int64)
+    np.cumsum(per_band, out=start[1:])
     tris = np.empty(max(int(start[-1]), 1), dtype=np.int32)
     if start[-1]:
-        count[:] = 0
-        raster.bin_fill(tri_r0, tri_r1, band_rows, start, count, tris)
+        offset = np.cumsum(count, axis=0, dtype=np.int64)
+        offset -= count
+        offset += start[:-1]
+        raster.bin_fill(tri_r0, tri_r1, band_rows, offset, tris)
     return start, tris, tri_r0, tri_r1
 
 
@@ -147,12 +156,11 @@ def rasterise(
     band_rows = BAND_ROWS
     start, band_tris, tri_r0, tri_r1 = _bins(verts, tris, x0, y0, res, h, w, band_rows)
     z = np.empty((h, w), dtype=np.float32)
-    mask = np.empty((h, w), dtype=np.uint8)
     raster.raster_bands(
-        verts, tris, _centres(x0, res, w), _centres(y0, res, h), start, band_tris, tri_r0, tri_r1,
-        band_rows, x0, res, z, mask,
+        verts, tris, _centres(x0, res, w), _centres(y0, res, h), start, band_tris, tri_r0, tri_r1, band_rows, x0, res, z
     )
-    return z, mask.view(np.bool_)
+    mask = np.equal(z, z)  # False exactly on NaN: no face covers the centre
+    return z, mask
 
 
 def zmap(surface, resolution: float = 10.0, margin: float = 1.0, *, max_pixels: int | None = None) -> ZMap:

@@ -16,7 +16,6 @@ import time
 from pathlib import Path
 
 import h5py
-import psutil
 import pytest
 import typer
 from rich.console import Console
@@ -134,6 +133,15 @@ def test_usage_errors_exit_2_with_one_line(tmp_path):
     assert r.exit_code == 2 and f"is in use by tpath run pid {os.getpid()}" in r.stderr
 
 
+def test_empty_folder_is_a_complete_empty_catalogue(tmp_path):
+    (tmp_path / "empty").mkdir()
+    r = invoke([tmp_path / "empty", "--workers", "0"])
+    assert r.exit_code == 0, r.output
+    got = catalogue.read_catalogue(tmp_path / "empty.tpath" / "catalogue.h5")
+    assert got["summary"] == [] and got["attrs"]["n_parts"] == 0
+    assert "0 part(s) to plan, 0 up to date" in r.stderr
+
+
 def test_rich_progress_on_a_terminal():
     buf = io.StringIO()
     console = Console(file=buf, force_terminal=True, color_system=None, width=160)
@@ -170,6 +178,7 @@ def wait_for(predicate, timeout: float, proc: subprocess.Popen | None = None) ->
 
 @pytest.mark.slow
 def test_kill_9_mid_run_then_resume(tmp_path):
+    psutil = pytest.importorskip("psutil")
     root, cfg = catalogue_dir(tmp_path, 12, bad=False)
     out = tmp_path / "out"
     proc = start_run(root, out, cfg, "--workers", "2")
