@@ -32,7 +32,7 @@ import numpy as np
 from scipy import ndimage
 
 from .contours import extract_levels, thin
-from .distance import boundary_pixels, distance_field
+from .distance import boundary_pixels, distance_field, nearest_seed
 from .inclination import Differentials, normals
 from .zmap import ZMap
 
@@ -125,14 +125,17 @@ def _extra_levels(labels, field, uncovered, step_px):
     blobs, n = ndimage.label(uncovered, structure=_EIGHT)
     if n == 0:
         return None
-    idx = np.arange(1, n + 1)
-    m = ndimage.maximum(field, blobs, idx)
-    blob_region = ndimage.maximum(labels, blobs, idx).astype(np.int64)
+    on = blobs > 0
+    b = blobs[on] - 1
+    m = np.full(n, -np.inf)
+    np.maximum.at(m, b, field[on].astype(np.float64))
+    blob_region = np.zeros(n, dtype=np.int64)
+    np.maximum.at(blob_region, b, labels[on].astype(np.int64))
     s = step_px[blob_region]
     e = np.maximum(m - 0.5 * s, 0.5 * m)
     # neighbourhood of each blob (nearest blob within one step), inside its region
-    dist, (ir, ic) = ndimage.distance_transform_edt(blobs == 0, return_indices=True)
-    near = blobs[ir, ic] - 1
+    dist, flat = nearest_seed(on)
+    near = blobs.ravel()[flat.ravel()].reshape(blobs.shape) - 1
     reach = s[near] + 2.0
     ext = np.where((dist <= reach) & (labels == blob_region[near]), near, -1).astype(np.int32)
     return ext, e.astype(np.float64), np.full(n, 1e12)
@@ -171,7 +174,9 @@ def cc_curves(
         if pe.start.shape[0] == 0:
             break
         # the blob's region, from any pixel of the blob's neighbourhood
-        blob_region = ndimage.maximum(labels, ext_labels + 1, np.arange(1, e.shape[0] + 1)).astype(np.int32)
+        sel = ext_labels >= 0
+        blob_region = np.zeros(e.shape[0], dtype=np.int32)
+        np.maximum.at(blob_region, ext_labels[sel], labels[sel])
         parts.append((pe, blob_region[pe.label], np.ones(pe.start.shape[0], dtype=bool)))
         rows = np.concatenate([rows, pe.points[:, 0]])
         cols = np.concatenate([cols, pe.points[:, 1]])

@@ -99,22 +99,31 @@ def link_toolpath(
         n_out += k
 
     xyz = curves.xyz
+    prev_pt = None  # (xyz, gamma, beta, region) of the last path point
     g_pts = np.asarray(gamma, dtype=np.float64)
     # fill fully free curves with a neighbour's value later; use 0 for now where NaN
-    prev_pt = None  # (xyz, gamma, beta, region) of the last path point
-    remaining = list(order)
+    # visiting order: groups of (region, band) in nesting order; inside a group the
+    # curve nearest to the current end comes next (vectorised over the group's points)
+    kk = key[order]
+    cut = np.nonzero(np.any(kk[1:] != kk[:-1], axis=1))[0] + 1
+    groups_ = np.split(order, cut)
     out_curve_id = 0
-    pos = 0
-    while pos < len(remaining):
-        # candidates: same region and same level as the next in order; pick the nearest
-        c0 = remaining[pos]
-        same = [c for c in remaining[pos:] if key[c, 0] == key[c0, 0] and key[c, 1] == key[c0, 1]]
-        if prev_pt is not None and len(same) > 1:
-            d = [np.min(np.linalg.norm(xyz[curves.start[c] : curves.start[c] + curves.count[c], :2] - prev_pt[0][:2], axis=1)) for c in same]
-            c0 = same[int(np.argmin(d))]
-            remaining.remove(c0)
-            remaining.insert(pos, c0)
-        pos += 1
+
+    def visiting():
+        for grp in groups_:
+            left = list(grp)
+            while left:
+                if prev_pt is None or len(left) == 1:
+                    yield left.pop(0)
+                    continue
+                starts = curves.start[left]
+                counts = curves.count[left]
+                pts = np.concatenate([np.arange(a, a + b) for a, b in zip(starts, counts)])
+                d = np.hypot(xyz[pts, 0] - prev_pt[0][0], xyz[pts, 1] - prev_pt[0][1])
+                best = np.minimum.reduceat(d, np.cumsum(counts) - counts)
+                yield left.pop(int(np.argmin(best)))
+
+    for c0 in visiting():
         s, n = int(curves.start[c0]), int(curves.count[c0])
         idx = np.arange(s, s + n)
         region = int(curves.region[c0])
@@ -163,11 +172,10 @@ def link_toolpath(
                 )
                 if inside:
                     feed_link = True
-                    if t.size:
-                        lz = bilinear(zm.z, lr, lc)
-                        ln = normals(bilinear(diffs.gx, lr, lc), bilinear(diffs.gy, lr, lc))
+                    if t.size:  # heights and normals are looked up for all links at once below
                         lg = _interp_angle(p_g, g_first, t)
-                        add_synth(np.stack([lx, ly, lz], 1), ln, beta, lg, 0, LINK, region)
+                        nan = np.full(t.size, np.nan)
+                        add_synth(np.stack([lx, ly, nan], 1), np.stack([nan, nan, nan], 1), beta, lg, 0, LINK, region)
             if not feed_link:
                 p_axis = tool_axis(np.array([p_b]), np.array([p_g]))[0]
                 n_prev = prev_pt_normal[0]
@@ -208,6 +216,11 @@ def link_toolpath(
     s_b = np.concatenate(synth_b)
     s_g = np.concatenate(synth_g)
     s_kind = np.concatenate(synth_kind)
+    on = s_kind == 0
+    if on.any():
+        lr, lc = zm.pixel_of(s_cc[on, 0], s_cc[on, 1])
+        s_cc[on, 2] = bilinear(zm.z, lr, lc)
+        s_n[on] = normals(bilinear(diffs.gx, lr, lc), bilinear(diffs.gy, lr, lc))
     is_curve = idx_all >= 0
     ci = np.where(is_curve, idx_all, 0)
     si = np.where(is_curve, 0, -1 - idx_all)

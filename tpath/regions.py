@@ -68,7 +68,10 @@ def groups(theta: np.ndarray, mask: np.ndarray, *, epsilon: float) -> tuple[np.n
 
 
 def smooth_theta(theta: np.ndarray, mask: np.ndarray, *, sigma_px: float, barrier: np.ndarray | None = None) -> np.ndarray:
-    """Gaussian-smoothed inclination over the mask (normalised convolution), NaN outside.
+    """Smoothed inclination over the mask (normalised convolution), NaN outside.
+
+    The kernel is two passes of a box filter with the variance of a Gaussian
+    of ``sigma_px`` (O(1) per pixel, unlike a long Gaussian kernel).
 
     Pixels of ``barrier`` (creases) neither give to nor take from the
     average, so smoothing never reaches across a C0 ridge.
@@ -78,8 +81,10 @@ def smooth_theta(theta: np.ndarray, mask: np.ndarray, *, sigma_px: float, barrie
         return theta
     support = m if barrier is None else m & ~barrier
     t = np.where(support, theta, 0.0).astype(np.float32)
-    num = ndimage.gaussian_filter(t, sigma_px, mode="constant")
-    den = ndimage.gaussian_filter(support.astype(np.float32), sigma_px, mode="constant")
+    # two passes of a box of width w have the variance of the Gaussian: (w^2 - 1)/6 = sigma^2
+    w = max(3, 2 * int(round(np.sqrt(6.0 * sigma_px**2 + 1.0) / 2.0)) + 1)
+    num = ndimage.uniform_filter(ndimage.uniform_filter(t, w, mode="constant"), w, mode="constant")
+    den = ndimage.uniform_filter(ndimage.uniform_filter(support.astype(np.float32), w, mode="constant"), w, mode="constant")
     out = np.where(support & (den > 1e-6), num / np.maximum(den, 1e-6), theta)
     return np.where(m, out, np.nan).astype(np.float32)
 
