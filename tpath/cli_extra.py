@@ -50,9 +50,23 @@ def gcode_command(
         raise _fail(str(exc), 1)
 
 
-def _rows_from_part(path: Path) -> list[dict]:
+def _rows_from_part(path: Path, machine=None) -> list[dict]:
+    """One row per path of a part file; with ``machine`` the times are re-estimated from the stored paths."""
     import h5py
 
+    if machine is not None:
+        from .io import read_part
+        from .kinematics import estimate_time
+
+        r = read_part(path)
+        if not r.ok:
+            return []
+        out = []
+        paths = [("region", r.toolpath, r.metrics)] + [(k, b.toolpath, b.metrics) for k, b in r.benchmarks.items()]
+        for name, tp, m in paths:
+            est = estimate_time(tp, machine)
+            out.append({"part": r.part_id, "path": name, **m, "est_time_s": est.total_s})
+        return out
     rows = []
     with h5py.File(path, "r") as f:
         pid = f.attrs.get("part_id", path.stem)
@@ -69,10 +83,24 @@ def _rows_from_part(path: Path) -> list[dict]:
 def compare_command(
     path: Path = typer.Argument(..., help="A part file, a catalogue.h5, or a run folder."),
     as_json: bool = typer.Option(False, "--json", help="Print the rows as JSON."),
+    config: Optional[Path] = typer.Option(
+        None, "--config", "-c", help="TOML whose [machine] section re-estimates the times from the stored paths."
+    ),
 ) -> None:
     """The paper's comparison (Table 1, Fig. 27): region path against both iso-planar benchmarks."""
+    import sys
+
     from rich.console import Console
     from rich.table import Table
+
+    from .config import Config
+
+    machine = None
+    if config is not None:
+        try:
+            machine = Config.from_toml(config).machine
+        except TpathError as exc:
+            raise _fail(str(exc))
 
     p = path
     files: list[Path]
@@ -88,7 +116,7 @@ def compare_command(
     rows: list[dict] = []
     for f in files:
         try:
-            rows.extend(_rows_from_part(f))
+            rows.extend(_rows_from_part(f, machine))
         except OSError as exc:
             typer.echo(f"tpath: warning: {f}: unreadable ({exc})", err=True)
     if not rows:
@@ -97,7 +125,7 @@ def compare_command(
         typer.echo(json.dumps(rows, indent=1, default=float))
         return
     t = Table(title="Region path vs iso-planar benchmarks (paper Table 1 and Fig. 27)")
-    for col in ("part", "path", "length mm", "time s", "vs region", "B travel deg", "C travel deg", "max scallop mm", "max gouge mm"):
+    for col in ("part", "path", "length mm", "time s", "region saves", "B travel deg", "C travel deg", "scallop mm", "gouge mm"):
         t.add_column(col, justify="left" if col in ("part", "path") else "right")
     by_part: dict[str, dict[str, dict]] = {}
     for r in rows:
@@ -120,14 +148,15 @@ def compare_command(
                 part, name, f(r.get("path_length_mm")), f(tm), rel, f(r.get("b_travel_deg")), f(r.get("c_travel_deg")),
                 f(r.get("max_scallop_mm"), 3), f(r.get("max_gouge_mm"), 4),
             )
-    console = Console()
+    console = Console(width=None if sys.stdout.isatty() else 132)
     console.print(t)
     if "region" in totals:
         for name in ("isoplanar_x", "isoplanar_y"):
             if totals.get(name):
+                gain = 100 * (1 - totals["region"] / totals[name])
+                verdict = f"{gain:.0f} % less machining time" if gain >= 0 else f"{-gain:.0f} % more machining time"
                 console.print(
-                    f"all parts: region path {totals['region']:.0f} s vs {name} {totals[name]:.0f} s: "
-                    f"{100 * (1 - totals['region'] / totals[name]):.0f} % less machining time"
+                    f"all parts: region path {totals['region']:.0f} s against {name} {totals[name]:.0f} s: {verdict}"
                 )
 
 

@@ -347,6 +347,10 @@ def isoplanar(
     move = np.concatenate(pieces_mv)
     curve_id = np.concatenate(pieces_id)
     b, c = _forward_fill_c(axis, config.planner.pole_tolerance)
+    # the same local gouge avoidance as the region path (drop-cutter on the Z-map)
+    from .linking import lift_gouges
+
+    cc, nrm, _n_lifted = lift_gouges(zm, cc, nrm, move != RAPID, radius_mm=radius)
     tp = Toolpath.build(
         cc=cc,
         normal=nrm,
