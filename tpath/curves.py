@@ -12,9 +12,10 @@ For all regions at once:
    (Id < ds'/2) at convex corners of a region lie up to ds'/sqrt(2) from the
    first curve and count as covered (the ball, R > ds/2, sweeps them).
    Tops of local maxima of Id that the regular levels miss (the two lobes
-   of a dumbbell) and thin necks get extra contours at
-   e = max(M - ds'/2, M/2), M the blob's highest Id, confined to the blob's
-   neighbourhood; this repeats up to three times;
+   of a dumbbell), thin necks and the gaps at convex corners of the level
+   sets (where two nested corners lie sqrt(2) ds' apart) get extra contours
+   at e = max(M - ds'/(2 sqrt 2), M/2), M the blob's highest Id, confined to
+   the blob's neighbourhood; this repeats up to three times;
 5. lifting to 3D: z and the normal by bilinear interpolation of the Z-map and
    its gradient;
 6. thinning to the chordal tolerance, measured in 3D.
@@ -132,7 +133,7 @@ def _extra_levels(labels, field, uncovered, step_px):
     blob_region = np.zeros(n, dtype=np.int64)
     np.maximum.at(blob_region, b, labels[on].astype(np.int64))
     s = step_px[blob_region]
-    e = np.maximum(m - 0.5 * s, 0.5 * m)
+    e = np.maximum(m - s / (2.0 * np.sqrt(2.0)), 0.5 * m)
     # neighbourhood of each blob (nearest blob within one step), inside its region
     dist, flat = nearest_seed(on)
     near = blobs.ravel()[flat.ravel()].reshape(blobs.shape) - 1
