@@ -1,12 +1,17 @@
 """Drop-cutter for a ball end on the Z-map: one thread per tool position.
 
-For each ball centre (x, y) the kernel scans the mask pixels within the
-ball's radius R and returns the lowest centre height at which the ball
-touches but does not enter the Z-map: max over pixels p with horizontal
-distance d <= R of z_p + sqrt(R^2 - d^2), with the pixel that attains it
-(the first in row-major order on ties, so the result does not depend on
-thread order). Pixels outside the mask carry -inf. float64 arithmetic;
-checked on x64 (CPU).
+For each ball centre (x, y, z) the kernel finds the lowest centre height at
+which the ball touches but does not enter the Z-map, when that is above the
+given z: max over pixels p with horizontal distance d <= R of
+z_p + sqrt(R^2 - d^2), with the pixel that attains it (the first in
+row-major order on ties, so the result does not depend on thread order).
+Pixels outside the mask carry -inf.
+
+Blocks of B x B pixels whose highest pixel could not reach above the
+current height (block max + sqrt(R^2 - d_min^2) <= best, d_min the
+distance from the centre to the block) are skipped, so a ball that sits
+clear of the surface costs a few block tests instead of pi (R sigma)^2
+pixel tests. float64 arithmetic; checked on x64 (CPU).
 """
 
 import taichi as ti
@@ -14,8 +19,10 @@ import taichi as ti
 
 @ti.kernel
 def drop(
-    xy: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    xyz: ti.types.ndarray(dtype=ti.f64, ndim=2),
     zmap: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    block_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    block: ti.i32,
     x0: ti.f64,
     y0: ti.f64,
     res: ti.f64,
@@ -23,34 +30,51 @@ def drop(
     z_out: ti.types.ndarray(dtype=ti.f64, ndim=1),
     pixel_out: ti.types.ndarray(dtype=ti.i32, ndim=2),
 ):
-    """z_out[i]: lowest safe ball-centre height at xy[i]; pixel_out[i]: (row, col) touched, or -1."""
+    """z_out[i] = max(xyz[i, 2], drop height); pixel_out[i] = touched (row, col) when higher, else -1."""
     h = zmap.shape[0]
     w = zmap.shape[1]
+    bh = block_max.shape[0]
+    bw = block_max.shape[1]
     k = ti.cast(radius * res, ti.i32) + 1
     r2 = radius * radius
-    for i in range(xy.shape[0]):
-        cx = xy[i, 0]
-        cy = xy[i, 1]
-        ci = ti.cast(ti.round((cy - y0) * res - 0.5), ti.i32)
-        cj = ti.cast(ti.round((cx - x0) * res - 0.5), ti.i32)
-        best = ti.f64(-1.0e300)
+    for i in range(xyz.shape[0]):
+        cx = xyz[i, 0]
+        cy = xyz[i, 1]
+        best = xyz[i, 2]
         bi = -1
         bj = -1
-        for a in range(ti.max(0, ci - k), ti.min(h, ci + k + 1)):
-            py = y0 + (ti.cast(a, ti.f64) + 0.5) / res
-            dy2 = (py - cy) * (py - cy)
-            if dy2 <= r2:
-                for b in range(ti.max(0, cj - k), ti.min(w, cj + k + 1)):
-                    zp = ti.cast(zmap[a, b], ti.f64)
-                    if zp > -1.0e30:
-                        px = x0 + (ti.cast(b, ti.f64) + 0.5) / res
-                        d2 = (px - cx) * (px - cx) + dy2
-                        if d2 <= r2:
-                            zc = zp + ti.sqrt(r2 - d2)
-                            if zc > best:
-                                best = zc
-                                bi = a
-                                bj = b
+        ci = ti.cast(ti.round((cy - y0) * res - 0.5), ti.i32)
+        cj = ti.cast(ti.round((cx - x0) * res - 0.5), ti.i32)
+        a0 = ti.max(0, ci - k) // block
+        a1 = ti.min(h - 1, ci + k) // block
+        b0 = ti.max(0, cj - k) // block
+        b1 = ti.min(w - 1, cj + k) // block
+        for ba in range(a0, ti.min(bh, a1 + 1)):
+            # block rows [ba*B, ba*B + B) -> y extent of the pixel centres
+            ylo = y0 + (ti.cast(ba * block, ti.f64) + 0.5) / res
+            yhi = y0 + (ti.cast(ba * block + block - 1, ti.f64) + 0.5) / res
+            dy = ti.max(0.0, ti.max(ylo - cy, cy - yhi))
+            for bb in range(b0, ti.min(bw, b1 + 1)):
+                xlo = x0 + (ti.cast(bb * block, ti.f64) + 0.5) / res
+                xhi = x0 + (ti.cast(bb * block + block - 1, ti.f64) + 0.5) / res
+                dx = ti.max(0.0, ti.max(xlo - cx, cx - xhi))
+                dmin2 = dx * dx + dy * dy
+                bz = ti.cast(block_max[ba, bb], ti.f64)
+                if dmin2 <= r2 and bz > -1.0e30 and bz + ti.sqrt(r2 - dmin2) > best:
+                    for a in range(ba * block, ti.min(h, ba * block + block)):
+                        py = y0 + (ti.cast(a, ti.f64) + 0.5) / res
+                        dy2 = (py - cy) * (py - cy)
+                        for b in range(bb * block, ti.min(w, bb * block + block)):
+                            zp = ti.cast(zmap[a, b], ti.f64)
+                            if zp > -1.0e30:
+                                px = x0 + (ti.cast(b, ti.f64) + 0.5) / res
+                                d2 = (px - cx) * (px - cx) + dy2
+                                if d2 <= r2:
+                                    zc = zp + ti.sqrt(r2 - d2)
+                                    if zc > best or (zc == best and bi >= 0 and (a < bi or (a == bi and b < bj))):
+                                        best = zc
+                                        bi = a
+                                        bj = b
         z_out[i] = best
         pixel_out[i, 0] = bi
         pixel_out[i, 1] = bj

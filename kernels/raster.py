@@ -4,12 +4,12 @@ Algorithm: the image is cut into bands of ``band_rows`` consecutive rows.
 ``bin_count`` / ``bin_fill`` list, for every band, the triangles whose
 bounding box reaches one of its pixel-centre rows (a counting sort; the
 order inside a band depends on thread order, the result does not: it is a
-maximum). ``raster_bands`` then runs one band per task: it fills the band's
+maximum). ``scan_bands`` then runs one band per task: it fills the band's
 rows with ``NEG_INF``, scans every listed triangle on the band's rows and
 keeps the highest height per pixel centre (the first hit of a ray cast along
 -Z), then writes the mask and NaN for the band. A band is owned by one
 thread, so there are no atomics, and its rows stay in cache from the fill to
-the mask. ``occlusion_bands`` walks the same bins to count, per upward face,
+the mask. In its occlusion mode it walks the same bins to count, per upward face,
 the centres it covers and those where the Z-map lies above it.
 
 On each row a triangle is scanned only over the columns its three edge lines
@@ -206,7 +206,7 @@ def _scan(
     zmap: ti.template(),
     mask: ti.template(),
     tol: ti.f64,
-    occl: ti.template(),
+    occl: ti.i32,
 ):
     """Scan face f on rows r_lo..r_hi (inclusive).
 
@@ -231,7 +231,7 @@ def _scan(
     if a2 < 0.0:  # make the projected triangle counter-clockwise
         i1, i2 = i2, i1
     go = a2 != 0.0
-    if ti.static(occl):
+    if occl == 1:
         go = up
     if go:
         c0, c1 = _box(verts, i0, i1, i2, x0, res, width, 0)
@@ -288,7 +288,7 @@ def _scan(
                         break
                     cb -= 1
                 zr = ny * (py - vy0)
-                if ti.static(occl):
+                if occl == 1:
                     cov += cb - ca + 1
                     for ix in range(ca, cb + 1):
                         z = ti.min(ti.max(vz0 + (zr + nx * (xs[ix] - vx0)) * inv, zlo), zhi)
@@ -304,7 +304,7 @@ def _scan(
 
 
 @ti.kernel
-def raster_bands(
+def scan_bands(
     verts: ti.types.ndarray(dtype=ti.f64, ndim=2),
     faces: ti.types.ndarray(dtype=ti.i32, ndim=2),
     xs: ti.types.ndarray(dtype=ti.f64, ndim=1),
@@ -316,62 +316,41 @@ def raster_bands(
     band_rows: ti.i32,
     x0: ti.f64,
     res: ti.f64,
-    zmap: ti.types.ndarray(dtype=ti.f32, ndim=2),
-):
-    """The Z-map (H, W) float32 mm, NaN where no face covers the centre; one band per task.
-
-    xs (W,), ys (H,) float64: pixel-centre coordinates (mm). zmap needs no
-    initialisation; the host derives the mask as ``zmap == zmap``.
-    """
-    h = zmap.shape[0]
-    w = zmap.shape[1]
-    for b in range(band_start.shape[0] - 1):
-        ra = b * band_rows
-        rb = ti.min(ra + band_rows, h) - 1
-        for iy in range(ra, rb + 1):
-            for ix in range(w):
-                zmap[iy, ix] = ti.math.nan
-        k = band_start[b]
-        while k < band_start[b + 1]:  # int64 index (a while loop: range() would be int32)
-            f = band_tris[k]
-            _scan(verts, faces, f, xs, ys, ti.max(tri_r0[f], ra), ti.min(tri_r1[f], rb), x0, res, zmap, zmap, 0.0, 0)
-            k += 1
-
-
-@ti.kernel
-def occlusion_bands(
-    verts: ti.types.ndarray(dtype=ti.f64, ndim=2),
-    faces: ti.types.ndarray(dtype=ti.i32, ndim=2),
-    xs: ti.types.ndarray(dtype=ti.f64, ndim=1),
-    ys: ti.types.ndarray(dtype=ti.f64, ndim=1),
-    band_start: ti.types.ndarray(dtype=ti.i64, ndim=1),
-    band_tris: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    tri_r0: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    tri_r1: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    band_rows: ti.i32,
-    x0: ti.f64,
-    res: ti.f64,
+    mode: ti.i32,
     tol: ti.f64,
     zmap: ti.types.ndarray(dtype=ti.f32, ndim=2),
     mask: ti.types.ndarray(dtype=ti.u8, ndim=2),
     covered: ti.types.ndarray(dtype=ti.i32, ndim=1),
     hidden: ti.types.ndarray(dtype=ti.i32, ndim=1),
 ):
-    """Per face: pixel centres it covers, and those where the Z-map lies more than tol above it.
+    """One band per task; xs (W,), ys (H,) float64: pixel-centre coordinates (mm).
 
-    Only faces whose normal points up (n_z > 0, from the vertex order) are
-    counted: those are the ones that would have to be machined from +Z.
-    covered, hidden (F,) int32 must be zero on entry (integer sums, so the
-    result does not depend on thread order).
+    mode 0 (raster): the Z-map (H, W) float32 mm, NaN where no face covers the
+    centre; zmap needs no initialisation (the host derives the mask as
+    ``zmap == zmap``); mask, covered, hidden are not used (pass any small arrays).
+
+    mode 1 (occlusion): per face, the pixel centres it covers (covered) and
+    those where the Z-map lies more than tol above it (hidden), counted only
+    for faces whose normal points up (n_z > 0 from the vertex order): those
+    are the ones that would have to be machined from +Z. zmap and mask
+    (H, W) uint8 are read only; covered, hidden (F,) int32 must be zero on
+    entry (integer sums, so the result does not depend on thread order).
+
+    One kernel for both, so a process compiles (or loads) it once.
     """
     h = zmap.shape[0]
+    w = zmap.shape[1]
     for b in range(band_start.shape[0] - 1):
         ra = b * band_rows
         rb = ti.min(ra + band_rows, h) - 1
+        if mode == 0:
+            for iy in range(ra, rb + 1):
+                for ix in range(w):
+                    zmap[iy, ix] = ti.math.nan
         k = band_start[b]
-        while k < band_start[b + 1]:
+        while k < band_start[b + 1]:  # int64 index (a while loop: range() would be int32)
             f = band_tris[k]
-            cov, hid = _scan(verts, faces, f, xs, ys, ti.max(tri_r0[f], ra), ti.min(tri_r1[f], rb), x0, res, zmap, mask, tol, 1)
+            cov, hid = _scan(verts, faces, f, xs, ys, ti.max(tri_r0[f], ra), ti.min(tri_r1[f], rb), x0, res, zmap, mask, tol, mode)
             if cov > 0:
                 ti.atomic_add(covered[f], cov)
             if hid > 0:

@@ -276,12 +276,18 @@ def lift_gouges(zm: ZMap, cc: np.ndarray, normal: np.ndarray, sel: np.ndarray, *
         return cc, normal, 0
     centre = cc[idx] + radius_mm * normal[idx]
     z = np.where(zm.mask, zm.z, np.float32(-3.0e38)).astype(np.float32)
+    block = 8
+    h, w = z.shape
+    hp, wp = -(-h // block) * block, -(-w // block) * block
+    zpad = np.full((hp, wp), np.float32(-3.0e38), dtype=np.float32)
+    zpad[:h, :w] = z
+    bmax = np.ascontiguousarray(zpad.reshape(hp // block, block, wp // block, block).max(axis=(1, 3)))
     zc = np.empty(idx.size)
     pix = np.empty((idx.size, 2), dtype=np.int32)
-    dropcutter.drop(
-        np.ascontiguousarray(centre[:, :2]), z, zm.origin_mm[0], zm.origin_mm[1], zm.resolution, float(radius_mm), zc, pix
-    )
-    lift = (zc > centre[:, 2] + tol_mm) & (pix[:, 0] >= 0)
+    start = np.ascontiguousarray(centre.copy())
+    start[:, 2] += tol_mm  # only heights above the ball's own centre (plus tol) matter
+    dropcutter.drop(start, z, bmax, block, zm.origin_mm[0], zm.origin_mm[1], zm.resolution, float(radius_mm), zc, pix)
+    lift = pix[:, 0] >= 0
     if not lift.any():
         return cc, normal, 0
     cc = cc.copy()

@@ -84,6 +84,8 @@ def image_geometry(
 
 #: rows per band of the binned rasteriser (see tpath.kernels.raster)
 BAND_ROWS = 8
+_DUMMY_U8 = np.zeros((1, 1), dtype=np.uint8)
+_DUMMY_I32 = np.zeros(1, dtype=np.int32)
 
 
 def _bins(verts: np.ndarray, faces: np.ndarray, x0: float, y0: float, res: float, h: int, w: int, band_rows: int):
@@ -156,8 +158,9 @@ def rasterise(
     band_rows = BAND_ROWS
     start, band_tris, tri_r0, tri_r1 = _bins(verts, tris, x0, y0, res, h, w, band_rows)
     z = np.empty((h, w), dtype=np.float32)
-    raster.raster_bands(
-        verts, tris, _centres(x0, res, w), _centres(y0, res, h), start, band_tris, tri_r0, tri_r1, band_rows, x0, res, z
+    raster.scan_bands(
+        verts, tris, _centres(x0, res, w), _centres(y0, res, h), start, band_tris, tri_r0, tri_r1, band_rows, x0, res,
+        0, 0.0, z, _DUMMY_U8, _DUMMY_I32, _DUMMY_I32,
     )
     mask = np.equal(z, z)  # False exactly on NaN: no face covers the centre
     return z, mask
@@ -200,8 +203,8 @@ def hidden_faces(surface, zm: ZMap, *, tol_mm: float | None = None) -> tuple[np.
     if faces.shape[0] and start[-1]:
         z = np.ascontiguousarray(zm.z, dtype=np.float32)
         m = np.ascontiguousarray(zm.mask, dtype=np.bool_).view(np.uint8)
-        raster.occlusion_bands(
+        raster.scan_bands(
             verts, faces, _centres(x0, res, w), _centres(y0, res, h), start, band_tris, tri_r0, tri_r1,
-            BAND_ROWS, x0, res, float(tol_mm), z, m, covered, hidden,
+            BAND_ROWS, x0, res, 1, float(tol_mm), z, m, covered, hidden,
         )
     return covered, hidden
