@@ -1,21 +1,27 @@
 """Triangle rasterisation into a Z-map (SPEC 2.3), binned by bands of image rows.
 
 Algorithm: the image is cut into bands of ``band_rows`` consecutive rows.
-``bin_count`` / ``bin_fill`` list, for every band, the triangles whose
-bounding box reaches one of its pixel-centre rows (a counting sort; the
-order inside a band depends on thread order, the result does not: it is a
-maximum). ``scan_bands`` then runs one band per task: it fills the band's
-rows with ``NEG_INF``, scans every listed triangle on the band's rows and
-keeps the highest height per pixel centre (the first hit of a ray cast along
--Z), then writes the mask and NaN for the band. A band is owned by one
-thread, so there are no atomics, and its rows stay in cache from the fill to
-the mask. In its occlusion mode it walks the same bins to count, per upward face,
-the centres it covers and those where the Z-map lies above it.
+``bin_count`` and ``bin_fill`` list, for every band, the faces whose
+bounding box reaches one of its pixel-centre rows: a counting sort over
+chunks of faces, one task per chunk, so there are no atomics and each band
+lists its faces in face order. ``scan_bands`` then runs one band per task:
+it fills the band's rows with NaN, scans every listed face on the band's
+rows and keeps the highest height per pixel centre (the first hit of a ray
+cast along -Z). A band is owned by one thread, so the maximum needs no
+atomics, and its rows stay in cache while its faces are drawn. The host
+reads the mask off the result (``z == z``). In its occlusion mode the same
+kernel walks the same bins to count, per upward face, the centres it covers
+and those where the Z-map lies above it.
 
-On each row a triangle is scanned only over the columns its three edge lines
-can admit (each edge's half-plane turned into a column interval, widened by
-the worst rounding of the edge function and one column), then every centre
-there is tested exactly.
+On each row the centres a face covers form one run of columns (each
+computed edge function is monotone along a row). The run is bracketed by
+turning each edge's half-plane into a column interval, widened by a bound on
+the rounding of the edge function and one column; its two ends are then
+found with the exact test, walking inwards, and the centres between them
+are written without testing. Heights come from the face's plane in float64,
+``z0 + (nx (x - x0) + ny (y - y0)) / nz`` with the numerator summed before
+the one division (as well conditioned as barycentric interpolation), clamped
+to the face's z range.
 
 Fill rule: an edge function is always evaluated with the edge's lower-index
 vertex as its origin, ``e = P (py - ly) - Q (px - lx)`` with ``(P, Q)`` the
@@ -25,11 +31,13 @@ is symmetric in sign, and both run the same instructions). A centre exactly
 on a shared edge is given to one of them by a top-left rule, so there are no
 holes and no double hits. Pixel centres come from host tables ``xs`` (W,)
 and ``ys`` (H,) (``x0 + (i + 0.5) / sigma`` in float64), the same numbers
-for every triangle. Bounding boxes are widened by 1e-6 px so that a centre
+for every face. Bounding boxes are widened by 1e-6 px so that a centre
 exactly on a vertex or a horizontal edge is always tested.
 
 Precision: edge functions and heights in float64, heights stored as
-float32. Checked on x64 (CPU); CUDA uses the same code (float64 there too).
+float32; the result equals ``tpath._reference.rasterise_reference`` (mask
+bit for bit, heights to float32 rounding). Checked on x64 (CPU); CUDA uses
+the same code (float64 there too).
 """
 
 import taichi as ti

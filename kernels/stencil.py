@@ -100,3 +100,33 @@ def derivatives(
             g2 = 1.0 + dx * dx + dy * dy
             num = (1.0 + dy * dy) * zxx - 2.0 * dx * dy * zxy + (1.0 + dx * dx) * zyy
             curv[i, j] = num / (2.0 * g2 * ti.sqrt(g2))
+
+
+@ti.kernel
+def creases(
+    z: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    mask: ti.types.ndarray(dtype=ti.u8, ndim=2),
+    res: ti.f32,
+    angle: ti.f32,
+    out: ti.types.ndarray(dtype=ti.u8, ndim=2),
+):
+    """C0 crease pixels: the slope angle towards the two neighbours along X or Y differs by > angle (rad).
+
+    Only pixels whose two neighbours on that axis are inside the mask are
+    tested; the image border is never a crease.
+    """
+    h = z.shape[0]
+    w = z.shape[1]
+    for i, j in z:
+        flag = 0
+        if mask[i, j] != 0:
+            c = z[i, j]
+            if 0 < j < w - 1 and mask[i, j - 1] != 0 and mask[i, j + 1] != 0:
+                jump = ti.abs(ti.atan2((z[i, j + 1] - c) * res, 1.0) - ti.atan2((c - z[i, j - 1]) * res, 1.0))
+                if jump > angle:
+                    flag = 1
+            if 0 < i < h - 1 and mask[i - 1, j] != 0 and mask[i + 1, j] != 0:
+                jump = ti.abs(ti.atan2((z[i + 1, j] - c) * res, 1.0) - ti.atan2((c - z[i - 1, j]) * res, 1.0))
+                if jump > angle:
+                    flag = 1
+        out[i, j] = flag

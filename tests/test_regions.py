@@ -77,3 +77,15 @@ def test_small_islands_merge_into_the_longest_neighbour():
     assert len(tab) == 2
     assert labels[5, 5] == labels[0, 0]
     assert tab["theta_max_rad"][labels[0, 0]] > 0.85  # the merged speck widens its theta range, reported
+
+
+def test_crease_kernel_equals_numpy_twin():
+    from tpath._reference import creases_reference
+
+    rng = np.random.default_rng(3)
+    z = np.cumsum(rng.normal(size=(40, 50)), axis=1).astype(np.float32) * 0.05
+    mask = rng.random((40, 50)) < 0.85
+    got = creases(z, mask, resolution=5.0, angle_rad=0.3)
+    want = creases_reference(z, mask, 5.0, 0.3)
+    # float32 atan in the kernel: only jumps within rounding of the threshold may differ
+    assert (got != want).sum() <= 2

@@ -452,3 +452,23 @@ def thin_reference(points3d, start, count, closed, *, tolerance) -> np.ndarray:
             keep[s + seq[e]] = True
             a = e
     return keep
+
+
+# --------------------------------------------------------------------------- stencil.creases
+def creases_reference(z, mask, resolution, angle_rad):
+    """Numpy twin of kernels/stencil.py::creases."""
+    z = np.asarray(z, dtype=np.float64)
+    m = np.asarray(mask, dtype=bool)
+    out = np.zeros(z.shape, dtype=bool)
+    for axis in (0, 1):
+        zp, zm = np.roll(z, -1, axis=axis), np.roll(z, 1, axis=axis)
+        mp, mm = np.roll(m, -1, axis=axis), np.roll(m, 1, axis=axis)
+        edge = np.zeros_like(m)
+        if axis == 0:
+            edge[0, :] = edge[-1, :] = True
+        else:
+            edge[:, 0] = edge[:, -1] = True
+        with np.errstate(invalid="ignore"):
+            jump = np.abs(np.arctan((zp - z) * resolution) - np.arctan((z - zm) * resolution))
+        out |= m & mp & mm & ~edge & (jump > angle_rad)
+    return out

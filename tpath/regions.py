@@ -96,26 +96,18 @@ def creases(z: np.ndarray, mask: np.ndarray, *, resolution: float, angle_rad: fl
     compared; where both neighbours are on the surface and their slope angles
     differ by more than ``angle_rad`` the pixel is a crease pixel. A crease
     between two pixel columns marks both, so the line is two pixels wide and
-    separates the 8-connected islands on its two sides.
+    separates the 8-connected islands on its two sides. Taichi kernel
+    (``tpath.kernels.stencil.creases``); numpy twin in ``tpath._reference``.
     """
-    z = np.asarray(z, dtype=np.float64)
-    m = np.asarray(mask, dtype=bool)
-    out = np.zeros(z.shape, dtype=bool)
-    for axis in (0, 1):
-        zp = np.roll(z, -1, axis=axis)
-        zm = np.roll(z, 1, axis=axis)
-        mp = np.roll(m, -1, axis=axis)
-        mm = np.roll(m, 1, axis=axis)
-        edge = np.zeros_like(m)
-        if axis == 0:
-            edge[0, :] = edge[-1, :] = True
-        else:
-            edge[:, 0] = edge[:, -1] = True
-        ok = m & mp & mm & ~edge
-        with np.errstate(invalid="ignore"):
-            jump = np.abs(np.arctan((zp - z) * resolution) - np.arctan((z - zm) * resolution))
-        out |= ok & (jump > angle_rad)
-    return out
+    from . import runtime
+    from .kernels import stencil
+
+    runtime.ensure_init()
+    zz = np.ascontiguousarray(z, dtype=np.float32)
+    m = np.ascontiguousarray(mask, dtype=np.uint8)
+    out = np.empty(zz.shape, dtype=np.uint8)
+    stencil.creases(zz, m, float(resolution), float(angle_rad), out)
+    return out.astype(bool)
 
 
 def _islands(group_img: np.ndarray, barrier: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,38 @@
+"""tpath bench on its smallest sizes: rows are filled in and the numbers are sane (no timing asserted)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+
+from tpath import bench
+
+
+def test_run_bench_smallest_sizes_gives_times_and_exactness(tmp_path):
+    rows = bench.run_bench(stages=["zmap", "distance"], zmap_tris=[2_000], zmap_sides=[256], edt_sides=[256], repeats=1)
+    assert {r.stage for r in rows} == {"zmap", "distance"}
+    for r in rows:
+        assert r.tpath_s is not None and r.tpath_s > 0
+        assert r.note or (r.peer_s is not None and r.peer_s > 0 and r.ratio > 0)
+    z = [r for r in rows if r.stage == "zmap"]
+    assert len(z) == 1 and z[0].extra["miss_px"] == 0
+    assert z[0].extra["err_ulp_f32"] <= 0.5 + 1e-6  # the float64 height rounded once
+    d = [r for r in rows if r.stage == "distance" and r.target]
+    assert len(d) == 2 and all(r.error == 0.0 for r in d)  # exact EDT, bit for bit float32 of scipy
+    path = tmp_path / "rows.json"
+    bench.write_json(path, rows)
+    data = json.loads(path.read_text())
+    assert data["environment"]["threads"] >= 1 and len(data["rows"]) == len(rows)
+    text = bench.format_table(rows)
+    assert "ratio" in text and "threads" in text
+
+
+def test_mesh_height_is_the_meshes_own_height():
+    v, f, grid = bench.wavy_mesh(200, seed=3)
+    # vertices lie on the truth, and so do edge midpoints
+    assert np.allclose(bench.mesh_height(grid, v[:, 0], v[:, 1]), v[:, 2], atol=1e-9)
+    mid = 0.5 * (v[f[:, 0]] + v[f[:, 1]])
+    assert np.allclose(bench.mesh_height(grid, mid[:, 0], mid[:, 1]), mid[:, 2], atol=1e-9)
+    assert f.shape == (2 * grid["n"] ** 2, 3) and math.isclose(grid["h"] * grid["n"], 100.0)
