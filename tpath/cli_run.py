@@ -173,6 +173,13 @@ def run_command(
     gcode: Annotated[bool, typer.Option("--gcode", help="Also write OUT/gcode/<part_id>.ngc for every ok part.")] = False,
     config: Annotated[Optional[Path], typer.Option("--config", "-c", help="TOML config file (sections tool, image, planner, machine, gcode, evaluation).")] = None,
     arch: Annotated[str, typer.Option("--arch", envvar="TPATH_ARCH", help="Taichi backend of the workers: auto, cpu, cuda or vulkan.")] = "auto",
+    radius: Annotated[Optional[float], typer.Option("--radius", help="Ball-end radius R, mm [default 2].")] = None,
+    scallop: Annotated[Optional[float], typer.Option("--scallop", help="Scallop height h, mm [default 0.25].")] = None,
+    epsilon: Annotated[Optional[float], typer.Option("--epsilon", help="Inclination range per region, rad [default 0.4].")] = None,
+    resolution: Annotated[Optional[float], typer.Option("--resolution", help="Image resolution, px/mm [default 10].")] = None,
+    allow_overhang: Annotated[Optional[bool], typer.Option("--allow-overhang/--no-allow-overhang", help="Machine the visible top skin of non-projectable parts.")] = None,
+    benchmarks: Annotated[Optional[bool], typer.Option("--benchmarks/--no-benchmarks", help="Plan the iso-planar X and Y benchmarks too [default on].")] = None,
+    verify: Annotated[Optional[bool], typer.Option("--verify/--no-verify", help="Scallop and gouge check [default on].")] = None,
     verbose: Annotated[int, typer.Option("--verbose", "-v", count=True, help="More log output (-vv for debug).")] = 0,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress and no table; errors only.")] = False,
     debug: Annotated[bool, typer.Option("--debug", help="Show tracebacks.")] = False,
@@ -188,6 +195,18 @@ def run_command(
     try:
         try:
             cfg = Config.from_toml(config) if config is not None else Config()
+            overrides = {
+                "tool.radius_mm": radius,
+                "tool.scallop_mm": scallop,
+                "planner.epsilon_rad": epsilon,
+                "image.resolution_px_per_mm": resolution,
+                "planner.allow_overhang": allow_overhang,
+                "evaluation.benchmarks": benchmarks,
+                "evaluation.verify": verify,
+            }
+            overrides = {k: v for k, v in overrides.items() if v is not None}
+            if overrides:
+                cfg = cfg.replace(**overrides)
             if quiet:
                 reporter = None
             elif err.is_terminal:

@@ -83,7 +83,7 @@ def image_geometry(
 
 
 #: rows per band of the binned rasteriser (see tpath.kernels.raster)
-BAND_ROWS = 8
+BAND_ROWS = 16
 _DUMMY_U8 = np.zeros((1, 1), dtype=np.uint8)
 _DUMMY_I32 = np.zeros(1, dtype=np.int32)
 
