@@ -28,6 +28,32 @@ import taichi as ti
 
 
 @ti.func
+def _atan_pos(x: ti.f32) -> ti.f32:
+    """atan(x) for x >= 0 to float32 accuracy (Cephes atanf: range reduction + degree-9 odd polynomial).
+
+    An inline polynomial instead of a libm call: ~3x faster on the CPU.
+    """
+    y = ti.f32(0.0)
+    t = x
+    if x > 2.414213562373095:
+        y = 1.5707963267948966
+        t = -1.0 / x
+    elif x > 0.4142135623730950:
+        y = 0.7853981633974483
+        t = (x - 1.0) / (x + 1.0)
+    z2 = t * t
+    return y + ((((8.05374449538e-2 * z2 - 1.38776856032e-1) * z2 + 1.99777106478e-1) * z2 - 3.33329491539e-1) * z2 * t + t)
+
+
+@ti.func
+def _atan_signed(x: ti.f32) -> ti.f32:
+    r = _atan_pos(ti.abs(x))
+    if x < 0.0:
+        r = -r
+    return r
+
+
+@ti.func
 def _inside(mask: ti.template(), a: ti.i32, b: ti.i32) -> ti.i32:
     return 0 <= a < mask.shape[0] and 0 <= b < mask.shape[1] and mask[a, b] != 0
 
@@ -69,37 +95,63 @@ def derivatives(
     curv: ti.types.ndarray(dtype=ti.f32, ndim=2),
 ):
     """Gradient (mm/mm), inclination (rad) and mean curvature (1/mm); NaN outside the mask."""
-    for i, j in z:
-        if mask[i, j] == 0:
-            gx[i, j] = ti.math.nan
-            gy[i, j] = ti.math.nan
-            theta[i, j] = ti.math.nan
-            curv[i, j] = ti.math.nan
-        else:
-            c = z[i, j]
-            # n[di, dj] with di along rows (+Y), dj along columns (+X)
-            zmm = _diag(z, mask, i, j, -1, -1)
-            zm0 = _axis(z, mask, i, j, -1, 0)
-            zmp = _diag(z, mask, i, j, -1, 1)
-            z0m = _axis(z, mask, i, j, 0, -1)
-            z0p = _axis(z, mask, i, j, 0, 1)
-            zpm = _diag(z, mask, i, j, 1, -1)
-            zp0 = _axis(z, mask, i, j, 1, 0)
-            zpp = _diag(z, mask, i, j, 1, 1)
-            sx = (zmp + 2.0 * z0p + zpp) - (zmm + 2.0 * z0m + zpm)
-            sy = (zpm + 2.0 * zp0 + zpp) - (zmm + 2.0 * zm0 + zmp)
-            dx = sx * res / 8.0
-            dy = sy * res / 8.0
-            gx[i, j] = dx
-            gy[i, j] = dy
-            theta[i, j] = ti.atan2(ti.sqrt(dx * dx + dy * dy), 1.0)
-            r2 = res * res
-            zxx = (z0p - 2.0 * c + z0m) * r2
-            zyy = (zp0 - 2.0 * c + zm0) * r2
-            zxy = (zpp - zpm - zmp + zmm) * r2 / 4.0
-            g2 = 1.0 + dx * dx + dy * dy
-            num = (1.0 + dy * dy) * zxx - 2.0 * dx * dy * zxy + (1.0 + dx * dx) * zyy
-            curv[i, j] = num / (2.0 * g2 * ti.sqrt(g2))
+    for i in range(z.shape[0]):  # rows in parallel, columns in order (no index division)
+        for j in range(z.shape[1]):
+            if mask[i, j] == 0:
+                gx[i, j] = ti.math.nan
+                gy[i, j] = ti.math.nan
+                theta[i, j] = ti.math.nan
+                curv[i, j] = ti.math.nan
+            else:
+                c = z[i, j]
+                # n[di, dj] with di along rows (+Y), dj along columns (+X)
+                zmm = c
+                zm0 = c
+                zmp = c
+                z0m = c
+                z0p = c
+                zpm = c
+                zp0 = c
+                zpp = c
+                h = z.shape[0]
+                w = z.shape[1]
+                full = 0
+                if 0 < i < h - 1 and 0 < j < w - 1:
+                    if (mask[i - 1, j - 1] & mask[i - 1, j] & mask[i - 1, j + 1] & mask[i, j - 1] & mask[i, j + 1]
+                            & mask[i + 1, j - 1] & mask[i + 1, j] & mask[i + 1, j + 1]) != 0:
+                        full = 1
+                if full == 1:  # fast path: the whole 3 x 3 neighbourhood is on the surface
+                    zmm = z[i - 1, j - 1]
+                    zm0 = z[i - 1, j]
+                    zmp = z[i - 1, j + 1]
+                    z0m = z[i, j - 1]
+                    z0p = z[i, j + 1]
+                    zpm = z[i + 1, j - 1]
+                    zp0 = z[i + 1, j]
+                    zpp = z[i + 1, j + 1]
+                else:
+                    zmm = _diag(z, mask, i, j, -1, -1)
+                    zm0 = _axis(z, mask, i, j, -1, 0)
+                    zmp = _diag(z, mask, i, j, -1, 1)
+                    z0m = _axis(z, mask, i, j, 0, -1)
+                    z0p = _axis(z, mask, i, j, 0, 1)
+                    zpm = _diag(z, mask, i, j, 1, -1)
+                    zp0 = _axis(z, mask, i, j, 1, 0)
+                    zpp = _diag(z, mask, i, j, 1, 1)
+                sx = (zmp + 2.0 * z0p + zpp) - (zmm + 2.0 * z0m + zpm)
+                sy = (zpm + 2.0 * zp0 + zpp) - (zmm + 2.0 * zm0 + zmp)
+                dx = sx * res / 8.0
+                dy = sy * res / 8.0
+                gx[i, j] = dx
+                gy[i, j] = dy
+                theta[i, j] = _atan_pos(ti.sqrt(dx * dx + dy * dy))  # atan |grad|
+                r2 = res * res
+                zxx = (z0p - 2.0 * c + z0m) * r2
+                zyy = (zp0 - 2.0 * c + zm0) * r2
+                zxy = (zpp - zpm - zmp + zmm) * r2 / 4.0
+                g2 = 1.0 + dx * dx + dy * dy
+                num = (1.0 + dy * dy) * zxx - 2.0 * dx * dy * zxy + (1.0 + dx * dx) * zyy
+                curv[i, j] = num / (2.0 * g2 * ti.sqrt(g2))
 
 
 @ti.kernel
@@ -122,11 +174,11 @@ def creases(
         if mask[i, j] != 0:
             c = z[i, j]
             if 0 < j < w - 1 and mask[i, j - 1] != 0 and mask[i, j + 1] != 0:
-                jump = ti.abs(ti.atan2((z[i, j + 1] - c) * res, 1.0) - ti.atan2((c - z[i, j - 1]) * res, 1.0))
+                jump = ti.abs(_atan_signed((z[i, j + 1] - c) * res) - _atan_signed((c - z[i, j - 1]) * res))
                 if jump > angle:
                     flag = 1
             if 0 < i < h - 1 and mask[i - 1, j] != 0 and mask[i + 1, j] != 0:
-                jump = ti.abs(ti.atan2((z[i + 1, j] - c) * res, 1.0) - ti.atan2((c - z[i - 1, j]) * res, 1.0))
+                jump = ti.abs(_atan_signed((z[i + 1, j] - c) * res) - _atan_signed((c - z[i - 1, j]) * res))
                 if jump > angle:
                     flag = 1
         out[i, j] = flag

@@ -471,7 +471,7 @@ def bench_inclination(sides: Sequence[int], *, repeats: int) -> list[Row]:
             cv2.setNumThreads(th)
         a, b = paired(ours, peer if cv2 is not None else None, repeats=repeats)
         row = Row("inclination", case, a.median_s, f"OpenCV Sobel x, y + magnitude ({th} thr)", compile_s=a.compile_s,
-                  target="(none set; >= 1x is the issue's aim)", error_unit="mm/mm", extra={"side": side})
+                  target=">= 1x (issue title; no number set)", error_unit="mm/mm", extra={"side": side})
         if b is not None:
             inner = ndimage.binary_erosion(mask, np.ones((3, 3), bool), border_value=0)
             d = a.result
@@ -549,24 +549,36 @@ def _child_env(threads: int | None = None) -> dict[str, str]:
 
 
 _MEM_CHILD = r"""
-import json, resource, sys, time
-import numpy as np
+import json, sys, time
 from tpath import runtime
 from tpath.bench import paper_part, region_only_config
+from tpath.pipeline import plan
+
+
+def status(key):  # kB, this process only (ru_maxrss would carry the parent's peak across fork + exec)
+    for line in open("/proc/self/status"):
+        if line.startswith(key + ":"):
+            return int(line.split()[1])
+    return -1
+
+
 runtime.init(sys.argv[1])
 side = int(sys.argv[2])
 s = paper_part(0)
-res = side / 102.0  # 100 mm part + 2 x 1 mm margin
-cfg = region_only_config(**{"image.resolution_px_per_mm": res})
-from tpath.pipeline import plan
-small = plan(s, region_only_config())  # compile everything first
-rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+cfg = region_only_config(**{"image.resolution_px_per_mm": side / 102.0})  # 100 mm part + 2 x 1 mm margin
+plan(s, region_only_config())  # compile everything first
+try:  # reset the peak (VmHWM) to the current RSS
+    with open("/proc/self/clear_refs", "w") as f:
+        f.write("5")
+    reset = True
+except OSError:
+    reset = False
+rss0 = status("VmRSS")
 t0 = time.perf_counter()
 r = plan(s, cfg)
 dt = time.perf_counter() - t0
-rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-print(json.dumps({"shape": list(r.image.zmap.shape), "rss0_kb": rss0, "rss1_kb": rss1, "plan_s": dt,
-                  "stages": json.loads(r.provenance["stage_seconds_json"])}))
+print(json.dumps({"shape": list(r.image.zmap.shape), "rss0_kb": rss0, "hwm_kb": status("VmHWM"), "reset": reset,
+                  "plan_s": dt, "stages": json.loads(r.provenance["stage_seconds_json"])}))
 """
 
 
@@ -621,14 +633,15 @@ def bench_plan(*, repeats: int, arch: str, process_runs: int = 3, memory_side: i
             if p.returncode == 0:
                 m = json.loads(p.stdout.strip().splitlines()[-1])
                 h, w = m["shape"]
-                peak_mb = m["rss1_kb"] / 1024.0
-                part_mb = max(0.0, (m["rss1_kb"] - m["rss0_kb"]) / 1024.0)
+                peak_mb = m["hwm_kb"] / 1024.0
+                part_mb = max(0.0, (m["hwm_kb"] - m["rss0_kb"]) / 1024.0)
                 bound_mb = 160.0 * h * w / 2**20  # 160 B per pixel
                 rows.append(Row("plan", f"peak memory, one part at {h}x{w} px (region path)", m["plan_s"],
                                 "bound: 160 B/px", target=f"<= {bound_mb:,.0f} MB above the process",
                                 met=bool(part_mb <= bound_mb),
                                 exact=f"peak RSS {peak_mb:,.0f} MB, {part_mb:,.0f} MB for the part "
                                       f"({part_mb * 2**20 / (h * w):.0f} B/px)",
+                                note="" if m["reset"] else "peak not reset (no /proc/self/clear_refs): includes start-up",
                                 extra={"peak_rss_mb": peak_mb, "part_mb": part_mb, "bytes_per_px": part_mb * 2**20 / (h * w),
                                        "stage_seconds": m["stages"]}))
             else:
