@@ -4,11 +4,12 @@ Algorithm: the image is cut into bands of ``band_rows`` consecutive rows.
 ``bin_count`` and ``bin_fill`` list, for every band, the faces whose
 bounding box reaches one of its pixel-centre rows: a counting sort over
 chunks of faces, one task per chunk, so there are no atomics and each band
-lists its faces in face order. ``scan_bands`` then runs one band per task:
-it fills the band's rows with NaN, scans every listed face on the band's
-rows and keeps the highest height per pixel centre (the first hit of a ray
-cast along -Z). A band is owned by one thread, so the maximum needs no
-atomics, and its rows stay in cache while its faces are drawn. The host
+lists its faces in face order. ``scan_bands`` then draws band after band,
+each in one thread (on a CPU every thread takes an interleaved share of the
+bands): it fills the band's rows with NaN, scans every listed face on the
+band's rows and keeps the highest height per pixel centre (the first hit of
+a ray cast along -Z). A band is owned by one thread, so the maximum needs
+no atomics, and its rows stay in cache while its faces are drawn. The host
 reads the mask off the result (``z == z``). In its occlusion mode the same
 kernel walks the same bins to count, per upward face, the centres it covers
 and those where the Z-map lies above it.
@@ -49,6 +50,11 @@ BOX_SLACK_PX = 1.0e-6
 EDGE_SLACK = 1.0e-12
 #: rows of a triangle narrower than this (columns) are scanned over the whole box
 SPAN_MIN_COLS = 6
+#: Taichi 1.7's CPU range-for hands each thread one contiguous chunk of at least
+#: 512 iterations: a loop over fewer than 512 x threads items runs on one thread.
+#: The loops over a few heavy items (chunks, bands) therefore run over
+#: ``items * REP`` iterations of which every REP-th does the work.
+REP = 512
 
 
 @ti.func
@@ -94,17 +100,21 @@ def bin_count(
     count: ti.types.ndarray(dtype=ti.i32, ndim=2),
     tri_r0: ti.types.ndarray(dtype=ti.i32, ndim=1),
     tri_r1: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    rep: ti.i32,
 ):
     """Per face: first/last centre row it may cover (tri_r1 < tri_r0: none).
 
     count (C, n_bands), zero on entry: count[c, b] = faces of chunk c (the
     faces c F / C .. (c + 1) F / C - 1) listed in band b. One task per
     chunk, so no atomics. Faces with a zero projected area or no centre
-    column in the image cover nothing.
+    column in the image cover nothing. rep: see :data:`REP` (1 on a GPU).
     """
     n = faces.shape[0]
     n_chunks = count.shape[0]
-    for c in range(n_chunks):
+    for t in range(n_chunks * rep):
+        if t % rep != 0:
+            continue
+        c = t // rep
         for f in range((c * n) // n_chunks, ((c + 1) * n) // n_chunks):
             r0, r1 = _face_rows(verts, faces, f, x0, y0, res, height, width)
             tri_r0[f] = r0
@@ -121,6 +131,7 @@ def bin_fill(
     band_rows: ti.i32,
     offset: ti.types.ndarray(dtype=ti.i64, ndim=2),
     band_tris: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    rep: ti.i32,
 ):
     """Counting sort of the faces into bands, in face order within each band.
 
@@ -129,7 +140,10 @@ def bin_fill(
     """
     n = tri_r0.shape[0]
     n_chunks = offset.shape[0]
-    for c in range(n_chunks):
+    for t in range(n_chunks * rep):
+        if t % rep != 0:
+            continue
+        c = t // rep
         for f in range((c * n) // n_chunks, ((c + 1) * n) // n_chunks):
             r0 = tri_r0[f]
             r1 = tri_r1[f]
@@ -330,8 +344,13 @@ def scan_bands(
     mask: ti.types.ndarray(dtype=ti.u8, ndim=2),
     covered: ti.types.ndarray(dtype=ti.i32, ndim=1),
     hidden: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    slots: ti.i32,
+    rep: ti.i32,
 ):
-    """One band per task; xs (W,), ys (H,) float64: pixel-centre coordinates (mm).
+    """Bands b = s, s + slots, s + 2 slots, ... per slot s (each band in one thread);
+    xs (W,), ys (H,) float64: pixel-centre coordinates (mm). On a CPU, slots = the
+    threads and rep = :data:`REP`, so each thread takes an interleaved share of the
+    bands; on a GPU slots = the bands and rep = 1.
 
     mode 0 (raster): the Z-map (H, W) float32 mm, NaN where no face covers the
     centre; zmap needs no initialisation (the host derives the mask as
@@ -348,19 +367,26 @@ def scan_bands(
     """
     h = zmap.shape[0]
     w = zmap.shape[1]
-    for b in range(band_start.shape[0] - 1):
-        ra = b * band_rows
-        rb = ti.min(ra + band_rows, h) - 1
-        if mode == 0:
-            for iy in range(ra, rb + 1):
-                for ix in range(w):
-                    zmap[iy, ix] = ti.math.nan
-        k = band_start[b]
-        while k < band_start[b + 1]:  # int64 index (a while loop: range() would be int32)
-            f = band_tris[k]
-            cov, hid = _scan(verts, faces, f, xs, ys, ti.max(tri_r0[f], ra), ti.min(tri_r1[f], rb), x0, res, zmap, mask, tol, mode)
-            if cov > 0:
-                ti.atomic_add(covered[f], cov)
-            if hid > 0:
-                ti.atomic_add(hidden[f], hid)
-            k += 1
+    n_bands = band_start.shape[0] - 1
+    for t in range(slots * rep):
+        if t % rep != 0:
+            continue
+        b = t // rep
+        while b < n_bands:
+            ra = b * band_rows
+            rb = ti.min(ra + band_rows, h) - 1
+            if mode == 0:
+                for iy in range(ra, rb + 1):
+                    for ix in range(w):
+                        zmap[iy, ix] = ti.math.nan
+            k = band_start[b]
+            while k < band_start[b + 1]:  # int64 index (a while loop: range() would be int32)
+                f = band_tris[k]
+                cov, hid = _scan(verts, faces, f, xs, ys, ti.max(tri_r0[f], ra), ti.min(tri_r1[f], rb), x0, res, zmap,
+                                 mask, tol, mode)
+                if cov > 0:
+                    ti.atomic_add(covered[f], cov)
+                if hid > 0:
+                    ti.atomic_add(hidden[f], hid)
+                k += 1
+            b += slots

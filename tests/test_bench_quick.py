@@ -36,3 +36,10 @@ def test_mesh_height_is_the_meshes_own_height():
     mid = 0.5 * (v[f[:, 0]] + v[f[:, 1]])
     assert np.allclose(bench.mesh_height(grid, mid[:, 0], mid[:, 1]), mid[:, 2], atol=1e-9)
     assert f.shape == (2 * grid["n"] ** 2, 3) and math.isclose(grid["h"] * grid["n"], 100.0)
+
+
+def test_missing_peer_gives_a_skip_row(monkeypatch):
+    monkeypatch.setattr(bench, "_peer", lambda name: None)
+    rows = bench.bench_zmap([200], [64], repeats=1)
+    assert len(rows) == 1 and rows[0].peer_s is None and rows[0].note == bench.SKIP_NOTE
+    assert rows[0].tpath_s > 0 and rows[0].extra["miss_px"] == 0

@@ -23,11 +23,11 @@ def bench_command(
     quick: bool = typer.Option(False, "--quick", help="Small sizes only (about a minute)."),
     full: bool = typer.Option(False, "--full", help="Every size, 2M triangles at 4096² included (minutes)."),
     stage: Optional[list[str]] = typer.Option(
-        None, "--stage", help="zmap, distance, inclination, contours, plan or catalogue (repeatable) [default all]."
+        None, "--stage", help="zmap, distance, inclination, contours, plan or catalogue (repeatable; default: all)."
     ),
     arch: str = typer.Option("cpu", "--arch", envvar="TPATH_ARCH", help="Taichi backend: auto, cpu, cuda or vulkan."),
     json_path: Optional[Path] = typer.Option(None, "--json", help="Also write the rows (and the environment) as JSON here."),
-    repeats: Optional[int] = typer.Option(None, "--repeats", min=1, help="Timed repeats per case [default by mode]."),
+    repeats: Optional[int] = typer.Option(None, "--repeats", min=1, help="Timed repeats per case (default: by mode)."),
     markdown: bool = typer.Option(False, "--markdown", help="Print a Markdown table instead of the rich one."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log each case as it finishes."),
     debug: bool = typer.Option(False, "--debug", help="Show tracebacks."),
