@@ -65,6 +65,9 @@ def edt_exact(
     w = seeds.shape[1]
     # ---- column pass: out[i, j] = row of the nearest seed in column j ----
     n_blocks = (w + block - 1) // block
+    # one block per task: the CPU backend would otherwise give a thread 512
+    # iterations and run a loop over fewer than 1,024 blocks on one thread
+    ti.loop_config(block_dim=1)
     for b in range(n_blocks):
         j0 = b * block
         j1 = ti.min(j0 + block, w)
@@ -86,6 +89,7 @@ def edt_exact(
                     out[i, j] = below
     # ---- row pass: lower envelope of the parabolas of row i --------------
     n_chunks = v.shape[0]
+    ti.loop_config(block_dim=1)
     for c in range(n_chunks):
         i0 = (c * h) // n_chunks
         i1 = ((c + 1) * h) // n_chunks

@@ -45,6 +45,7 @@ def thin_polylines(pts: ti.types.ndarray(dtype=ti.f64, ndim=2),
                    tol2: ti.f64,
                    keep: ti.types.ndarray(dtype=ti.i32, ndim=1)):
     """keep[i] = 1 for the kept points; pts (M, 3) float64, keep (M,) zero on entry."""
+    ti.loop_config(block_dim=1)  # one curve per task (the CPU default of 512 would serialise a few hundred)
     for k in range(start.shape[0]):
         s = start[k]
         n = count[k]

@@ -477,7 +477,7 @@ def bench_inclination(sides: Sequence[int], *, repeats: int) -> list[Row]:
             d = a.result
             err = float(max(np.max(np.abs(d.gx[inner] - b.result[0][inner])), np.max(np.abs(d.gy[inner] - b.result[1][inner]))))
             row.peer_s, row.ratio, row.error = b.median_s, _ratio(b.median_s, a.median_s), err
-            row.exact = f"max |grad - OpenCV| {err:.1e} mm/mm inside (tpath also gives theta, curvature, masked borders)"
+            row.exact = f"largest gradient difference from OpenCV {err:.1e} mm/mm inside (tpath also gives theta, curvature, masked borders)"
             row.met = bool(row.ratio >= 1.0)
         else:
             row.note = SKIP_NOTE

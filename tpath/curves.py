@@ -76,7 +76,12 @@ def bilinear(img: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
     Neighbours that carry zero weight are never read, so a point on the edge
     of the mask does not pick up the NaN beyond it. Returns float64 (M,).
     """
-    h, w = img.shape
+    return bilinear_many((img,), rows, cols)[0]
+
+
+def bilinear_many(imgs, rows: np.ndarray, cols: np.ndarray) -> list[np.ndarray]:
+    """:func:`bilinear` of several (H, W) images at the same points, sharing indices and weights."""
+    h, w = imgs[0].shape
     r = np.clip(np.asarray(rows, dtype=np.float64), 0, h - 1)
     c = np.clip(np.asarray(cols, dtype=np.float64), 0, w - 1)
     r0 = np.minimum(np.floor(r).astype(np.int64), h - 1)
@@ -85,15 +90,22 @@ def bilinear(img: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
     fc = c - c0
     r1 = np.minimum(r0 + 1, h - 1)
     c1 = np.minimum(c0 + 1, w - 1)
-    out = np.zeros(r.shape[0])
+    corners = []
     for rr, cc_, wgt in (
         (r0, c0, (1 - fr) * (1 - fc)),
         (r0, c1, (1 - fr) * fc),
         (r1, c0, fr * (1 - fc)),
         (r1, c1, fr * fc),
     ):
-        v = img[rr, cc_].astype(np.float64)
-        out += np.where(wgt > 0, wgt * np.where(wgt > 0, v, 0.0), 0.0)
+        corners.append((rr * w + cc_, wgt, wgt > 0))
+    out = []
+    for img in imgs:
+        flat = img.reshape(-1)
+        acc = np.zeros(r.shape[0])
+        for idx, wgt, pos in corners:
+            v = flat[idx].astype(np.float64)
+            acc += np.where(pos, wgt * np.where(pos, v, 0.0), 0.0)
+        out.append(acc)
     return out
 
 
@@ -217,9 +229,7 @@ def cc_curves(
 
     # lift to 3D
     x, y = zm.xy_of(rr, cc_)
-    z = bilinear(zm.z, rr, cc_)
-    gx = bilinear(diffs.gx, rr, cc_)
-    gy = bilinear(diffs.gy, rr, cc_)
+    z, gx, gy = bilinear_many((zm.z, diffs.gx, diffs.gy), rr, cc_)
     xyz = np.stack([x, y, z], axis=1)
     nrm = normals(gx, gy)
 
