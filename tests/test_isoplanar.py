@@ -75,8 +75,8 @@ def test_tilted_plane_spacing_surface_axis_and_moves(plane, direction):
     assert on_curve.sum() == tp.curves["count"].sum()
     assert np.isin(tp.move[~on_curve], [LINK, RAPID]).all()
     # short pass-to-pass connections (<= 2 ds) are feed links: only the first
-    # approach and the final retract are rapids
-    assert np.count_nonzero(tp.move == RAPID) == 2
+    # approach (traverse, descent to approach_mm above the start) and the final retract are rapids
+    assert np.count_nonzero(tp.move == RAPID) == 3
 
     # -- contact points on the plane, normals exact --------------------------------
     cut = on_curve

@@ -89,6 +89,8 @@ class PlannerConfig:
     max_link_mm: float | None = None
     #: retract height above the highest surface point (mm)
     clearance_mm: float = 5.0
+    #: rapids end this far off the next start along the tool axis; the rest is a feed plunge (mm)
+    approach_mm: float = 2.0
     #: machine the visible top skin of a non-projectable surface
     allow_overhang: bool = False
     #: cutting direction of closed curves seen from +Z: "ccw" or "cw"
@@ -112,6 +114,7 @@ class PlannerConfig:
         if self.max_link_mm is not None:
             _positive("planner.max_link_mm", self.max_link_mm, allow_zero=True)
         _positive("planner.clearance_mm", self.clearance_mm)
+        _positive("planner.approach_mm", self.approach_mm)
         if self.direction not in ("ccw", "cw"):
             raise ConfigError(f"planner.direction: expected 'ccw' or 'cw', got {self.direction!r}")
         _positive("planner.pole_tolerance", self.pole_tolerance, allow_zero=True)

@@ -33,7 +33,8 @@ contact points are at most ``config.planner.max_link_mm`` apart (default
 so that the ball stays on or above the Z-map (drop-cutter on the pixels, one
 intermediate point per pixel of planar length). Longer connections, and the
 hops between the segments of one split pass, retract: RAPID straight up to
-the clearance height, RAPID across, LINK plunge down. At clearance height the
+the clearance height, RAPID across, RAPID down to ``planner.approach_mm``
+above the start, LINK plunge the rest (as the region path does). At clearance height the
 ball's lowest point is ``config.planner.clearance_mm`` above the highest
 Z-map point (ball centre z = max z + clearance + R). The path starts with a
 RAPID to clearance above the first point and ends with a RAPID retract.
@@ -321,10 +322,19 @@ def isoplanar(
         centre_z = cc[2] + radius * n[2]
         return cc + np.array([0.0, 0.0, z_clear - centre_z])
 
+    approach_mm = config.planner.approach_mm
+    approach_at: list[int] = []
+
+    def approach(cc, n, ax):
+        """Rapid down to approach_mm straight above the start; the plunge is the rest (as the region path)."""
+        approach_at.append(count)
+        emit((cc + np.array([0.0, 0.0, approach_mm]))[None], n[None], ax[None], RAPID, -1)
+
     prev = None  # (pass index, cc, n, ax) of the last point
     for pid, level, cc, n, ax in segments:
         if prev is None:
             emit(raised(cc[0], n[0])[None], n[:1], ax[:1], RAPID, -1)
+            approach(cc[0], n[0], ax[0])
         else:
             ppid, pcc, pn, pax = prev
             if ppid != pid and float(np.linalg.norm(cc[0] - pcc)) <= max_link:
@@ -334,6 +344,7 @@ def isoplanar(
             else:
                 emit(raised(pcc, pn)[None], pn[None], pax[None], RAPID, -1)
                 emit(raised(cc[0], n[0])[None], n[:1], ax[:1], RAPID, -1)
+                approach(cc[0], n[0], ax[0])
         mv = np.full(cc.shape[0], CUT, dtype=np.uint8)
         mv[0] = LINK
         curves.append((pid, -1, count, cc.shape[0], level, 0))
@@ -350,7 +361,9 @@ def isoplanar(
     # the same local gouge avoidance as the region path (drop-cutter on the Z-map)
     from .linking import lift_gouges
 
-    cc, nrm, _n_lifted = lift_gouges(zm, cc, nrm, move != RAPID, radius_mm=radius)
+    lift_sel = move != RAPID
+    lift_sel[np.asarray(approach_at, dtype=np.int64)] = True  # approach points must be clear too
+    cc, nrm, _n_lifted = lift_gouges(zm, cc, nrm, lift_sel, radius_mm=radius)
     tp = Toolpath.build(
         cc=cc,
         normal=nrm,

@@ -13,7 +13,10 @@ at their end nearest to the previous end.
 A link shorter than ``max_link_mm`` (default two steps) whose straight line
 stays inside the region is a feed move over the surface (points every pixel,
 move flag 1); every other link retracts vertically to the clearance height,
-traverses (rapid, flag 2) and plunges at feed to the next start (flag 1).
+traverses (rapid, flag 2) to above the next start, descends in rapid to
+``approach_mm`` above it and plunges at feed the last ``approach_mm`` (flag
+1). Retracts, descents and plunges are vertical: over a height field a ball
+that touches the surface cannot collide on its way straight up or down.
 """
 
 from __future__ import annotations
@@ -98,6 +101,12 @@ def link_toolpath(
         n_synth += k
         n_out += k
 
+    approach_mm = config.planner.approach_mm
+
+    def approach_points(tip, axis):
+        """Traverse above the start, then rapid down to approach_mm above it (placed again after lifting)."""
+        return np.array([[tip[0], tip[1], z_clear], [tip[0], tip[1], tip[2] + approach_mm]])
+
     xyz = curves.xyz
     prev_pt = None  # (xyz, gamma, beta, region) of the last path point
     g_pts = np.asarray(gamma, dtype=np.float64)
@@ -147,7 +156,7 @@ def link_toolpath(
         if prev_pt is None:
             tip_axis = tool_axis(np.array([beta]), np.array([g_first]))[0]
             tip = xyz[first] + R * np.asarray(curves.normal[first]) - R * tip_axis
-            add_synth(np.array([[tip[0], tip[1], z_clear]]), tip_axis[None], beta, g_first, 1, RAPID, -1)
+            add_synth(approach_points(tip, tip_axis), np.stack([tip_axis, tip_axis]), beta, g_first, 1, RAPID, -1)
         else:
             p_xyz, p_g, p_b, p_region = prev_pt
             dxy = np.linalg.norm(xyz[first, :2] - p_xyz[:2])
@@ -183,7 +192,7 @@ def link_toolpath(
                 add_synth(np.array([[p_tip[0], p_tip[1], z_clear]]), p_axis[None], p_b, p_g, 1, RAPID, -1)
                 q_axis = tool_axis(np.array([beta]), np.array([g_first]))[0]
                 q_tip = xyz[first] + R * curves.normal[first] - R * q_axis
-                add_synth(np.array([[q_tip[0], q_tip[1], z_clear]]), q_axis[None], beta, g_first, 1, RAPID, -1)
+                add_synth(approach_points(q_tip, q_axis), np.stack([q_axis, q_axis]), beta, g_first, 1, RAPID, -1)
         # --- the curve itself: first point reached by the link (feed), the rest cut
         mv = np.full(idx.shape[0], CUT, dtype=np.uint8)
         mv[0] = LINK
@@ -240,6 +249,16 @@ def link_toolpath(
     nrm = np.where(clear[:, None], axis, nrm)
     on_surface = is_curve | (s_kind[si] == 0)
     cc, nrm, n_lifted = lift_gouges(zm, cc, nrm, on_surface, radius_mm=R)
+    # approach points go approach_mm straight above the (lifted) plunge target: a
+    # vertical move over a height field cannot collide
+    plunge = np.nonzero((move[1:] == LINK) & (move[:-1] == RAPID))[0] + 1
+    if plunge.size:
+        tip_t = cc[plunge] + R * nrm[plunge] - R * axis[plunge]
+        cc[plunge - 1] = tip_t + np.array([0.0, 0.0, approach_mm])
+        above = plunge - 2
+        ok = above >= 0
+        cc[above[ok], 0] = tip_t[ok, 0]
+        cc[above[ok], 1] = tip_t[ok, 1]
     table = np.array(curve_rows, dtype=CURVE_DTYPE)
     tp = Toolpath.build(
         cc=cc,
