@@ -124,13 +124,16 @@ def test_retracts_reach_the_clearance_height(plane):
     tp = isoplanar(zm, diffs, cfg, direction="x")
     n_curves = len(tp.curves)
     rapid = np.flatnonzero(tp.move == RAPID)
-    assert rapid.size == 2 * (n_curves - 1) + 2  # up + across per connection, first and last
+    # up + across + down to the approach point per connection; across + down first; up last
+    assert rapid.size == 3 * (n_curves - 1) + 3
+    starts = tp.curves["start"].astype(int)
     top = float(np.nanmax(zm.z)) + cfg.planner.clearance_mm + cfg.tool.radius_mm
-    np.testing.assert_allclose(tp.center[rapid, 2], top, atol=1e-9)
-    # each plunge is a vertical LINK down onto the start of the next pass
-    starts = tp.curves["start"][1:].astype(int)
+    clear = np.setdiff1d(rapid, starts - 1)
+    np.testing.assert_allclose(tp.center[clear, 2], top, atol=1e-9)
+    # each plunge is a vertical LINK of approach_mm onto the start of the next pass
     assert (tp.move[starts] == LINK).all() and (tp.move[starts - 1] == RAPID).all()
     np.testing.assert_allclose(tp.center[starts - 1, :2], tp.center[starts, :2], atol=1e-12)
+    np.testing.assert_allclose(tp.cc[starts - 1, 2] - tp.cc[starts, 2], cfg.planner.approach_mm, atol=1e-9)
 
 
 def test_split_passes_hop_with_a_retract():
@@ -147,8 +150,8 @@ def test_split_passes_hop_with_a_retract():
         rows = tp.curves[tp.curves["curve_id"] == pid]
         first, second = rows[0], rows[1]
         end = int(first["start"] + first["count"])
-        assert second["start"] == end + 2
-        np.testing.assert_array_equal(tp.move[end : end + 3], [RAPID, RAPID, LINK])
+        assert second["start"] == end + 3
+        np.testing.assert_array_equal(tp.move[end : end + 4], [RAPID, RAPID, RAPID, LINK])
         # no cutting point in the slot
         assert np.all(np.abs(tp.cc[tp.curve_id == pid, 0] - 10.0) > 3.0)
     res = check(zm, tp, radius_mm=cfg.tool.radius_mm, scallop_mm=cfg.tool.scallop_mm, step_mm=cfg.tool.step_mm)
