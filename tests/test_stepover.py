@@ -34,12 +34,14 @@ def test_convex_step_leaves_exactly_h(rho):
     assert math.isclose(cusp_height(2.0, rho, ds), 0.25, rel_tol=1e-9)
 
 
-def test_convex_curvature_of_a_sphere_at_ball_scale():
+@pytest.mark.parametrize("res", [10.0, 40.0])  # 40 px/mm goes through the decimated path
+def test_convex_curvature_of_a_sphere_at_ball_scale(res):
     rs = 50.0
-    zm, X, Y = grid_zmap(lambda X, Y: np.sqrt(rs**2 - (X - 10) ** 2 - (Y - 10) ** 2))
+    zm, X, Y = grid_zmap(lambda X, Y: np.sqrt(rs**2 - (X - 10) ** 2 - (Y - 10) ** 2), resolution=res)
     d = differentials(zm.z, zm.mask, resolution=zm.resolution)
     k = convex_curvature(d.gx, d.gy, zm.mask, resolution=zm.resolution, scale_mm=2.0)
-    c = k[60:140, 60:140]
+    q = int(res * 6)
+    c = k[q:-q, q:-q]
     assert np.all(np.abs(c - 1 / rs) < 0.1 / rs)  # within 10 %, slightly high (conservative) on slopes
     bowl, *_ = grid_zmap(lambda X, Y: 0.01 * ((X - 10) ** 2 + (Y - 10) ** 2))
     d = differentials(bowl.z, bowl.mask, resolution=bowl.resolution)

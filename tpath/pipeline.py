@@ -24,11 +24,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy import ndimage
 
 from . import runtime
 from .config import Config
 from .curves import cc_curves, region_field
+from .distance import distance_field
 from .errors import PlanningError, ProjectabilityError, TpathError
 from .inclination import differentials
 from .linking import link_toolpath
@@ -172,7 +172,7 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
             kappa = convex_curvature(
                 diffs.gx, diffs.gy, zm.mask, resolution=zm.resolution, scale_mm=config.tool.radius_mm
             )
-            near_crease = ndimage.binary_dilation(crease, iterations=max(1, int(config.tool.radius_mm * zm.resolution)))
+            near_crease = (distance_field(crease) <= config.tool.radius_mm * zm.resolution) if crease.any() else crease
             _k, steps = region_steps(
                 labels, kappa, len(regions), radius_mm=config.tool.radius_mm, scallop_mm=config.tool.scallop_mm, exclude=near_crease
             )

@@ -162,51 +162,67 @@ def _border_counts(labels: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, 
 def merge_small(labels: np.ndarray, island_group: np.ndarray, *, min_pixels: float) -> tuple[np.ndarray, np.ndarray]:
     """Merge islands smaller than min_pixels into the neighbour they share most border with.
 
-    Repeats until every island is large enough or has no neighbour left.
-    Returns the new labels (renumbered 0..n-1 in order of first appearance
-    by old id) and each new label's group.
+    The shared borders are counted once over the image (8-neighbour pixel
+    pairs); the merging then runs on the island adjacency graph, smallest
+    island first: an island takes its best neighbour's id (most shared
+    border, ties to the larger area, then the lower id), the neighbour
+    inherits its area and borders, and a neighbour that is still small
+    comes up again in its turn. Islands with no neighbour stay. Returns the
+    labels renumbered 0..n-1 (in order of the old ids) and each new label's
+    group.
     """
-    labels = labels.copy()
+    import heapq
+
+    labels = np.asarray(labels)
     n = int(island_group.shape[0])
     group = island_group.copy()
+    if n == 0:
+        return labels.copy(), group
+    areas = np.bincount(labels[labels >= 0], minlength=n).astype(np.int64)
+    small = (areas < min_pixels) & (areas > 0)
+    if not small.any():
+        return labels.copy(), group
+    a, b, cnt = _border_counts(labels, n)
+    adj: dict[int, dict[int, int]] = {}
+    for x, y, c in zip(a.tolist(), b.tolist(), cnt.tolist()):  # one entry per adjacent island pair
+        adj.setdefault(x, {})[y] = c
+    area = areas.tolist()
+    target = np.arange(n)
+    heap = [(area[i], i) for i in np.nonzero(small)[0].tolist()]
+    heapq.heapify(heap)
+    while heap:
+        ar, s_ = heapq.heappop(heap)
+        if target[s_] != s_ or ar != area[s_] or area[s_] >= min_pixels:
+            continue  # merged already, stale entry, or grown large enough
+        nb = adj.get(s_, {})
+        if not nb:
+            continue
+        t = min(nb, key=lambda u: (-nb[u], -area[u], u))
+        target[s_] = t
+        area[t] += area[s_]
+        nt = adj.setdefault(t, {})
+        nt.pop(s_, None)
+        for u, c in nb.items():
+            if u == t:
+                continue
+            nt[u] = nt.get(u, 0) + c
+            nu = adj[u]
+            nu.pop(s_, None)
+            nu[t] = nu.get(t, 0) + c
+        adj.pop(s_, None)
+        if area[t] < min_pixels:
+            heapq.heappush(heap, (area[t], t))
+    # resolve chains (s -> t -> ...) by pointer jumping
     for _ in range(64):
-        if n == 0:
+        nxt = target[target]
+        if np.array_equal(nxt, target):
             break
-        areas = np.bincount(labels[labels >= 0], minlength=n)
-        small = (areas < min_pixels) & (areas > 0)
-        if not small.any():
-            break
-        a, b, cnt = _border_counts(labels, n)
-        sel = small[a]
-        a, b, cnt = a[sel], b[sel], cnt[sel]
-        if a.size == 0:
-            break
-        # best neighbour per small island: most shared border, ties to the larger area, then lower id
-        order = np.lexsort((b, -areas[b], -cnt, a))
-        a, b = a[order], b[order]
-        first = np.ones(a.shape[0], dtype=bool)
-        first[1:] = a[1:] != a[:-1]
-        src, dst = a[first], b[first]
-        target = np.arange(n)
-        # break 2-cycles between two small islands: the smaller one moves
-        back = np.full(n, -1)
-        back[src] = dst
-        mutual = back[dst] == src
-        keep = ~mutual | (areas[src] < areas[dst]) | ((areas[src] == areas[dst]) & (src > dst))
-        target[src[keep]] = dst[keep]
-        # resolve chains by pointer jumping
-        for _j in range(32):
-            nxt = target[target]
-            if np.array_equal(nxt, target):
-                break
-            target = nxt
-        inside = labels >= 0
-        labels[inside] = target[labels[inside]]
-    # renumber compactly
-    present = np.unique(labels[labels >= 0])
-    remap = np.full(max(n, 1), -1, dtype=np.int32)
+        target = nxt
+    merged = np.where(labels >= 0, target[np.maximum(labels, 0)], -1)
+    present = np.unique(merged[merged >= 0])
+    remap = np.full(n, -1, dtype=np.int32)
     remap[present] = np.arange(present.shape[0], dtype=np.int32)
-    out = np.where(labels >= 0, remap[np.maximum(labels, 0)], -1).astype(np.int32)
+    out = np.where(merged >= 0, remap[np.maximum(merged, 0)], -1).astype(np.int32)
     return out, group[present]
 
 

@@ -46,8 +46,28 @@ def convex_curvature(
     averaged over a window of ``scale_mm`` and differenced over the same
     distance; the Hessian's most negative eigenvalue, divided by
     sqrt(1 + |grad z|^2), is the convex curvature (conservative on slopes).
+    Images finer than 20 px across the scale are block-averaged down first.
     """
     m = np.asarray(mask, dtype=bool)
+    # the ball's scale needs no more than ~20 px across it: decimate finer images
+    f = max(1, int(scale_mm * resolution // 20))
+    if f > 1:
+        h0, w0 = m.shape
+        hp, wp = -(-h0 // f) * f, -(-w0 // f) * f
+
+        def pool(a):
+            p_ = np.zeros((hp, wp), dtype=np.float64)
+            p_[:h0, :w0] = np.where(m, a, 0.0)
+            return p_.reshape(hp // f, f, wp // f, f).sum(axis=(1, 3))
+
+        mp = np.zeros((hp, wp), dtype=np.float64)
+        mp[:h0, :w0] = m
+        cnt = mp.reshape(hp // f, f, wp // f, f).sum(axis=(1, 3))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            gxs = (pool(gx) / cnt).astype(np.float32)
+            gys = (pool(gy) / cnt).astype(np.float32)
+        small = convex_curvature(gxs, gys, cnt >= 0.5 * f * f, resolution=resolution / f, scale_mm=scale_mm)
+        return np.where(m, np.repeat(np.repeat(small, f, axis=0), f, axis=1)[:h0, :w0], 0.0).astype(np.float32)
     w = max(1, int(round(scale_mm * resolution)))
     size = 2 * (w // 2) + 1
     wt = ndimage.uniform_filter(m.astype(np.float32), size=size, mode="constant")
