@@ -10,7 +10,7 @@ import tpath
 from conftest import grid_zmap
 from tpath.config import Config
 from tpath.isoplanar import drop_centre_z
-from tpath.linking import lift_gouges
+from tpath.gouge import lift_gouges
 from tpath.surface import Surface
 
 

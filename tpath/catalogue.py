@@ -31,6 +31,8 @@ from typing import Any
 import h5py
 import numpy as np
 
+from .runtime import tpath_version
+
 log = logging.getLogger(__name__)
 
 CATALOGUE_NAME = "catalogue.h5"
@@ -150,15 +152,6 @@ def _table(rows: Sequence[dict[str, Any]]) -> np.ndarray:
     return table
 
 
-def _tpath_version() -> str:
-    try:
-        from importlib.metadata import version
-
-        return version("tpath")
-    except Exception:  # not installed (running from a source tree)
-        return "unknown"
-
-
 def write_catalogue(
     out: Path | str,
     rows: Iterable[dict[str, Any]],
@@ -199,7 +192,7 @@ def write_catalogue(
             f.attrs["created_utc"] = created or now
             f.attrs["updated_utc"] = now
             f.attrs["config_json"] = config_json
-            f.attrs["tpath_version"] = _tpath_version()
+            f.attrs["tpath_version"] = tpath_version()
             f.attrs["n_parts"] = np.int64(len(rows))
             f.attrs["n_ok"] = np.int64(sum(r["status"] == "ok" for r in rows))
             f.attrs["n_failed"] = np.int64(sum(r["status"] != "ok" for r in rows))

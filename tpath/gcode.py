@@ -40,7 +40,6 @@ command). Lines stay under 100 characters; no block repeats an axis word.
 
 from __future__ import annotations
 
-import importlib.metadata
 import logging
 import os
 import re
@@ -53,6 +52,7 @@ from .config import Config
 from .errors import PlanningError
 from .kinematics import estimate_time
 from .machine import limit_violations
+from .runtime import tpath_version
 from .toolpath import CUT, LINK, RAPID, Toolpath
 
 log = logging.getLogger(__name__)
@@ -62,14 +62,6 @@ MAX_INVERSE_TIME = 1.0e6
 #: rows formatted per chunk (bounds the memory of the one-shot % formatting)
 _CHUNK = 50_000
 _COMMENT_MAX = 90
-
-
-def tpath_version() -> str:
-    """The installed tpath version, or ``"unknown"``."""
-    try:
-        return importlib.metadata.version("tpath")
-    except importlib.metadata.PackageNotFoundError:
-        return "unknown"
 
 
 def _comment(text: str, prefix: str) -> list[str]:

@@ -359,7 +359,7 @@ def isoplanar(
     curve_id = np.concatenate(pieces_id)
     b, c = _forward_fill_c(axis, config.planner.pole_tolerance)
     # the same local gouge avoidance as the region path (drop-cutter on the Z-map)
-    from .linking import lift_gouges
+    from .gouge import lift_gouges
 
     lift_sel = move != RAPID
     lift_sel[np.asarray(approach_at, dtype=np.int64)] = True  # approach points must be clear too

@@ -45,15 +45,6 @@ from .zmap import ZMap, zmap
 log = logging.getLogger(__name__)
 
 
-def tpath_version() -> str:
-    try:
-        from importlib.metadata import version
-
-        return version("tpath")
-    except Exception:  # not installed (running from a source tree)
-        return "0+unknown"
-
-
 def utc_now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="milliseconds")
 
@@ -71,6 +62,25 @@ class _Stages:
             yield
         finally:
             self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - t0
+
+
+def _provenance(config: Config, *, arch: str, started: str, elapsed_s: float, stages: dict[str, float]) -> dict[str, Any]:
+    """The /provenance attributes a planner fills in (the batch adds the source's)."""
+    return {
+        "config_json": config.to_json(),
+        "config_sha256": config.sha256,
+        "tpath_version": runtime.tpath_version(),
+        "taichi_version": runtime.taichi_version(),
+        "numpy_version": np.__version__,
+        "python_version": platform.python_version(),
+        "arch": arch,
+        "host": socket.gethostname(),
+        "command": " ".join(sys.argv),
+        "started_utc": started,
+        "finished_utc": utc_now(),
+        "elapsed_s": float(elapsed_s),
+        "stage_seconds_json": json.dumps({k: round(v, 6) for k, v in stages.items()}),
+    }
 
 
 def path_metrics(tp: Toolpath, config: Config) -> dict[str, Any]:
@@ -234,21 +244,7 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
     for w in warnings:
         log.warning("%s: %s", label, w)
     elapsed = time.perf_counter() - t_start
-    provenance = {
-        "config_json": config.to_json(),
-        "config_sha256": config.sha256,
-        "tpath_version": tpath_version(),
-        "taichi_version": runtime.taichi_version(),
-        "numpy_version": np.__version__,
-        "python_version": platform.python_version(),
-        "arch": arch,
-        "host": socket.gethostname(),
-        "command": " ".join(sys.argv),
-        "started_utc": started,
-        "finished_utc": utc_now(),
-        "elapsed_s": float(elapsed),
-        "stage_seconds_json": json.dumps({k: round(v, 6) for k, v in stages.seconds.items()}),
-    }
+    provenance = _provenance(config, arch=arch, started=started, elapsed_s=elapsed, stages=stages.seconds)
     image = ImageResult(
         zmap=zm.z,
         mask=zm.mask,
@@ -284,21 +280,9 @@ def failed_result(part_id: str, error: str, *, config: Config, started: str, t0:
         part_id=part_id,
         status="failed",
         error=error.splitlines()[0] if error else "failed",
-        provenance={
-            "config_json": config.to_json(),
-            "config_sha256": config.sha256,
-            "tpath_version": tpath_version(),
-            "taichi_version": runtime.taichi_version(),
-            "numpy_version": np.__version__,
-            "python_version": platform.python_version(),
-            "arch": runtime.arch() or "",
-            "host": socket.gethostname(),
-            "command": " ".join(sys.argv),
-            "started_utc": started,
-            "finished_utc": utc_now(),
-            "elapsed_s": float(time.perf_counter() - t0),
-            "stage_seconds_json": "{}",
-        },
+        provenance=_provenance(
+            config, arch=runtime.arch() or "", started=started, elapsed_s=time.perf_counter() - t0, stages={}
+        ),
     )
 
 

@@ -132,6 +132,16 @@ def is_gpu() -> bool:
     return arch() in ("cuda", "vulkan")
 
 
+def tpath_version() -> str:
+    """The installed tpath version, or ``"unknown"`` when running from an uninstalled source tree."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("tpath")
+    except PackageNotFoundError:
+        return "unknown"
+
+
 def taichi_version() -> str:
     ti = _import_taichi()
     return ".".join(str(v) for v in ti.__version__)

@@ -1,0 +1,60 @@
+"""Local gouge avoidance for a ball end on the Z-map (drop-cutter, ``tpath.kernels.dropcutter``).
+
+A ball tangent to the surface at its CC point can still enter the surface
+elsewhere where the surface bends up more tightly than the ball (a concave
+radius below R). Such a ball is raised until it only touches; its contact
+point and normal then become the touching pixel and the direction from it to
+the ball centre, so that ``center = cc + R normal`` keeps holding.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .zmap import ZMap
+
+
+def lift_gouges(zm: ZMap, cc: np.ndarray, normal: np.ndarray, sel: np.ndarray, *, radius_mm: float, tol_mm: float = 1e-6):
+    """Local gouge avoidance: lift each ball (centre cc + R n) to the drop-cutter height of the Z-map.
+
+    Where the ball tangent at cc would enter the surface elsewhere (a concave
+    bend tighter than R), its centre is raised until it only touches, and cc
+    and n become the touching point and the direction from it to the centre,
+    so that center = cc + R n still holds. Returns cc, n and the number of
+    lifted points.
+    """
+    from . import runtime
+    from .kernels import dropcutter
+
+    runtime.ensure_init()
+    idx = np.nonzero(sel)[0]
+    if idx.size == 0:
+        return cc, normal, 0
+    centre = cc[idx] + radius_mm * normal[idx]
+    z = np.where(zm.mask, zm.z, np.float32(-3.0e38)).astype(np.float32)
+    block = 8
+    h, w = z.shape
+    hp, wp = -(-h // block) * block, -(-w // block) * block
+    zpad = np.full((hp, wp), np.float32(-3.0e38), dtype=np.float32)
+    zpad[:h, :w] = z
+    bmax = np.ascontiguousarray(zpad.reshape(hp // block, block, wp // block, block).max(axis=(1, 3)))
+    zc = np.empty(idx.size)
+    pix = np.empty((idx.size, 2), dtype=np.int32)
+    start = np.ascontiguousarray(centre.copy())
+    start[:, 2] += tol_mm  # only heights above the ball's own centre (plus tol) matter
+    dropcutter.drop(start, z, bmax, block, zm.origin_mm[0], zm.origin_mm[1], zm.resolution, float(radius_mm), zc, pix)
+    lift = pix[:, 0] >= 0
+    if not lift.any():
+        return cc, normal, 0
+    cc = cc.copy()
+    normal = normal.copy()
+    li = idx[lift]
+    new_c = centre[lift].copy()
+    new_c[:, 2] = zc[lift]
+    px, py = zm.xy_of(pix[lift, 0], pix[lift, 1])
+    touch = np.stack([px, py, zm.z[pix[lift, 0], pix[lift, 1]].astype(np.float64)], 1)
+    n = (new_c - touch) / radius_mm
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    cc[li] = new_c - radius_mm * n
+    normal[li] = n
+    return cc, normal, int(lift.sum())
