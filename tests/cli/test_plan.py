@@ -93,3 +93,17 @@ def test_usage_errors_exit_2(tmp_path):
     assert res.exit_code == 2
     res = runner.invoke(app, ["inspect", str(tmp_path / "nothing.h5")])
     assert res.exit_code == 2
+
+
+def test_part_file_reads_with_h5dump(dome_stl, tmp_path):
+    import shutil
+    import subprocess
+
+    if shutil.which("h5dump") is None:
+        pytest.skip("h5dump not installed (Debian: apt-get install hdf5-tools)")
+    out = tmp_path / "dome.h5"
+    res = runner.invoke(app, ["plan", str(dome_stl), "-o", str(out), "--resolution", "4"])
+    assert res.exit_code == 0, res.output
+    proc = subprocess.run(["h5dump", str(out)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0 and "error" not in proc.stderr.lower()
+    assert 'GROUP "toolpath"' in proc.stdout and 'DATASET "zmap"' in proc.stdout
