@@ -158,9 +158,10 @@ def test_discovery_recursive_sorted_links_and_sidecars(tmp_path):
 
     parts = discover(root, exclude=(out_inside,))
     rels = [p.rel_path for p in parts]
-    # "alias" sorts before "sub": the linked folder is walked once, under the first name met
-    assert rels == ["A.STL", "alias/c.obj", "b.stl", "hm.png", "link_in.stl"]
-    assert [p.part_id for p in parts] == ["A.STL", "alias__c.obj", "b.stl", "hm.png", "link_in.stl"]
+    # "alias" sorts before "sub": the linked folder is walked once, under the first name met;
+    # a STEP file is a part (it fails with the loader's "export to a mesh" reason), notes.txt is not
+    assert rels == ["A.STL", "alias/c.obj", "b.stl", "hm.png", "link_in.stl", "part.step"]
+    assert [p.part_id for p in parts] == ["A.STL", "alias__c.obj", "b.stl", "hm.png", "link_in.stl", "part.step"]
     hm = parts[3]
     assert hm.suffix == ".png" and hm.sidecar == root / "hm.json"
     assert all(p.sidecar is None for p in parts if p.suffix != ".png")

@@ -182,3 +182,13 @@ def test_folded_open_surface_is_rejected_with_fraction():
     with pytest.raises(ProjectabilityError) as err:
         tpath.plan(s, cfg(**{"image.resolution_px_per_mm": 5.0}))
     assert abs(err.value.overhang_area_fraction - 50 / 150) < 1e-9
+
+
+def test_a_part_smaller_than_the_tool_fails_with_a_units_hint():
+    from tpath.errors import PlanningError
+
+    s = Surface.from_function(lambda x, y: 0.1 * x, (0, 0.2), (0, 0.2), 5, name="tiny")  # metres read as mm
+    with pytest.raises(PlanningError, match="no cutter-contact curve fits.*metres or inches"):
+        tpath.plan(s, cfg())
+    r = tpath.plan(Surface.from_function(lambda x, y: 0.1 * x, (0, 6), (0, 6), 7), cfg())
+    assert r.ok and any("4 tool radii" in w for w in r.warnings)

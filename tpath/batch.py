@@ -133,9 +133,16 @@ class PartSource:
 
 
 def supported_suffixes() -> tuple[str, ...]:
-    from .surface import SUPPORTED_SUFFIXES
+    """Suffixes that make a file a part: every loadable format, and CAD B-rep files too.
 
-    return tuple(s.lower() for s in SUPPORTED_SUFFIXES if s.lower() != SIDECAR_SUFFIX)
+    A STEP or IGES file in a catalogue is a part the user expects planned;
+    it is recorded as failed with the loader's reason (export it to a mesh)
+    rather than silently left out.
+    """
+    from .surface import CAD_SUFFIXES, SUPPORTED_SUFFIXES
+
+    out = [s.lower() for s in SUPPORTED_SUFFIXES if s.lower() != SIDECAR_SUFFIX]
+    return tuple(out + [s.lower() for s in CAD_SUFFIXES if s.lower() not in out])
 
 
 def part_id_for(rel_path: str) -> str:

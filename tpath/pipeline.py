@@ -209,6 +209,18 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
         )
     with stages("linking"):
         tp = link_toolpath(curves, gamma, regions["beta_rad"], regions["step_px"], zm, diffs, labels, config)
+    if not np.any(tp.move == CUT):
+        b = surface.bounds_mm
+        raise PlanningError(
+            f"{label}: no cutter-contact curve fits: the surface is {b[1, 0] - b[0, 0]:.3g} x {b[1, 1] - b[0, 1]:.3g} mm, "
+            f"its regions are narrower than the {config.tool.step_mm:.3g} mm step of the R {config.tool.radius_mm:g} mm "
+            f"ball (coordinates are read as mm: is the file in metres or inches?)"
+        )
+    extent = float(np.max(surface.bounds_mm[1, :2] - surface.bounds_mm[0, :2]))
+    if extent < 4.0 * config.tool.radius_mm:
+        warnings.append(
+            f"the surface is only {extent:.3g} mm across, under 4 tool radii (coordinates are read as mm)"
+        )
     with stages("metrics"):
         metrics = path_metrics(tp, config)
         metrics.update(
