@@ -25,7 +25,10 @@ from scipy import ndimage
 
 
 def step_mm(radius_mm: float, scallop_mm: float, kappa_per_mm: float = 0.0) -> float:
-    """Side step ds (mm, along the surface) that leaves a scallop of h across a convex curvature kappa."""
+    """Side step ds (mm, along the surface) that leaves a scallop of h across a convex curvature kappa.
+
+    At least a quarter of the flat step (a bend much tighter than R is an edge).
+    """
     r, h = float(radius_mm), float(scallop_mm)
     flat = 2.0 * math.sqrt(h * (2.0 * r - h))
     k = float(kappa_per_mm)
@@ -34,7 +37,9 @@ def step_mm(radius_mm: float, scallop_mm: float, kappa_per_mm: float = 0.0) -> f
     rho = 1.0 / k
     c = ((rho + r) ** 2 + (rho + h) ** 2 - r * r) / (2.0 * (rho + r) * (rho + h))
     phi = 2.0 * math.acos(min(1.0, max(-1.0, c)))
-    return min(flat, rho * phi)
+    # a bend far tighter than the ball is an edge the ball rolls over, not a
+    # curvature to follow: never go below a quarter of the flat step
+    return max(0.25 * flat, min(flat, rho * phi))
 
 
 def convex_curvature(
