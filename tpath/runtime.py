@@ -38,7 +38,31 @@ _state: dict[str, object] = {"arch": None, "threads": None}
 def _import_taichi():
     import taichi as ti
 
+    _lighten_debug_info()
     return ti
+
+
+def _lighten_debug_info() -> None:
+    """Make Taichi's per-node debug info a plain "File ..., line N, in f" string.
+
+    Taichi 1.7 renders, for every syntax-tree node of every kernel it
+    transforms (also when the compiled kernel then comes from the offline
+    cache), the source line wrapped with a caret underline. That text only
+    decorates compile errors in kernels, and it costs a fresh process about
+    0.4 s. Kernel errors keep their file and line.
+    """
+    try:
+        from taichi.lang.ast.ast_transformer_utils import ASTTransformerContext
+    except ImportError:  # another Taichi layout: leave it alone
+        return
+    if getattr(ASTTransformerContext, "_tpath_light", False):
+        return
+
+    def get_pos_info(self, node):
+        return f'File "{self.file}", line {node.lineno + self.lineno_offset}, in {self.func.func.__name__}:\n'
+
+    ASTTransformerContext.get_pos_info = get_pos_info
+    ASTTransformerContext._tpath_light = True
 
 
 def init(arch: str | None = None, *, threads: int | None = None) -> str:
