@@ -133,6 +133,31 @@ def _coverage(labels, field, rows, cols, step_px) -> np.ndarray:
     return inside & ~ok
 
 
+def _recheck(uncovered, labels, field, rows, cols, step_px) -> np.ndarray:
+    """Pixels still uncovered after new curve vertices (rows, cols) were added.
+
+    New curves only bring the path nearer, so only the pixels that were
+    uncovered need a look: their distance to the new vertices (rounded to
+    pixel centres, as in :func:`_coverage`) comes from a k-d tree instead of
+    another full-image distance transform.
+    """
+    from scipy.spatial import cKDTree
+
+    ii, jj = np.nonzero(uncovered)
+    if ii.size == 0 or rows.size == 0:
+        return uncovered
+    h, w = labels.shape
+    pts = np.unique(
+        np.stack([np.clip(np.rint(rows), 0, h - 1), np.clip(np.rint(cols), 0, w - 1)], 1).astype(np.int64), axis=0
+    )
+    d, _ = cKDTree(pts).query(np.stack([ii, jj], 1), k=1)
+    s = step_px[labels[ii, jj]]
+    ok = (d <= 0.5 * s + 1.0) | ((field[ii, jj] < 0.5 * s) & (d <= s / np.sqrt(2.0) + 1.0))
+    out = uncovered.copy()
+    out[ii[ok], jj[ok]] = False
+    return out
+
+
 def _extra_levels(labels, field, uncovered, step_px):
     """Label image and levels of the extra contours for the uncovered blobs."""
     blobs, n = ndimage.label(uncovered, structure=_EIGHT)
@@ -191,9 +216,7 @@ def cc_curves(
         blob_region = np.zeros(e.shape[0], dtype=np.int32)
         np.maximum.at(blob_region, ext_labels[sel], labels[sel])
         parts.append((pe, blob_region[pe.label], np.ones(pe.start.shape[0], dtype=bool)))
-        rows = np.concatenate([rows, pe.points[:, 0]])
-        cols = np.concatenate([cols, pe.points[:, 1]])
-        uncovered = _coverage(labels, field, rows, cols, step_px)
+        uncovered = _recheck(uncovered, labels, field, pe.points[:, 0], pe.points[:, 1], step_px)
     n_uncovered = int(uncovered.sum())
     if n_uncovered:
         log.debug("%d region pixels remain uncovered after %d rounds", n_uncovered, max_rounds)
