@@ -15,6 +15,7 @@ from tpath.isoplanar import isoplanar
 from tpath.machine import tool_axis
 from tpath.toolpath import CUT, LINK, RAPID
 from tpath.verify import check, interior_mask
+from conftest import grid_zmap
 from tpath.zmap import ZMap
 
 A, B = 0.25, -0.5  # tilted plane z = A x + B y
@@ -22,14 +23,8 @@ RES = 10.0
 
 
 def grid(f, *, xlim, ylim, res=RES, mask_fn=None):
-    w = int(round((xlim[1] - xlim[0]) * res))
-    h = int(round((ylim[1] - ylim[0]) * res))
-    x = xlim[0] + (np.arange(w) + 0.5) / res
-    y = ylim[0] + (np.arange(h) + 0.5) / res
-    X, Y = np.meshgrid(x, y)
-    mask = np.ones((h, w), bool) if mask_fn is None else mask_fn(X, Y)
-    z = np.where(mask, f(X, Y), np.nan).astype(np.float32)
-    return ZMap(z=z, mask=mask, origin_mm=(xlim[0], ylim[0]), resolution=float(res)), X, Y
+    """ZMap of z = f(x, y) sampled at the pixel centres (conftest.grid_zmap with this file's defaults)."""
+    return grid_zmap(f, xlim=xlim, ylim=ylim, resolution=float(res), mask_fn=mask_fn)
 
 
 def exact_plane_diffs(zm):

@@ -14,21 +14,15 @@ from tpath.config import MachineConfig
 from tpath.errors import ConfigError
 from tpath.toolpath import CUT, LINK, RAPID, Toolpath
 from tpath.verify import ball_centres, check, interior_mask, sweep, sweep_balls
+from conftest import grid_zmap
 from tpath.zmap import ZMap
 
 EPS32 = float(np.finfo(np.float32).eps)
 
 
 def grid(f, *, xlim, ylim, res, mask_fn=None):
-    """ZMap of z = f(x, y) sampled at the pixel centres; mask_fn(X, Y) -> bool (default all)."""
-    w = int(round((xlim[1] - xlim[0]) * res))
-    h = int(round((ylim[1] - ylim[0]) * res))
-    x = xlim[0] + (np.arange(w) + 0.5) / res
-    y = ylim[0] + (np.arange(h) + 0.5) / res
-    X, Y = np.meshgrid(x, y)
-    mask = np.ones((h, w), bool) if mask_fn is None else mask_fn(X, Y)
-    z = np.where(mask, f(X, Y), np.nan).astype(np.float32)
-    return ZMap(z=z, mask=mask, origin_mm=(xlim[0], ylim[0]), resolution=float(res)), X, Y
+    """ZMap of z = f(x, y) sampled at the pixel centres (conftest.grid_zmap with this file's defaults)."""
+    return grid_zmap(f, xlim=xlim, ylim=ylim, resolution=float(res), mask_fn=mask_fn)
 
 
 def path(cc, normal, move, radius):

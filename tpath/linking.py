@@ -110,6 +110,7 @@ def link_toolpath(
 
     xyz = curves.xyz
     prev_pt = None  # (xyz, gamma, beta, region) of the last path point
+    prev_pt_normal = None  # (normal,) of the last path point
     g_pts = np.asarray(gamma, dtype=np.float64)
     # fill fully free curves with a neighbour's value later; use 0 for now where NaN
     # visiting order: groups of (region, band) in nesting order; inside a group the

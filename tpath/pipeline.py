@@ -13,7 +13,6 @@ import hashlib
 import json
 import logging
 import math
-import os
 import platform
 import socket
 import sys
