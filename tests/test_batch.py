@@ -32,6 +32,7 @@ from tpath.errors import LockError
 from tpath.lock import RunLock
 from tpath.pool import PoolError, ProcessPool
 from tpath.result import PartResult
+from conftest import assert_same_part
 
 FAKE = f"{__name__}:fake_plan"
 
@@ -561,26 +562,3 @@ def test_local_workers_match_in_process_planning(tmp_path):
     for pid in ("a.stl", "b.stl"):
         assert_same_part(tmp_path / "o1" / "parts" / f"{pid}.h5", tmp_path / "o0" / "parts" / f"{pid}.h5")
 
-
-_RUN_DEPENDENT = {"host", "command", "started_utc", "finished_utc", "elapsed_s", "stage_seconds_json", "arch"}
-
-
-def assert_same_part(p1: Path, p2: Path) -> None:
-    """Every dataset and attribute equal, except those that describe the run itself."""
-    with h5py.File(p1, "r") as f1, h5py.File(p2, "r") as f2:
-        names1, names2 = [], []
-        f1.visit(names1.append)
-        f2.visit(names2.append)
-        assert names1 == names2
-        for obj in [""] + names1:
-            o1, o2 = (f1[obj], f2[obj]) if obj else (f1, f2)
-            keys = set(o1.attrs) - (_RUN_DEPENDENT if obj == "provenance" else set())
-            assert keys == set(o2.attrs) - (_RUN_DEPENDENT if obj == "provenance" else set())
-            for k in keys:
-                np.testing.assert_array_equal(o1.attrs[k], o2.attrs[k], err_msg=f"{p1.name}:{obj}@{k}")
-            if isinstance(o1, h5py.Dataset):
-                a, b = o1[()], o2[()]
-                if a.dtype.names:
-                    assert a.tobytes() == b.tobytes(), f"{p1.name}:{obj}"
-                else:
-                    np.testing.assert_array_equal(a, b, err_msg=f"{p1.name}:{obj}")

@@ -91,6 +91,7 @@ from typing import Any
 
 from . import catalogue as cat
 from .config import Config
+from .runtime import tpath_version
 from .errors import TpathError
 from .lock import RunLock
 
@@ -433,12 +434,13 @@ def _base_provenance(meta: dict[str, Any], config: Config, data: bytes | None, s
     return prov
 
 
-def _version(dist: str) -> str:
-    try:
-        from importlib.metadata import version
+def _dist_version(dist: str) -> str:
+    """A distribution's version without importing it (the parent never starts Taichi)."""
+    from importlib.metadata import PackageNotFoundError, version
 
+    try:
         return version(dist)
-    except Exception:  # not installed as a distribution
+    except PackageNotFoundError:
         return "unknown"
 
 
@@ -456,7 +458,7 @@ def _failure_provenance(src: PartSource, config: Config, *, command: str, arch: 
     except OSError:
         prov.update(source_sha256="", source_bytes=src.size)
     prov.update(
-        tpath_version=_version("tpath"), taichi_version=_version("taichi"), numpy_version=np.__version__,
+        tpath_version=tpath_version(), taichi_version=_dist_version("taichi"), numpy_version=np.__version__,
         python_version=platform.python_version(), arch=arch, started_utc=started, finished_utc=finished,
         elapsed_s=float(elapsed_s), stage_seconds_json="{}",
     )

@@ -26,6 +26,7 @@ from tpath.batch import PartRecord, ProgressEvent, run_catalogue
 from tpath.cli_run import _RichProgress, run_command
 from tpath.config import Config
 from tpath.lock import RunLock
+from conftest import assert_same_part
 
 CONFIG_TOML = "[image]\nresolution_px_per_mm = 5.0\n"
 ENV = {"COLUMNS": "200", "TPATH_ARCH": "cpu"}
@@ -297,28 +298,3 @@ def test_dask_cluster_gives_the_local_results(tmp_path, dask_cluster):
     again = run_catalogue(root, tmp_path / "dask", cfg, scheduler=dask_cluster, arch="cpu", gcode=True)
     assert again.n_skipped == 3 and again.n_planned == 1
 
-
-_RUN_DEPENDENT = {"host", "command", "started_utc", "finished_utc", "elapsed_s", "stage_seconds_json", "arch"}
-
-
-def assert_same_part(p1: Path, p2: Path) -> None:
-    """Every dataset and attribute equal, except the provenance of the run itself."""
-    import numpy as np
-
-    with h5py.File(p1, "r") as f1, h5py.File(p2, "r") as f2:
-        names1, names2 = [], []
-        f1.visit(names1.append)
-        f2.visit(names2.append)
-        assert names1 == names2
-        for obj in [""] + names1:
-            o1, o2 = (f1[obj], f2[obj]) if obj else (f1, f2)
-            skip = _RUN_DEPENDENT if obj == "provenance" else set()
-            assert set(o1.attrs) - skip == set(o2.attrs) - skip
-            for k in set(o1.attrs) - skip:
-                np.testing.assert_array_equal(o1.attrs[k], o2.attrs[k], err_msg=f"{p1.name}:{obj}@{k}")
-            if isinstance(o1, h5py.Dataset):
-                a, b = o1[()], o2[()]
-                if a.dtype.names:
-                    assert a.tobytes() == b.tobytes(), f"{p1.name}:{obj}"
-                else:
-                    np.testing.assert_array_equal(a, b, err_msg=f"{p1.name}:{obj}")
