@@ -169,16 +169,17 @@ def creases(
     """
     h = z.shape[0]
     w = z.shape[1]
-    for i, j in z:
-        flag = 0
-        if mask[i, j] != 0:
-            c = z[i, j]
-            if 0 < j < w - 1 and mask[i, j - 1] != 0 and mask[i, j + 1] != 0:
-                jump = ti.abs(_atan_signed((z[i, j + 1] - c) * res) - _atan_signed((c - z[i, j - 1]) * res))
-                if jump > angle:
-                    flag = 1
-            if 0 < i < h - 1 and mask[i - 1, j] != 0 and mask[i + 1, j] != 0:
-                jump = ti.abs(_atan_signed((z[i + 1, j] - c) * res) - _atan_signed((c - z[i - 1, j]) * res))
-                if jump > angle:
-                    flag = 1
-        out[i, j] = flag
+    for i in range(h):  # rows in parallel (a struct-for over an ndarray is slower on the CPU)
+        for j in range(w):
+            flag = 0
+            if mask[i, j] != 0:
+                c = z[i, j]
+                if 0 < j < w - 1 and mask[i, j - 1] != 0 and mask[i, j + 1] != 0:
+                    jump = ti.abs(_atan_signed((z[i, j + 1] - c) * res) - _atan_signed((c - z[i, j - 1]) * res))
+                    if jump > angle:
+                        flag = 1
+                if 0 < i < h - 1 and mask[i - 1, j] != 0 and mask[i + 1, j] != 0:
+                    jump = ti.abs(_atan_signed((z[i + 1, j] - c) * res) - _atan_signed((c - z[i - 1, j]) * res))
+                    if jump > angle:
+                        flag = 1
+            out[i, j] = flag

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from conftest import grid_zmap
 from tpath.inclination import differentials
@@ -89,3 +90,45 @@ def test_crease_kernel_equals_numpy_twin():
     want = creases_reference(z, mask, 5.0, 0.3)
     # float32 atan in the kernel: only jumps within rounding of the threshold may differ
     assert (got != want).sum() <= 2
+
+
+@pytest.mark.parametrize("barrier", [False, True])
+def test_smoothing_kernel_equals_numpy_twin(barrier):
+    from tpath._reference import smooth_theta_reference
+    from tpath.regions import smooth_theta
+
+    rng = np.random.default_rng(5)
+    theta = rng.uniform(0.0, 1.2, (70, 90)).astype(np.float32)
+    mask = rng.random((70, 90)) < 0.9
+    theta[~mask] = np.nan
+    bar = (rng.random((70, 90)) < 0.05) & mask if barrier else None
+    got = smooth_theta(theta, mask, sigma_px=3.0, barrier=bar)
+    want = smooth_theta_reference(theta, mask, sigma_px=3.0, barrier=bar)
+    assert np.array_equal(np.isnan(got), ~mask)
+    assert np.max(np.abs(got[mask] - want[mask])) < 2e-6
+    if bar is not None:  # barrier pixels keep their own value
+        assert np.array_equal(got[bar], theta[bar])
+
+
+def test_label_stats_equal_numpy():
+    from tpath.label_stats import bin_values, label_stats
+
+    rng = np.random.default_rng(8)
+    labels = rng.integers(-1, 7, (123, 77)).astype(np.int32)
+    labels[labels == 4] = -1  # an empty label
+    values = rng.normal(size=(123, 77)).astype(np.float32)
+    exclude = rng.random((123, 77)) < 0.2
+    st = label_stats(labels, values, 7, exclude=exclude)
+    sel = (labels >= 0) & ~exclude
+    lab, v = labels[sel], values[sel].astype(np.float64)
+    assert np.array_equal(st.count, np.bincount(lab, minlength=7))
+    assert np.allclose(st.total, np.bincount(lab, weights=v, minlength=7), rtol=0, atol=1e-9)
+    lo, hi = np.full(7, np.inf), np.full(7, -np.inf)
+    np.minimum.at(lo, lab, v)
+    np.maximum.at(hi, lab, v)
+    assert np.array_equal(st.min, lo) and np.array_equal(st.max, hi)
+    assert st.count[4] == 0 and np.isnan(st.mean[4])
+    g = bin_values(values, labels >= 0, lo=-1.0, width=0.5, k=3)
+    t = values.astype(np.float64)
+    want = np.where(labels >= 0, np.clip(np.floor((t + 1.0) / 0.5), 0, 2), -1)
+    assert np.array_equal(g, want)

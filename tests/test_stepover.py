@@ -46,3 +46,23 @@ def test_convex_curvature_of_a_sphere_at_ball_scale(res):
     bowl, *_ = grid_zmap(lambda X, Y: 0.01 * ((X - 10) ** 2 + (Y - 10) ** 2))
     d = differentials(bowl.z, bowl.mask, resolution=bowl.resolution)
     assert np.all(convex_curvature(d.gx, d.gy, bowl.mask, resolution=10.0, scale_mm=2.0) == 0)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_curvature_kernel_equals_numpy_twin(seed):
+    from tpath._reference import convex_curvature_reference
+
+    rng = np.random.default_rng(seed)
+    h, w = rng.integers(30, 90, 2)
+    gx = np.cumsum(rng.normal(size=(h, w)), axis=1).astype(np.float32) * 0.02
+    gy = np.cumsum(rng.normal(size=(h, w)), axis=0).astype(np.float32) * 0.02
+    yy, xx = np.mgrid[0:h, 0:w]
+    mask = (yy - h / 2) ** 2 / (h / 2.2) ** 2 + (xx - w / 2) ** 2 / (w / 2.2) ** 2 <= 1.0
+    mask &= rng.random((h, w)) < 0.97  # holes: boxes partly off the surface
+    gx[~mask] = np.nan
+    gy[~mask] = np.nan
+    scale = float(rng.uniform(0.5, 2.0))
+    got = convex_curvature(gx, gy, mask, resolution=10.0, scale_mm=scale)
+    want = convex_curvature_reference(gx, gy, mask, resolution=10.0, scale_mm=scale)
+    assert np.array_equal(got > 0, want > 0)  # the same pixels defined and convex
+    assert np.max(np.abs(got - want)) <= 1e-5 * max(1.0, float(want.max()))

@@ -472,3 +472,62 @@ def creases_reference(z, mask, resolution, angle_rad):
             jump = np.abs(np.arctan((zp - z) * resolution) - np.arctan((z - zm) * resolution))
         out |= m & mp & mm & ~edge & (jump > angle_rad)
     return out
+
+
+# --------------------------------------------------------------------------- boxfilter.smooth_masked
+def smooth_theta_reference(theta, mask, *, sigma_px, barrier=None):
+    """Numpy twin of kernels/boxfilter.py::smooth_masked, through tpath.regions.smooth_theta."""
+    from scipy import ndimage
+
+    from .regions import box_width
+
+    m = np.asarray(mask, dtype=bool)
+    if sigma_px <= 0:
+        return theta
+    support = m if barrier is None else m & ~barrier
+    t = np.where(support, theta, 0.0).astype(np.float32)
+    w = box_width(sigma_px)
+    num = ndimage.uniform_filter(ndimage.uniform_filter(t, w, mode="constant"), w, mode="constant")
+    den = ndimage.uniform_filter(ndimage.uniform_filter(support.astype(np.float32), w, mode="constant"), w, mode="constant")
+    out = np.where(support & (den > 1e-6), num / np.maximum(den, 1e-6), theta)
+    return np.where(m, out, np.nan).astype(np.float32)
+
+
+# --------------------------------------------------------------------------- boxfilter.convex_curvature
+def convex_curvature_reference(gx, gy, mask, *, resolution, scale_mm):
+    """Numpy twin of kernels/boxfilter.py::convex_curvature (the undecimated case)."""
+    from scipy import ndimage
+
+    m = np.asarray(mask, dtype=bool)
+    w = max(1, int(round(scale_mm * resolution)))
+    size = 2 * (w // 2) + 1
+    wt = ndimage.uniform_filter(m.astype(np.float32), size=size, mode="constant")
+    sx = ndimage.uniform_filter(np.where(m, gx, 0).astype(np.float32), size=size, mode="constant")
+    sy = ndimage.uniform_filter(np.where(m, gy, 0).astype(np.float32), size=size, mode="constant")
+    ok = wt > 0.5
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sx = np.where(ok, sx / wt, np.nan)
+        sy = np.where(ok, sy / wt, np.nan)
+    d = max(1, w // 2)
+    span = 2.0 * d / resolution
+
+    def diff(a, axis):
+        out = np.full(a.shape, np.nan, dtype=np.float32)
+        if a.shape[axis] > 2 * d:
+            sl_p = [slice(None)] * 2
+            sl_m = [slice(None)] * 2
+            sl_c = [slice(None)] * 2
+            sl_p[axis] = slice(2 * d, None)
+            sl_m[axis] = slice(0, -2 * d)
+            sl_c[axis] = slice(d, -d)
+            out[tuple(sl_c)] = (a[tuple(sl_p)] - a[tuple(sl_m)]) / span
+        return out
+
+    zxx = diff(sx, 1)
+    zyy = diff(sy, 0)
+    zxy = 0.5 * (diff(sx, 0) + diff(sy, 1))
+    with np.errstate(invalid="ignore"):
+        lam_min = 0.5 * (zxx + zyy) - np.sqrt(0.25 * (zxx - zyy) ** 2 + zxy**2)
+        k = -lam_min / np.sqrt(1.0 + sx**2 + sy**2)
+    k = np.where(m & np.isfinite(k), np.maximum(k, 0.0), 0.0)
+    return k.astype(np.float32)

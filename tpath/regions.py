@@ -21,6 +21,8 @@ import math
 import numpy as np
 from scipy import ndimage
 
+from .label_stats import bin_values, label_stats
+
 REGION_DTYPE = np.dtype(
     [
         ("region_id", "<i4"),
@@ -52,41 +54,48 @@ def groups(theta: np.ndarray, mask: np.ndarray, *, epsilon: float) -> tuple[np.n
 
     theta : (H, W) float32 rad; mask : (H, W) bool.
     """
-    t = theta[mask].astype(np.float64)
-    g = np.full(theta.shape, -1, dtype=np.int32)
-    if t.size == 0:
-        return g, np.zeros(0)
-    lo, hi = float(t.min()), float(t.max())
+    m = np.asarray(mask, dtype=bool)
+    if not m.any():
+        return np.full(theta.shape, -1, dtype=np.int32), np.zeros(0)
+    tm = np.where(m, theta, np.float32(np.nan))
+    lo, hi = float(np.fmin.reduce(tm, axis=None)), float(np.fmax.reduce(tm, axis=None))
     k = group_count(lo, hi, epsilon)
     width = (hi - lo) / k if hi > lo else 1.0
-    gi = np.minimum(((t - lo) / width).astype(np.int64), k - 1).astype(np.int32)
-    g[mask] = gi
-    counts = np.bincount(gi, minlength=k)
-    sums = np.bincount(gi, weights=t, minlength=k)
-    means = np.divide(sums, counts, out=np.full(k, np.nan), where=counts > 0)
-    return g, means
+    g = bin_values(theta, m, lo=lo, width=width, k=k)
+    return g, label_stats(g, theta, k).mean
+
+
+def box_width(sigma_px: float) -> int:
+    """Odd width w of a box whose two passes have the variance of a Gaussian of sigma_px: (w^2 - 1)/6 = sigma^2."""
+    return max(3, 2 * int(round(np.sqrt(6.0 * sigma_px**2 + 1.0) / 2.0)) + 1)
 
 
 def smooth_theta(theta: np.ndarray, mask: np.ndarray, *, sigma_px: float, barrier: np.ndarray | None = None) -> np.ndarray:
-    """Smoothed inclination over the mask (normalised convolution), NaN outside.
+    """Smoothed inclination over the mask (normalised convolution), (H, W) float32 rad, NaN outside.
 
     The kernel is two passes of a box filter with the variance of a Gaussian
-    of ``sigma_px`` (O(1) per pixel, unlike a long Gaussian kernel).
+    of ``sigma_px`` (O(1) per pixel, unlike a long Gaussian kernel); Taichi
+    kernel ``tpath.kernels.boxfilter.smooth_masked``, numpy twin in
+    ``tpath._reference``.
 
     Pixels of ``barrier`` (creases) neither give to nor take from the
     average, so smoothing never reaches across a C0 ridge.
     """
-    m = np.asarray(mask, dtype=bool)
+    from . import runtime
+    from .kernels import boxfilter
+
     if sigma_px <= 0:
         return theta
-    support = m if barrier is None else m & ~barrier
-    t = np.where(support, theta, 0.0).astype(np.float32)
-    # two passes of a box of width w have the variance of the Gaussian: (w^2 - 1)/6 = sigma^2
-    w = max(3, 2 * int(round(np.sqrt(6.0 * sigma_px**2 + 1.0) / 2.0)) + 1)
-    num = ndimage.uniform_filter(ndimage.uniform_filter(t, w, mode="constant"), w, mode="constant")
-    den = ndimage.uniform_filter(ndimage.uniform_filter(support.astype(np.float32), w, mode="constant"), w, mode="constant")
-    out = np.where(support & (den > 1e-6), num / np.maximum(den, 1e-6), theta)
-    return np.where(m, out, np.nan).astype(np.float32)
+    runtime.ensure_init()
+    m = np.ascontiguousarray(mask, dtype=np.uint8)
+    support = m if barrier is None else m & ~np.asarray(barrier, dtype=np.uint8).astype(bool)
+    t = np.ascontiguousarray(theta, dtype=np.float32)
+    h, w = t.shape
+    a = np.empty((h, 2 * w), dtype=np.float32)
+    b = np.empty((w, 2 * h), dtype=np.float32)
+    out = np.empty((h, w), dtype=np.float32)
+    boxfilter.smooth_masked(t, m, np.ascontiguousarray(support, dtype=np.uint8), box_width(sigma_px) // 2, a, b, out)
+    return out
 
 
 def creases(z: np.ndarray, mask: np.ndarray, *, resolution: float, angle_rad: float) -> np.ndarray:
@@ -255,10 +264,7 @@ def partition(
     g, means = groups(theta, mask, epsilon=epsilon)
     raw = theta if theta_report is None else theta_report
     if theta_report is not None and means.size:
-        gi = g[mask]
-        cnt = np.bincount(gi, minlength=means.size)
-        sums = np.bincount(gi, weights=raw[mask].astype(np.float64), minlength=means.size)
-        means = np.divide(sums, cnt, out=np.full(means.size, np.nan), where=cnt > 0)
+        means = label_stats(g, raw, means.size).mean
     islands, island_group = _islands(g, crease)
     min_px = float(min_region_area_mm2) * resolution**2
     labels, region_group = merge_small(islands, island_group, min_pixels=min_px)
@@ -266,15 +272,8 @@ def partition(
     table = np.zeros(n, dtype=REGION_DTYPE)
     if n == 0:
         return labels, table
-    inside = labels >= 0
-    lab = labels[inside]
-    t = raw[inside].astype(np.float64)
-    cnt = np.bincount(lab, minlength=n)
-    tmin = np.full(n, np.inf)
-    tmax = np.full(n, -np.inf)
-    np.minimum.at(tmin, lab, t)
-    np.maximum.at(tmax, lab, t)
-    tmean = np.bincount(lab, weights=t, minlength=n) / np.maximum(cnt, 1)
+    st = label_stats(labels, raw, n)
+    cnt, tmin, tmax, tmean = st.count, st.min, st.max, st.total / np.maximum(st.count, 1)
     table["region_id"] = np.arange(n)
     table["group_id"] = region_group
     table["beta_rad"] = means[region_group]

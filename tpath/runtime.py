@@ -12,6 +12,8 @@ Environment:
   workers set it so that workers x threads never exceed the cores.
 - ``TPATH_CACHE_DIR``: the offline kernel cache folder (default Taichi's own,
   ``~/.cache/taichi``).
+- ``TPATH_MALLOC``: ``0`` leaves glibc's allocator settings alone (see
+  :func:`_keep_freed_memory`).
 """
 
 from __future__ import annotations
@@ -29,6 +31,33 @@ os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
 os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")
 
 log = logging.getLogger(__name__)
+
+
+def _keep_freed_memory() -> bool:
+    """Let glibc reuse freed image buffers instead of returning them to the OS.
+
+    A plan allocates and frees dozens of image-sized temporaries (4 MB each
+    at 1000^2). By default glibc serves each from a fresh mmap and unmaps it
+    on free, so every temporary pays a page fault per 4 KiB page on first
+    touch: 10-15 % of a paper-sized plan. Raising the mmap and trim
+    thresholds (to glibc's maximum, 32 MiB, and 1 GiB) keeps such buffers on
+    the heap for reuse; larger ones are still mapped. Peak memory is
+    unchanged; freed memory stays with the process. Linux/glibc only;
+    ``TPATH_MALLOC=0`` turns it off.
+    """
+    if os.environ.get("TPATH_MALLOC", "1") == "0":
+        return False
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6")
+        m_trim_threshold, m_mmap_threshold = -1, -3
+        return bool(libc.mallopt(m_mmap_threshold, 32 * 2**20)) and bool(libc.mallopt(m_trim_threshold, 2**30))
+    except (OSError, AttributeError):  # not glibc
+        return False
+
+
+MALLOC_TUNED = _keep_freed_memory()
 
 ARCHES = ("auto", "cpu", "cuda", "vulkan")
 

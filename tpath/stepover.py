@@ -21,7 +21,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import ndimage
+
+from .label_stats import label_stats
 
 
 def step_mm(radius_mm: float, scallop_mm: float, kappa_per_mm: float = 0.0) -> float:
@@ -52,6 +53,8 @@ def convex_curvature(
     distance; the Hessian's most negative eigenvalue, divided by
     sqrt(1 + |grad z|^2), is the convex curvature (conservative on slopes).
     Images finer than 20 px across the scale are block-averaged down first.
+    Taichi kernel ``tpath.kernels.boxfilter.convex_curvature``; numpy twin in
+    ``tpath._reference``.
     """
     m = np.asarray(mask, dtype=bool)
     # the ball's scale needs no more than ~20 px across it: decimate finer images
@@ -73,48 +76,38 @@ def convex_curvature(
             gys = (pool(gy) / cnt).astype(np.float32)
         small = convex_curvature(gxs, gys, cnt >= 0.5 * f * f, resolution=resolution / f, scale_mm=scale_mm)
         return np.where(m, np.repeat(np.repeat(small, f, axis=0), f, axis=1)[:h0, :w0], 0.0).astype(np.float32)
+    from . import runtime
+    from .kernels import boxfilter
+
+    runtime.ensure_init()
     w = max(1, int(round(scale_mm * resolution)))
-    size = 2 * (w // 2) + 1
-    wt = ndimage.uniform_filter(m.astype(np.float32), size=size, mode="constant")
-    sx = ndimage.uniform_filter(np.where(m, gx, 0).astype(np.float32), size=size, mode="constant")
-    sy = ndimage.uniform_filter(np.where(m, gy, 0).astype(np.float32), size=size, mode="constant")
-    ok = wt > 0.5
-    with np.errstate(invalid="ignore", divide="ignore"):
-        sx = np.where(ok, sx / wt, np.nan)
-        sy = np.where(ok, sy / wt, np.nan)
-    d = max(1, w // 2)
-    span = 2.0 * d / resolution
-
-    def diff(a, axis):
-        out = np.full(a.shape, np.nan, dtype=np.float32)
-        if a.shape[axis] > 2 * d:
-            sl_p = [slice(None)] * 2
-            sl_m = [slice(None)] * 2
-            sl_c = [slice(None)] * 2
-            sl_p[axis] = slice(2 * d, None)
-            sl_m[axis] = slice(0, -2 * d)
-            sl_c[axis] = slice(d, -d)
-            out[tuple(sl_c)] = (a[tuple(sl_p)] - a[tuple(sl_m)]) / span
-        return out
-
-    zxx = diff(sx, 1)
-    zyy = diff(sy, 0)
-    zxy = 0.5 * (diff(sx, 0) + diff(sy, 1))
-    lam_min = 0.5 * (zxx + zyy) - np.sqrt(0.25 * (zxx - zyy) ** 2 + zxy**2)
-    k = -lam_min / np.sqrt(1.0 + sx**2 + sy**2)
-    k = np.where(m & np.isfinite(k), np.maximum(k, 0.0), 0.0)
-    return k.astype(np.float32)
+    half = w // 2
+    d = max(1, half)
+    h0, w0 = m.shape
+    a = np.empty((h0, 3 * w0), dtype=np.float32)
+    b = np.empty((w0, 3 * h0), dtype=np.float32)
+    out = np.empty((h0, w0), dtype=np.float32)
+    boxfilter.convex_curvature(
+        np.ascontiguousarray(gx, dtype=np.float32),
+        np.ascontiguousarray(gy, dtype=np.float32),
+        np.ascontiguousarray(m, dtype=np.uint8),
+        half,
+        d,
+        2.0 * d / resolution,
+        0.5 * (2 * half + 1) ** 2,
+        a,
+        b,
+        out,
+    )
+    return out
 
 
 def region_steps(
     labels: np.ndarray, kappa: np.ndarray, n_regions: int, *, radius_mm: float, scallop_mm: float, exclude: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per region: the largest convex curvature (1/mm) and the step ds (mm) for it."""
-    sel = labels >= 0
-    if exclude is not None:
-        sel &= ~exclude
     kmax = np.zeros(n_regions)
-    if sel.any() and n_regions:
-        np.maximum.at(kmax, labels[sel], kappa[sel].astype(np.float64))
+    if n_regions:
+        kmax = np.maximum(label_stats(labels, kappa, n_regions, exclude=exclude).max, 0.0)
     steps = np.array([step_mm(radius_mm, scallop_mm, k) for k in kmax])  # one per region
     return kmax, steps
