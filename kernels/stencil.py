@@ -154,6 +154,13 @@ def derivatives(
                 curv[i, j] = num / (2.0 * g2 * ti.sqrt(g2))
 
 
+@ti.func
+def _jump(a: ti.f32, b: ti.f32, tan_angle: ti.f32) -> ti.i32:
+    """1 when the slope angles atan(a) and atan(b) differ by more than atan(tan_angle) (< 90 degrees)."""
+    d = 1.0 + a * b
+    return ti.select(d <= 0.0 or ti.abs(a - b) > tan_angle * d, 1, 0)
+
+
 @ti.kernel
 def creases(
     z: ti.types.ndarray(dtype=ti.f32, ndim=2),
@@ -169,17 +176,16 @@ def creases(
     """
     h = z.shape[0]
     w = z.shape[1]
+    # |atan a - atan b| > angle  <=>  1 + ab <= 0 (a jump of 90 degrees or more)
+    # or |a - b| > tan(angle) (1 + ab): the tangent of the difference, no atan per pixel
+    tan_a = ti.tan(angle)
     for i in range(h):  # rows in parallel (a struct-for over an ndarray is slower on the CPU)
         for j in range(w):
             flag = 0
             if mask[i, j] != 0:
                 c = z[i, j]
                 if 0 < j < w - 1 and mask[i, j - 1] != 0 and mask[i, j + 1] != 0:
-                    jump = ti.abs(_atan_signed((z[i, j + 1] - c) * res) - _atan_signed((c - z[i, j - 1]) * res))
-                    if jump > angle:
-                        flag = 1
+                    flag |= _jump((z[i, j + 1] - c) * res, (c - z[i, j - 1]) * res, tan_a)
                 if 0 < i < h - 1 and mask[i - 1, j] != 0 and mask[i + 1, j] != 0:
-                    jump = ti.abs(_atan_signed((z[i + 1, j] - c) * res) - _atan_signed((c - z[i - 1, j]) * res))
-                    if jump > angle:
-                        flag = 1
+                    flag |= _jump((z[i + 1, j] - c) * res, (c - z[i - 1, j]) * res, tan_a)
             out[i, j] = flag

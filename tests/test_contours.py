@@ -362,3 +362,44 @@ def test_point_segment_distance():
     p = np.array([[1.0, 1, 0], [-1, 0, 0], [3, 0, 4], [1, 0, 0]])
     np.testing.assert_allclose(point_segment_distance(p, a, b), [1.0, 1.0, np.sqrt(17), 0.0])
     np.testing.assert_allclose(point_segment_distance(p, a, a), np.linalg.norm(p, axis=1))
+
+
+def test_coverage_kernels_equal_numpy_twins():
+    from scipy import ndimage
+
+    from tpath._reference import bilinear_reference, blob_reach_reference, uncovered_reference
+    from tpath.curves import bilinear_many
+    from tpath.distance import nearest_seed
+    from tpath.kernels import coverage
+
+    rng = np.random.default_rng(11)
+    h, w = 60, 80
+    labels = np.where(rng.random((h, w)) < 0.9, (np.arange(w)[None, :] >= 40).astype(np.int32) + np.zeros((h, 1), np.int32), -1)
+    labels = labels.astype(np.int32)
+    field = rng.uniform(0, 12, (h, w)).astype(np.float32)
+    dist = rng.uniform(0, 15, (h, w)).astype(np.float32)
+    step = np.array([9.0, 13.5])
+    out = np.empty((h, w), np.uint8)
+    n = coverage.uncovered(dist, field, labels, step, out)
+    want = uncovered_reference(dist, field, labels, step)
+    assert np.array_equal(out.view(bool), want) and n == want.sum() and 0 < n < (labels >= 0).sum()
+
+    blobs, nb = ndimage.label(rng.random((h, w)) < 0.02)
+    d, flat = nearest_seed(blobs > 0)
+    region = rng.integers(0, 2, nb).astype(np.int32)
+    reach = rng.uniform(2, 10, nb)
+    ext = np.empty((h, w), np.int32)
+    coverage.blob_reach(d, flat, blobs.astype(np.int32), labels, region, reach, ext)
+    assert np.array_equal(ext, blob_reach_reference(d, flat, blobs, labels, region, reach))
+    assert (ext >= 0).sum() > 0
+
+    imgs = [rng.normal(size=(h, w)).astype(np.float32) for _ in range(3)]
+    imgs[0][5, 7] = np.nan  # a neighbour of zero weight is never read
+    rows = np.concatenate([rng.uniform(-1, h, 500), [4.0, 5.0]])
+    cols = np.concatenate([rng.uniform(-1, w, 500), [7.0, 8.0]])
+    got = bilinear_many(imgs, rows, cols)
+    want = bilinear_reference(imgs, rows, cols)
+    keep = np.isfinite(want[0])
+    assert keep[-2:].all() and keep.sum() >= 495
+    for g, v in zip(got, want):
+        assert np.allclose(g[keep], v[keep], rtol=0, atol=1e-12)

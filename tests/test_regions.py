@@ -132,3 +132,12 @@ def test_label_stats_equal_numpy():
     t = values.astype(np.float64)
     want = np.where(labels >= 0, np.clip(np.floor((t + 1.0) / 0.5), 0, 2), -1)
     assert np.array_equal(g, want)
+
+
+@pytest.mark.parametrize("angle", [0.0, math.pi / 2, 2.0])
+def test_crease_angle_outside_its_range_is_a_config_error(angle):
+    from tpath.config import Config
+    from tpath.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="planner.crease_angle_rad"):
+        Config().replace(**{"planner.crease_angle_rad": angle})

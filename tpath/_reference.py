@@ -531,3 +531,43 @@ def convex_curvature_reference(gx, gy, mask, *, resolution, scale_mm):
         k = -lam_min / np.sqrt(1.0 + sx**2 + sy**2)
     k = np.where(m & np.isfinite(k), np.maximum(k, 0.0), 0.0)
     return k.astype(np.float32)
+
+
+# --------------------------------------------------------------------------- coverage
+def uncovered_reference(dist, field, labels, step_px):
+    """Numpy twin of kernels/coverage.py::uncovered (bool image)."""
+    inside = labels >= 0
+    s = np.where(inside, np.asarray(step_px, dtype=np.float64)[np.maximum(labels, 0)], 0.0)
+    d = dist.astype(np.float64)
+    ok = d <= 0.5 * s + 1.0
+    ok |= (field.astype(np.float64) < 0.5 * s) & (d <= s / np.sqrt(2.0) + 1.0)
+    return inside & ~ok
+
+
+def blob_reach_reference(dist, nearest, blobs, labels, blob_region, reach):
+    """Numpy twin of kernels/coverage.py::blob_reach."""
+    near = np.where(nearest >= 0, blobs.ravel()[np.maximum(nearest, 0).ravel()].reshape(blobs.shape) - 1, -1)
+    ok = near >= 0
+    b = np.maximum(near, 0)
+    ok &= (dist.astype(np.float64) <= np.asarray(reach)[b]) & (labels == np.asarray(blob_region)[b])
+    return np.where(ok, near, -1).astype(np.int32)
+
+
+def bilinear_reference(imgs, rows, cols):
+    """Numpy twin of kernels/coverage.py::bilinear3: each image at the points, skipping zero weights."""
+    h, w = imgs[0].shape
+    r = np.clip(np.asarray(rows, dtype=np.float64), 0, h - 1)
+    c = np.clip(np.asarray(cols, dtype=np.float64), 0, w - 1)
+    r0 = np.minimum(np.floor(r).astype(np.int64), h - 1)
+    c0 = np.minimum(np.floor(c).astype(np.int64), w - 1)
+    fr, fc = r - r0, c - c0
+    r1, c1 = np.minimum(r0 + 1, h - 1), np.minimum(c0 + 1, w - 1)
+    out = []
+    for img in imgs:
+        flat = img.reshape(-1)
+        acc = np.zeros(r.shape[0])
+        for rr, cc, wgt in ((r0, c0, (1 - fr) * (1 - fc)), (r0, c1, (1 - fr) * fc), (r1, c0, fr * (1 - fc)), (r1, c1, fr * fc)):
+            pos = wgt > 0
+            acc += np.where(pos, wgt * np.where(pos, flat[rr * w + cc].astype(np.float64), 0.0), 0.0)
+        out.append(acc)
+    return out

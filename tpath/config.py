@@ -119,6 +119,8 @@ class PlannerConfig:
             raise ConfigError(f"planner.direction: expected 'ccw' or 'cw', got {self.direction!r}")
         _positive("planner.pole_tolerance", self.pole_tolerance, allow_zero=True)
         _positive("planner.crease_angle_rad", self.crease_angle_rad)
+        if self.crease_angle_rad >= math.pi / 2:
+            raise ConfigError(f"planner.crease_angle_rad: expected below pi/2, got {self.crease_angle_rad}")
         _positive("planner.smooth_theta_mm", self.smooth_theta_mm, allow_zero=True)
 
 

@@ -80,33 +80,22 @@ def bilinear(img: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
 
 
 def bilinear_many(imgs, rows: np.ndarray, cols: np.ndarray) -> list[np.ndarray]:
-    """:func:`bilinear` of several (H, W) images at the same points, sharing indices and weights."""
-    h, w = imgs[0].shape
-    r = np.clip(np.asarray(rows, dtype=np.float64), 0, h - 1)
-    c = np.clip(np.asarray(cols, dtype=np.float64), 0, w - 1)
-    r0 = np.minimum(np.floor(r).astype(np.int64), h - 1)
-    c0 = np.minimum(np.floor(c).astype(np.int64), w - 1)
-    fr = r - r0
-    fc = c - c0
-    r1 = np.minimum(r0 + 1, h - 1)
-    c1 = np.minimum(c0 + 1, w - 1)
-    corners = []
-    for rr, cc_, wgt in (
-        (r0, c0, (1 - fr) * (1 - fc)),
-        (r0, c1, (1 - fr) * fc),
-        (r1, c0, fr * (1 - fc)),
-        (r1, c1, fr * fc),
-    ):
-        corners.append((rr * w + cc_, wgt, wgt > 0))
-    out = []
-    for img in imgs:
-        flat = img.reshape(-1)
-        acc = np.zeros(r.shape[0])
-        for idx, wgt, pos in corners:
-            v = flat[idx].astype(np.float64)
-            acc += np.where(pos, wgt * np.where(pos, v, 0.0), 0.0)
-        out.append(acc)
-    return out
+    """:func:`bilinear` of up to three (H, W) images at the same points (Taichi ``kernels.coverage.bilinear3``)."""
+    from . import runtime
+    from .kernels import coverage
+
+    imgs = list(imgs)
+    if not 1 <= len(imgs) <= 3:
+        raise ValueError(f"bilinear_many: expected 1 to 3 images, got {len(imgs)}")
+    runtime.ensure_init()
+    r = np.ascontiguousarray(rows, dtype=np.float64).reshape(-1)
+    c = np.ascontiguousarray(cols, dtype=np.float64).reshape(-1)
+    out = np.empty((r.shape[0], 3))
+    if r.shape[0]:
+        im = [np.ascontiguousarray(a, dtype=np.float32) for a in imgs]
+        im += [im[0]] * (3 - len(im))
+        coverage.bilinear3(im[0], im[1], im[2], r, c, out)
+    return [out[:, k].copy() for k in range(len(imgs))]
 
 
 def region_field(labels: np.ndarray) -> np.ndarray:
@@ -117,20 +106,20 @@ def region_field(labels: np.ndarray) -> np.ndarray:
 
 
 def _coverage(labels, field, rows, cols, step_px) -> np.ndarray:
-    """Uncovered region pixels (bool image) for curve vertices at (rows, cols)."""
+    """Uncovered region pixels (bool image) for curve vertices at (rows, cols) (Taichi ``kernels.coverage.uncovered``)."""
+    from .kernels import coverage
+
     h, w = labels.shape
     seeds = np.zeros((h, w), dtype=bool)
     if rows.size:
         seeds[np.clip(np.rint(rows).astype(np.int64), 0, h - 1), np.clip(np.rint(cols).astype(np.int64), 0, w - 1)] = True
-    inside = labels >= 0
     if not seeds.any():
-        return inside.copy()
+        return labels >= 0
     dc = distance_field(seeds)
-    s = np.where(inside, step_px[np.maximum(labels, 0)], 0.0)
-    ok = dc <= 0.5 * s + 1.0
-    band = field < 0.5 * s
-    ok |= band & (dc <= s / np.sqrt(2.0) + 1.0)
-    return inside & ~ok
+    out = np.empty((h, w), dtype=np.uint8)
+    coverage.uncovered(dc, np.ascontiguousarray(field, dtype=np.float32), np.ascontiguousarray(labels, dtype=np.int32),
+                       np.ascontiguousarray(step_px, dtype=np.float64), out)
+    return out.view(bool)
 
 
 def _recheck(uncovered, labels, field, rows, cols, step_px) -> np.ndarray:
@@ -160,6 +149,8 @@ def _recheck(uncovered, labels, field, rows, cols, step_px) -> np.ndarray:
 
 def _extra_levels(labels, field, uncovered, step_px):
     """Label image and levels of the extra contours for the uncovered blobs."""
+    from .kernels import coverage
+
     blobs, n = ndimage.label(uncovered, structure=_EIGHT)
     if n == 0:
         return None
@@ -173,9 +164,9 @@ def _extra_levels(labels, field, uncovered, step_px):
     e = np.maximum(m - s / (2.0 * np.sqrt(2.0)), 0.5 * m)
     # neighbourhood of each blob (nearest blob within one step), inside its region
     dist, flat = nearest_seed(on)
-    near = blobs.ravel()[flat.ravel()].reshape(blobs.shape) - 1
-    reach = s[near] + 2.0
-    ext = np.where((dist <= reach) & (labels == blob_region[near]), near, -1).astype(np.int32)
+    ext = np.empty(labels.shape, dtype=np.int32)
+    coverage.blob_reach(dist, flat, blobs.astype(np.int32, copy=False), np.ascontiguousarray(labels, dtype=np.int32),
+                        blob_region.astype(np.int32), np.ascontiguousarray(s + 2.0), ext)
     return ext, e.astype(np.float64), np.full(n, 1e12)
 
 

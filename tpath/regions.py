@@ -115,8 +115,10 @@ def creases(z: np.ndarray, mask: np.ndarray, *, resolution: float, angle_rad: fl
     zz = np.ascontiguousarray(z, dtype=np.float32)
     m = np.ascontiguousarray(mask, dtype=np.uint8)
     out = np.empty(zz.shape, dtype=np.uint8)
+    if not 0.0 < angle_rad < math.pi / 2:
+        raise ValueError(f"angle_rad: expected in (0, pi/2), got {angle_rad}")
     stencil.creases(zz, m, float(resolution), float(angle_rad), out)
-    return out.astype(bool)
+    return out.view(bool)
 
 
 def _islands(group_img: np.ndarray, barrier: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:

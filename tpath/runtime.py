@@ -68,7 +68,39 @@ def _import_taichi():
     import taichi as ti
 
     _lighten_debug_info()
+    _cheap_class_check()
     return ti
+
+
+def _cheap_class_check() -> None:
+    """Make Taichi's "is this kernel defined in a class body?" test read one source line.
+
+    ``@ti.kernel`` asks ``inspect.getframeinfo`` for the caller's source line,
+    which walks every loaded module to map the file (``inspect.getmodule``):
+    several milliseconds per kernel, over 0.1 s for tpath's kernels in a fresh
+    process. ``linecache`` gives the same line directly.
+    """
+    try:
+        from taichi.lang import kernel_impl
+    except ImportError:
+        return
+    if getattr(kernel_impl, "_tpath_cheap", False) or not hasattr(kernel_impl, "_KERNEL_CLASS_STACKFRAME_STMT_RES"):
+        return
+    import linecache
+    import sys
+
+    patterns = kernel_impl._KERNEL_CLASS_STACKFRAME_STMT_RES
+
+    def _inside_class(level_of_class_stackframe):
+        try:
+            frame = sys._getframe(level_of_class_stackframe)  # the same frame Taichi's own test reads
+            line = linecache.getline(frame.f_code.co_filename, frame.f_lineno).strip()
+        except (ValueError, AttributeError):
+            return False
+        return any(p.match(line) for p in patterns)
+
+    kernel_impl._inside_class = _inside_class
+    kernel_impl._tpath_cheap = True
 
 
 def _lighten_debug_info() -> None:

@@ -1,0 +1,108 @@
+"""Per-pixel and per-point steps of the CC-curve stage (``tpath.curves``).
+
+- ``uncovered``: region pixels farther from every curve vertex than the
+  coverage rule allows (half a step, or step/sqrt(2) in the outer half-step
+  band), from the vertices' distance image;
+- ``blob_reach``: the neighbourhood of each uncovered blob (pixels of the
+  blob's region within ``reach`` of it, nearest blob first);
+- ``bilinear3``: z, gx and gy of the Z-map at fractional pixel positions,
+  never reading a neighbour of zero weight (so NaN beyond the mask stays out).
+
+numpy twins: ``tpath._reference.uncovered_reference``,
+``blob_reach_reference`` and ``bilinear_reference``. Checked on x64 (CPU).
+"""
+
+import taichi as ti
+
+
+@ti.kernel
+def uncovered(
+    dist: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    field: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    labels: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    step_px: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    out: ti.types.ndarray(dtype=ti.u8, ndim=2),
+) -> ti.i32:
+    """out = 1 on region pixels that no vertex covers; returns their count.
+
+    A pixel of region r (step s) is covered when dist <= s/2 + 1, or when it
+    lies in the outer band (field < s/2) and dist <= s/sqrt(2) + 1.
+    """
+    n = 0
+    for i in range(labels.shape[0]):  # rows in parallel
+        for j in range(labels.shape[1]):
+            flag = 0
+            lab = labels[i, j]
+            if lab >= 0:
+                s = step_px[lab]
+                d = ti.cast(dist[i, j], ti.f64)
+                ok = d <= 0.5 * s + 1.0
+                if ti.cast(field[i, j], ti.f64) < 0.5 * s and d <= s / ti.sqrt(2.0) + 1.0:
+                    ok = True
+                if not ok:
+                    flag = 1
+                    n += 1
+            out[i, j] = flag
+    return n
+
+
+@ti.kernel
+def blob_reach(
+    dist: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    nearest: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    blobs: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    labels: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    blob_region: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    reach: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    out: ti.types.ndarray(dtype=ti.i32, ndim=2),
+):
+    """out = b (0-based) where the nearest blob pixel (flat index ``nearest``) is blob b,
+    dist <= reach[b] and the pixel lies in blob b's region; -1 elsewhere.
+
+    blobs : (H, W) int32, 1-based blob ids (0: none), as from ``ndimage.label``.
+    """
+    w = labels.shape[1]
+    for i in range(labels.shape[0]):  # rows in parallel
+        for j in range(w):
+            v = -1
+            f = nearest[i, j]
+            if f >= 0:
+                b = blobs[f // w, f % w] - 1
+                if b >= 0 and ti.cast(dist[i, j], ti.f64) <= reach[b] and labels[i, j] == blob_region[b]:
+                    v = b
+            out[i, j] = v
+
+
+@ti.kernel
+def bilinear3(
+    z: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    gx: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    gy: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    rows: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    cols: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    out: ti.types.ndarray(dtype=ti.f64, ndim=2),
+):
+    """out[p] = (z, gx, gy) at (rows[p], cols[p]), bilinear; positions clipped to the image."""
+    h = z.shape[0]
+    w = z.shape[1]
+    for p in range(rows.shape[0]):
+        r = ti.min(ti.max(rows[p], 0.0), ti.cast(h - 1, ti.f64))
+        c = ti.min(ti.max(cols[p], 0.0), ti.cast(w - 1, ti.f64))
+        r0 = ti.min(ti.cast(ti.floor(r), ti.i32), h - 1)
+        c0 = ti.min(ti.cast(ti.floor(c), ti.i32), w - 1)
+        fr = r - ti.cast(r0, ti.f64)
+        fc = c - ti.cast(c0, ti.f64)
+        r1 = ti.min(r0 + 1, h - 1)
+        c1 = ti.min(c0 + 1, w - 1)
+        acc = ti.Vector([0.0, 0.0, 0.0], dt=ti.f64)
+        for k in ti.static(range(4)):
+            rr = r0 if k < 2 else r1
+            cc = c0 if k % 2 == 0 else c1
+            wr = (1.0 - fr) if k < 2 else fr
+            wc = (1.0 - fc) if k % 2 == 0 else fc
+            wt = wr * wc
+            if wt > 0.0:
+                acc += wt * ti.Vector([ti.cast(z[rr, cc], ti.f64), ti.cast(gx[rr, cc], ti.f64), ti.cast(gy[rr, cc], ti.f64)])
+        out[p, 0] = acc[0]
+        out[p, 1] = acc[1]
+        out[p, 2] = acc[2]

@@ -1,0 +1,49 @@
+"""Runtime set-up: Taichi's class-kernel test after tpath's patch, glibc allocator settings."""
+
+# no "from __future__ import annotations": Taichi reads the kernels' annotations as objects
+import os
+import subprocess
+import sys
+
+import numpy as np
+
+from tpath import runtime
+
+
+def test_kernels_in_and_out_of_classes_after_the_cheap_class_check():
+    runtime.ensure_init()
+    import taichi as ti
+    from taichi.lang import kernel_impl
+
+    assert kernel_impl._tpath_cheap
+
+    @ti.data_oriented
+    class Filler:
+        def __init__(self):
+            self.x = ti.field(ti.f32, 4)
+
+        @ti.kernel
+        def fill(self, v: ti.f32):
+            for i in self.x:
+                self.x[i] = v
+
+    @ti.kernel
+    def plain(x: ti.types.ndarray(dtype=ti.i32, ndim=1)):
+        for i in x:
+            x[i] = 3
+
+    f = Filler()
+    f.fill(2.5)
+    assert np.array_equal(f.x.to_numpy(), np.full(4, 2.5, np.float32))
+    y = np.zeros(5, np.int32)
+    plain(y)
+    assert np.array_equal(y, np.full(5, 3)) and not plain._is_classkernel and Filler.fill._is_classkernel
+
+
+def test_malloc_setting_can_be_turned_off():
+    code = "from tpath import runtime; print(runtime.MALLOC_TUNED)"
+    on = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
+    env = dict(os.environ, TPATH_MALLOC="0")
+    off = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env).stdout.strip()
+    assert off == "False"
+    assert on == ("True" if sys.platform.startswith("linux") else "False")
