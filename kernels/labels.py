@@ -4,7 +4,9 @@
 the maximum of a value image, without atomics: the rows are cut into
 ``partial.shape[0]`` bands, one thread per band keeps its own partial
 results, and the host folds the bands (a few dozen rows of n values) in a
-fixed order, so the sums do not depend on thread timing.
+fixed order, so the sums do not depend on thread timing. Along a row, a
+run of one label is summed in registers and added to the band's partial
+result when the label changes.
 
 ``bin_values`` puts every pixel of a mask into one of k equal-width windows
 of its value (the inclination groups of ``tpath.regions.groups``).
@@ -14,6 +16,15 @@ numpy twins: ``np.bincount`` and ``np.minimum.at`` / ``np.maximum.at``
 """
 
 import taichi as ti
+
+
+@ti.func
+def _flush(count: ti.template(), total: ti.template(), lo: ti.template(), hi: ti.template(),
+           band: ti.i32, lab: ti.i32, n: ti.i64, s: ti.f64, a: ti.f64, b: ti.f64):
+    count[band, lab] += n
+    total[band, lab] += s
+    lo[band, lab] = ti.min(lo[band, lab], a)
+    hi[band, lab] = ti.max(hi[band, lab], b)
 
 
 @ti.kernel
@@ -37,14 +48,30 @@ def label_stats(
     rows = (h + n_bands - 1) // n_bands
     for band in range(n_bands):  # bands in parallel, each with its own partial results
         for i in range(band * rows, ti.min(h, band * rows + rows)):
+            # runs of one label along the row are summed in registers, then flushed
+            cur = -1
+            c_n = ti.i64(0)
+            c_sum = ti.f64(0.0)
+            c_lo = ti.f64(ti.math.inf)
+            c_hi = ti.f64(-ti.math.inf)
             for j in range(w):
                 lab = labels[i, j]
                 if 0 <= lab < n and exclude[i, j] == 0:
+                    if lab != cur:
+                        if cur >= 0:
+                            _flush(count, total, lo, hi, band, cur, c_n, c_sum, c_lo, c_hi)
+                        cur = lab
+                        c_n = 0
+                        c_sum = 0.0
+                        c_lo = ti.math.inf
+                        c_hi = -ti.math.inf
                     v = ti.cast(values[i, j], ti.f64)
-                    count[band, lab] += 1
-                    total[band, lab] += v
-                    lo[band, lab] = ti.min(lo[band, lab], v)
-                    hi[band, lab] = ti.max(hi[band, lab], v)
+                    c_n += 1
+                    c_sum += v
+                    c_lo = ti.min(c_lo, v)
+                    c_hi = ti.max(c_hi, v)
+            if cur >= 0:
+                _flush(count, total, lo, hi, band, cur, c_n, c_sum, c_lo, c_hi)
 
 
 @ti.kernel

@@ -66,12 +66,13 @@ PART_MM = 100.0
 SIZES: dict[str, dict[str, Any]] = {
     "quick": dict(zmap_tris=(5_000, 50_000), zmap_sides=(512, 2048), edt_sides=(1024,), incl_sides=(2048,),
                   contour_side=1024, catalogue_parts=4, repeats=3, memory_side=None, process_runs=1),
+    # catalogue_parts: the region-path run; the run with benchmarks and verification takes a third (min 4)
     "default": dict(zmap_tris=(5_000, 50_000, 500_000, 2_000_000), zmap_sides=(512, 2048, 4096),
                     edt_sides=(1024, 2048, 4096), incl_sides=(2048, 4096), contour_side=2048,
-                    catalogue_parts=20, repeats=3, memory_side=4096, process_runs=3),
+                    catalogue_parts=60, repeats=3, memory_side=4096, process_runs=3),
     "full": dict(zmap_tris=(5_000, 50_000, 500_000, 2_000_000), zmap_sides=(512, 2048, 4096),
                  edt_sides=(1024, 2048, 4096), incl_sides=(2048, 4096), contour_side=2048,
-                 catalogue_parts=20, repeats=5, memory_side=4096, process_runs=3),
+                 catalogue_parts=60, repeats=5, memory_side=4096, process_runs=3),
 }
 #: the default mode leaves out these (tris, side) Z-map cases (minutes of Embree); --full runs them
 DEFAULT_SKIP_ZMAP = {(2_000_000, 4096)}
@@ -649,42 +650,44 @@ def bench_plan(*, repeats: int, arch: str, process_runs: int = 3, memory_side: i
     return rows
 
 
-def bench_catalogue(n_parts: int, *, arch: str) -> list[Row]:
-    """Parts per hour of a catalogue of paper-sized parts: region path only, then with benchmarks and verification."""
-    rows: list[Row] = []
-    try:
-        from .batch import run_catalogue
-    except Exception as exc:  # not ready: time plan_file in this process instead
-        run_catalogue = None
-        log.warning("tpath.batch not importable (%s); timing plan_file in one process", exc)
-    with tempfile.TemporaryDirectory(prefix="tpath-bench-cat-") as tmp:
-        root = Path(tmp) / "parts"
-        root.mkdir()
-        for i in range(n_parts):
-            _write_stl(paper_part(i + 1), root / f"part{i:03d}.stl")
-        for label, cfg in (("region path only", region_only_config()),
-                           ("with iso-planar benchmarks and verification", region_only_config(
-                               **{"evaluation.benchmarks": True, "evaluation.verify": True}))):
-            out = Path(tmp) / f"out-{len(rows)}"
-            if run_catalogue is not None:
-                summary = run_catalogue(root, out, cfg, arch=arch, run_log=False, force=True, command="tpath bench")
-                pph, ok = summary.parts_per_hour, summary.n_ok
-                note = f"run_catalogue, {summary.workers} workers x {summary.threads} threads, {ok}/{summary.n_parts} ok"
-                elapsed = summary.elapsed_s
-            else:
-                from .pipeline import plan_file
+CATALOGUE_TARGET_PPH = 10_000.0
 
-                t0 = time.perf_counter()
-                res = [plan_file(p, cfg, root=root) for p in sorted(root.glob("*.stl"))]
-                elapsed = time.perf_counter() - t0
-                ok = sum(r.ok for r in res)
-                pph = 3600.0 * n_parts / elapsed
-                note = "tpath.batch unavailable: plan_file in one process"
+
+def bench_catalogue(n_parts: int, *, arch: str) -> list[Row]:
+    """Parts per hour of a catalogue of paper-sized parts: region path only, then with benchmarks and verification.
+
+    Both are whole ``tpath run`` jobs (worker start-up, part files and the
+    catalogue included). The region-path run plans ``n_parts`` parts (worker
+    start-up is then a small share, as in a real catalogue); the run with
+    benchmarks and verification, three times slower per part, plans the
+    first third of them (at least 4).
+    """
+    from .batch import run_catalogue
+
+    rows: list[Row] = []
+    n_full = min(n_parts, max(4, n_parts // 3))
+    with tempfile.TemporaryDirectory(prefix="tpath-bench-cat-") as tmp:
+        roots = {n: Path(tmp) / f"parts-{n}" for n in sorted({n_parts, n_full})}
+        for n, root in roots.items():
+            root.mkdir()
+            for i in range(n):
+                _write_stl(paper_part(i + 1), root / f"part{i:03d}.stl")
+        for label, n, cfg, target in (
+            ("region path only", n_parts, region_only_config(), CATALOGUE_TARGET_PPH),
+            ("with iso-planar benchmarks and verification", n_full,
+             region_only_config(**{"evaluation.benchmarks": True, "evaluation.verify": True}), None),
+        ):
+            out = Path(tmp) / f"out-{len(rows)}"
+            summary = run_catalogue(roots[n], out, cfg, arch=arch, run_log=False, force=True, command="tpath bench")
+            pph, ok = summary.parts_per_hour, summary.n_ok
+            note = f"{summary.workers} workers x {summary.threads} threads, start-up included"
             paper_pph = 3600.0 / PAPER_PLAN_S
-            rows.append(Row("catalogue", f"{n_parts} paper-sized parts, {label}", elapsed / n_parts,
-                            "the paper (15 s per part)", PAPER_PLAN_S, pph / paper_pph, target="(parts/h reported)",
-                            exact=f"{pph:,.0f} parts/h ({ok}/{n_parts} ok)", note=note,
-                            extra={"parts_per_hour": pph, "elapsed_s": elapsed, "n_ok": ok}))
+            rows.append(Row("catalogue", f"{n} paper-sized parts, {label}", summary.elapsed_s / n,
+                            "the paper (15 s per part)", PAPER_PLAN_S, pph / paper_pph,
+                            target=f">= {target:,.0f} parts/h" if target else "(parts/h reported)",
+                            met=bool(pph >= target and ok == n) if target else None,
+                            exact=f"{pph:,.0f} parts/h ({ok}/{n} ok)", note=note,
+                            extra={"parts_per_hour": pph, "elapsed_s": summary.elapsed_s, "n_ok": ok}))
     return rows
 
 

@@ -28,6 +28,7 @@ def bench_command(
     arch: str = typer.Option("cpu", "--arch", envvar="TPATH_ARCH", help="Taichi backend: auto, cpu, cuda or vulkan."),
     json_path: Optional[Path] = typer.Option(None, "--json", help="Also write the rows (and the environment) as JSON here."),
     repeats: Optional[int] = typer.Option(None, "--repeats", min=1, help="Timed repeats per case (default: by mode)."),
+    parts: Optional[int] = typer.Option(None, "--parts", min=1, help="Parts in the catalogue run (default: 60; 4 with --quick)."),
     markdown: bool = typer.Option(False, "--markdown", help="Print a Markdown table instead of the rich one."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log each case as it finishes."),
     debug: bool = typer.Option(False, "--debug", help="Show tracebacks."),
@@ -50,6 +51,7 @@ def bench_command(
             stages=stage or None,
             arch=arch,
             repeats=repeats,
+            catalogue_parts=parts,
             progress=lambda st: err.print(f"[dim]tpath bench: {st} ...[/]", highlight=False),
         )
     except TpathError as exc:

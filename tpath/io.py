@@ -2,7 +2,8 @@
 
 Only standard HDF5 types are written: numbers, fixed-size arrays, compound
 tables and UTF-8 strings, so ``h5dump`` and any HDF5 library read them.
-Images are stored chunked with shuffle + gzip level 1 (standard filters).
+Images are stored chunked with gzip level 1 (standard filters), shuffled
+where that pays (all but the mean curvature).
 A part file is written to a temporary name beside its destination and
 renamed, so a reader never sees half a file.
 """
@@ -53,10 +54,16 @@ def _set_attrs(obj: h5py.HLObject, attrs: dict[str, Any]) -> None:
         obj.attrs[k] = _attr(v)
 
 
-def _image_kwargs(shape: tuple[int, ...]) -> dict[str, Any]:
+# Byte shuffle helps smooth images (the Z-map: 2x smaller, 2x faster to deflate); the
+# curvature's low bytes are mostly zero runs already, and shuffling them costs 50 % more time.
+_NO_SHUFFLE = {"mean_curvature"}
+
+
+def _image_kwargs(shape: tuple[int, ...], name: str = "") -> dict[str, Any]:
     if len(shape) != 2 or shape[0] * shape[1] < 4096:
         return {}
-    return dict(chunks=(min(shape[0], 256), min(shape[1], 256)), compression="gzip", compression_opts=1, shuffle=True)
+    return dict(chunks=(min(shape[0], 256), min(shape[1], 256)), compression="gzip", compression_opts=1,
+                shuffle=name not in _NO_SHUFFLE)
 
 
 def _write_toolpath(g: h5py.Group, tp: Toolpath, *, full: bool) -> None:
@@ -82,7 +89,7 @@ def _write(f: h5py.File, r: PartResult) -> None:
         im = f.create_group("image")
         for name in _IMAGE_ARRAYS:
             arr = np.asarray(getattr(r.image, name)).astype(_IMAGE_DTYPES[name], copy=False)
-            im.create_dataset(name, data=arr, **_image_kwargs(arr.shape))
+            im.create_dataset(name, data=arr, **_image_kwargs(arr.shape, name))
         im.attrs["resolution_px_per_mm"] = float(r.image.resolution_px_per_mm)
         im.attrs["margin_mm"] = float(r.image.margin_mm)
         im.attrs["origin_mm"] = np.asarray(r.image.origin_mm, dtype=np.float64)
