@@ -267,17 +267,18 @@ def roberts_boundary(labels: ti.types.ndarray(dtype=ti.i32, ndim=2), out: ti.typ
     """out[i, j] = 1 on boundary pixels of the label image (int32, -1 = outside), else 0. (H, W) both."""
     h = labels.shape[0]
     w = labels.shape[1]
-    for i, j in labels:
-        lab = labels[i, j]
-        b = 0
-        if lab >= 0:
-            if i == 0 or j == 0 or i == h - 1 or j == w - 1:
-                b = 1
-            elif (
-                labels[i - 1, j - 1] != lab
-                or labels[i - 1, j + 1] != lab
-                or labels[i + 1, j - 1] != lab
-                or labels[i + 1, j + 1] != lab
-            ):
-                b = 1
-        out[i, j] = ti.cast(b, ti.u8)
+    for i in range(h):  # rows in parallel (a struct-for over an ndarray is slower on the CPU)
+        for j in range(w):
+            lab = labels[i, j]
+            b = 0
+            if lab >= 0:
+                if i == 0 or j == 0 or i == h - 1 or j == w - 1:
+                    b = 1
+                elif (
+                    labels[i - 1, j - 1] != lab
+                    or labels[i - 1, j + 1] != lab
+                    or labels[i + 1, j - 1] != lab
+                    or labels[i + 1, j + 1] != lab
+                ):
+                    b = 1
+            out[i, j] = ti.cast(b, ti.u8)

@@ -3,9 +3,11 @@
 For a fixed inclination beta the tool axis is
 T(gamma) = (sin b cos g, sin b sin g, cos b); the kernel finds the gamma in
 (-pi, pi] that minimises the angle between T and the unit normal n, i.e.
-maximises f(g) = sin b (nx cos g + ny sin g) + cos b nz. It scans 64
-evenly spaced angles (their cosines and sines by rotation), then refines the best one by Newton steps on f'(g) = 0
-(f is a sinusoid, so the refinement converges quadratically). The result
+maximises f(g) = sin b (nx cos g + ny sin g) + cos b nz. It scans 16
+evenly spaced angles (their cosines and sines by rotation), so the best one
+lies within 11.25 degrees of the optimum, then refines it by 6 Newton steps
+on f'(g) = 0 (f is a sinusoid: an error e becomes about e^3 / 3 per step,
+0.2 -> 3e-3 -> 8e-9 -> 0). The result
 agrees with the closed form atan2(ny, nx) to ~1e-12 rad in float64.
 
 Points whose normal has no horizontal component (|n_xy| <= pole_tol), or
@@ -14,6 +16,8 @@ host holds the previous value. Checked on x64 (CPU).
 """
 
 import taichi as ti
+
+N_SCAN = 16  # sample angles before the Newton refinement
 
 
 @ti.kernel
@@ -38,17 +42,17 @@ def search(
         best_g = ti.f64(0.0)
         if horiz > pole_tol and ti.abs(sb) > 1e-15:
             best_f = ti.f64(-3.0)
-            # the 64 sample angles by rotation (cos, sin of g_k + step) instead of 128 libm calls
-            g0 = -pi + 0.5 * (2.0 * pi / 64.0)
+            # the sample angles by rotation (cos, sin of g_k + step) instead of libm calls
+            g0 = -pi + 0.5 * (2.0 * pi / N_SCAN)
             cs = ti.cos(g0)
             sn = ti.sin(g0)
-            cd = ti.cos(2.0 * pi / 64.0)
-            sd = ti.sin(2.0 * pi / 64.0)
-            for k in range(64):
+            cd = ti.cos(2.0 * pi / N_SCAN)
+            sd = ti.sin(2.0 * pi / N_SCAN)
+            for k in range(N_SCAN):
                 f = sb * (nx * cs + ny * sn) + cb * nz
                 if f > best_f:
                     best_f = f
-                    best_g = g0 + ti.cast(k, ti.f64) * (2.0 * pi / 64.0)
+                    best_g = g0 + ti.cast(k, ti.f64) * (2.0 * pi / N_SCAN)
                 cs, sn = cs * cd - sn * sd, sn * cd + cs * sd
             for _ in range(6):
                 d1 = sb * (-nx * ti.sin(best_g) + ny * ti.cos(best_g))
