@@ -590,7 +590,7 @@ def bench_plan(*, repeats: int, arch: str, process_runs: int = 3, memory_side: i
     rows: list[Row] = []
     s = paper_part(0)
     cfg = region_only_config()
-    t = timed(lambda: plan(s, cfg), repeats=max(repeats, 5))
+    t = timed(lambda: plan(s, cfg), repeats=max(repeats, 11))  # a noisy step on a shared machine: more calls
     r = t.result
     stages = json.loads(r.provenance["stage_seconds_json"])
     # stage seconds of the warm runs (the result kept is the first call's)
@@ -601,7 +601,8 @@ def bench_plan(*, repeats: int, arch: str, process_runs: int = 3, memory_side: i
                     "the paper (MATLAB, i7-7700)", PAPER_PLAN_S, ratio, target="<= 0.15 s (>= 100x)",
                     met=bool(t.median_s <= 0.15), compile_s=t.compile_s,
                     exact=f"{warm.metrics['n_regions']} regions, {warm.metrics['n_curves']} curves, "
-                          f"{warm.metrics['uncovered_area_mm2']:.2f} mm² uncovered",
+                          f"{warm.metrics['uncovered_area_mm2']:.2f} mm² uncovered; best of {len(t.times)}: "
+                          f"{min(t.times) * 1e3:.0f} ms",
                     extra={"stage_seconds_warm": stages_warm, "stage_seconds_first": stages,
                            "image": list(r.image.zmap.shape)}))
     with tempfile.TemporaryDirectory(prefix="tpath-bench-") as tmp:
