@@ -192,3 +192,30 @@ def test_a_part_smaller_than_the_tool_fails_with_a_units_hint():
         tpath.plan(s, cfg())
     r = tpath.plan(Surface.from_function(lambda x, y: 0.1 * x, (0, 6), (0, 6), 7), cfg())
     assert r.ok and any("4 tool radii" in w for w in r.warnings)
+
+
+@pytest.mark.parametrize("direction", ["ccw", "cw"])
+def test_linking_equals_its_curve_by_curve_twin(monkeypatch, direction):
+    from tpath import linking, pipeline
+    from tpath._reference import link_toolpath_reference
+
+    seen = []
+
+    def both(*args, **kw):
+        new = linking.link_toolpath(*args, **kw)
+        old = link_toolpath_reference(*args, **kw)
+        for name in ("cc", "normal", "axis", "center", "tip", "b_rad", "c_rad", "machine", "move", "region_id", "curve_id"):
+            assert np.array_equal(getattr(new, name), getattr(old, name)), name
+        assert np.array_equal(new.curves, old.curves)
+        seen.append((int(np.sum(new.move == LINK)), int(np.sum(new.move == RAPID))))
+        return new
+
+    monkeypatch.setattr(pipeline, "link_toolpath", both)
+    rs = 40.0
+    cap = Surface.from_function(lambda x, y: np.sqrt(rs**2 - x**2 - y**2) - 20.0, (-25, 25), (-25, 25), 101)
+    ridge = Surface.from_function(lambda x, y: 12.0 - 0.7 * np.abs(x) + 0.05 * y, (-15, 15), (-10, 10), 61)
+    for s in (cap, ridge):
+        r = tpath.plan(s, cfg(**{"image.resolution_px_per_mm": 5.0, "planner.direction": direction}))
+        assert r.ok
+    # both kinds of link were exercised: feed links over the surface and retracts
+    assert len(seen) == 2 and all(n_link > 0 and n_rapid > 3 for n_link, n_rapid in seen)

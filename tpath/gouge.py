@@ -14,6 +14,30 @@ import numpy as np
 from .zmap import ZMap
 
 
+BLOCK = 8  # pixels per side of the drop-cutter's pruning blocks
+
+
+def _drop_grid(zm: ZMap) -> tuple[np.ndarray, np.ndarray, int]:
+    """The Z-map with -3e38 outside the mask and its 8 x 8 block maxima, computed once per Z-map.
+
+    The region path and both iso-planar benchmarks lift their balls over the
+    same Z-map; the grid is kept on the ZMap object, tied to its ``z`` and
+    ``mask`` arrays (a new array means a new grid).
+    """
+    cached = getattr(zm, "_drop_grid_cache", None)
+    if cached is not None and cached[0] is zm.z and cached[1] is zm.mask:
+        return cached[2]
+    z = np.where(zm.mask, zm.z, np.float32(-3.0e38)).astype(np.float32)
+    h, w = z.shape
+    hp, wp = -(-h // BLOCK) * BLOCK, -(-w // BLOCK) * BLOCK
+    zpad = np.full((hp, wp), np.float32(-3.0e38), dtype=np.float32)
+    zpad[:h, :w] = z
+    bmax = np.ascontiguousarray(zpad.reshape(hp // BLOCK, BLOCK, wp // BLOCK, BLOCK).max(axis=(1, 3)))
+    grid = (z, bmax, BLOCK)
+    zm._drop_grid_cache = (zm.z, zm.mask, grid)  # type: ignore[attr-defined]
+    return grid
+
+
 def lift_gouges(zm: ZMap, cc: np.ndarray, normal: np.ndarray, sel: np.ndarray, *, radius_mm: float, tol_mm: float = 1e-6):
     """Local gouge avoidance: lift each ball (centre cc + R n) to the drop-cutter height of the Z-map.
 
@@ -31,13 +55,7 @@ def lift_gouges(zm: ZMap, cc: np.ndarray, normal: np.ndarray, sel: np.ndarray, *
     if idx.size == 0:
         return cc, normal, 0
     centre = cc[idx] + radius_mm * normal[idx]
-    z = np.where(zm.mask, zm.z, np.float32(-3.0e38)).astype(np.float32)
-    block = 8
-    h, w = z.shape
-    hp, wp = -(-h // block) * block, -(-w // block) * block
-    zpad = np.full((hp, wp), np.float32(-3.0e38), dtype=np.float32)
-    zpad[:h, :w] = z
-    bmax = np.ascontiguousarray(zpad.reshape(hp // block, block, wp // block, block).max(axis=(1, 3)))
+    z, bmax, block = _drop_grid(zm)
     zc = np.empty(idx.size)
     pix = np.empty((idx.size, 2), dtype=np.int32)
     start = np.ascontiguousarray(centre.copy())

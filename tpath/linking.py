@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from .config import Config
-from .curves import CCCurves, bilinear
+from .curves import CCCurves, bilinear_many
 from .gouge import lift_gouges
 from .inclination import Differentials, normals
 from .machine import tool_axis
@@ -41,6 +41,64 @@ def _interp_angle(a: float, b: float, t: np.ndarray) -> np.ndarray:
     return a + d * t
 
 
+def _curve_order(curves: CCCurves, c: int, prev_xy: np.ndarray | None, ccw: bool) -> np.ndarray:
+    """Point indices of curve c in cutting order; a closed curve is closed by repeating its first point.
+
+    A closed curve runs in the configured direction from its point nearest
+    to the previous end; an open one starts at its end nearest to it.
+    """
+    s, n = int(curves.start[c]), int(curves.count[c])
+    idx = np.arange(s, s + n)
+    xyz = curves.xyz
+    if curves.closed[c]:
+        if (_signed_area(xyz[idx, 0], xyz[idx, 1]) < 0) == ccw:
+            idx = idx[::-1]
+        if prev_xy is not None:
+            j = int(np.argmin(np.linalg.norm(xyz[idx, :2] - prev_xy, axis=1)))
+            idx = np.roll(idx, -j)
+        return np.concatenate([idx, idx[:1]])
+    if prev_xy is not None:
+        d_first = np.linalg.norm(xyz[idx[0], :2] - prev_xy)
+        d_last = np.linalg.norm(xyz[idx[-1], :2] - prev_xy)
+        if d_last < d_first:
+            idx = idx[::-1]
+    return idx
+
+
+def _visit(curves: CCCurves, groups_: list[np.ndarray], ccw: bool) -> tuple[list[int], list[np.ndarray]]:
+    """Visiting order and each curve's point order (sequential: a start depends on the previous end).
+
+    Groups go in turn; inside a group the curve with a point nearest to the
+    current end comes next (the first of the group when nothing came before).
+    """
+    xy = curves.xyz[:, :2]
+    visit: list[int] = []
+    orders: list[np.ndarray] = []
+    prev = None
+    for grp in groups_:
+        m = int(grp.shape[0])
+        if m > 1:
+            counts = curves.count[grp]
+            pts = np.concatenate([np.arange(a, a + b) for a, b in zip(curves.start[grp].tolist(), counts.tolist())])
+            gx, gy = xy[pts, 0], xy[pts, 1]
+            heads = np.cumsum(counts) - counts
+            left = np.ones(m, dtype=bool)
+        for n_left in range(m, 0, -1):
+            if prev is None or n_left == 1:
+                k = int(np.argmax(left)) if m > 1 else 0  # the first one left
+            else:
+                best = np.minimum.reduceat(np.hypot(gx - prev[0], gy - prev[1]), heads)
+                k = int(np.argmin(np.where(left, best, np.inf)))
+            if m > 1:
+                left[k] = False
+            c = int(grp[k])
+            idx = _curve_order(curves, c, prev, ccw)
+            visit.append(c)
+            orders.append(idx)
+            prev = xy[idx[-1]]
+    return visit, orders
+
+
 def link_toolpath(
     curves: CCCurves,
     gamma: np.ndarray,
@@ -55,6 +113,12 @@ def link_toolpath(
 
     gamma : (M,) per-point C angle of ``curves`` (rad, NaN where free);
     beta_of_region, step_px_of_region : (n_regions,) B angle (rad) and projected step ds' (px).
+
+    The visiting order and each curve's start are found curve by curve (each
+    depends on the previous end); the links between consecutive curves (feed
+    or retract, their samples, heights and axes) are then built for all
+    links at once. ``tpath._reference.link_toolpath_reference`` is the
+    curve-by-curve twin the tests compare with.
     """
     R = config.tool.radius_mm
     ds = config.tool.step_mm
@@ -62,182 +126,148 @@ def link_toolpath(
     zmax = float(np.nanmax(zm.z)) if np.isfinite(zm.z).any() else 0.0
     z_clear = zmax + config.planner.clearance_mm
     res = zm.resolution
+    approach_mm = config.planner.approach_mm
 
     K = curves.n_curves
     if K == 0:
         return Toolpath.empty()
+    beta_of_region = np.asarray(beta_of_region, dtype=np.float64)
     # nesting band of each curve: regular level i and the coverage contours between
     # levels i and i + 1 share band i; bands go outermost first
     step = np.asarray(step_px_of_region, dtype=np.float64)[curves.region]
     band = np.floor(curves.level_px / np.maximum(step, 1e-9) - 0.5 + 1e-9).astype(np.int64)
     order = np.lexsort((curves.level_px, band, curves.region, beta_of_region[curves.region]))
-    key = np.stack([curves.region, band], 1)
-
-    # output pieces: index into the curve points (>= 0) or into the extra-point list (encoded below)
-    seg_idx: list[np.ndarray] = []  # indices of curve points (or -1 for synthetic points)
-    seg_move: list[np.ndarray] = []
-    seg_region: list[np.ndarray] = []
-    seg_curve: list[np.ndarray] = []
-    synth_cc: list[np.ndarray] = []  # (k, 3) synthetic cc
-    synth_n: list[np.ndarray] = []
-    synth_b: list[np.ndarray] = []
-    synth_g: list[np.ndarray] = []
-    synth_kind: list[np.ndarray] = []  # 0: on-surface link point, 1: clearance point (normal = axis)
-    curve_rows = []
-    n_out = 0
-    n_synth = 0
-
-    def add_synth(cc, nrm, b, g, kind, move, region):
-        nonlocal n_out, n_synth
-        k = cc.shape[0]
-        synth_cc.append(cc)
-        synth_n.append(nrm)
-        synth_b.append(np.broadcast_to(b, (k,)).astype(np.float64))
-        synth_g.append(np.broadcast_to(g, (k,)).astype(np.float64))
-        synth_kind.append(np.full(k, kind, dtype=np.uint8))
-        seg_idx.append(-1 - (n_synth + np.arange(k)))
-        seg_move.append(np.full(k, move, dtype=np.uint8))
-        seg_region.append(np.full(k, region, dtype=np.int32))
-        seg_curve.append(np.full(k, -1, dtype=np.int32))
-        n_synth += k
-        n_out += k
-
-    approach_mm = config.planner.approach_mm
-
-    def approach_points(tip, axis):
-        """Traverse above the start, then rapid down to approach_mm above it (placed again after lifting)."""
-        return np.array([[tip[0], tip[1], z_clear], [tip[0], tip[1], tip[2] + approach_mm]])
+    kk = np.stack([curves.region, band], 1)[order]
+    groups_ = np.split(order, np.nonzero(np.any(kk[1:] != kk[:-1], axis=1))[0] + 1)
+    visit, orders = _visit(curves, groups_, config.planner.direction == "ccw")
 
     xyz = curves.xyz
-    prev_pt = None  # (xyz, gamma, beta, region) of the last path point
-    prev_pt_normal = None  # (normal,) of the last path point
+    cn = curves.normal
     g_pts = np.asarray(gamma, dtype=np.float64)
-    # fill fully free curves with a neighbour's value later; use 0 for now where NaN
-    # visiting order: groups of (region, band) in nesting order; inside a group the
-    # curve nearest to the current end comes next (vectorised over the group's points)
-    kk = key[order]
-    cut = np.nonzero(np.any(kk[1:] != kk[:-1], axis=1))[0] + 1
-    groups_ = np.split(order, cut)
-    out_curve_id = 0
+    vc = np.asarray(visit, dtype=np.int64)
+    first = np.array([o[0] for o in orders], dtype=np.int64)
+    last = np.array([o[-1] for o in orders], dtype=np.int64)
+    length = np.array([o.shape[0] for o in orders], dtype=np.int64)
+    region = curves.region[vc].astype(np.int64)
+    beta = beta_of_region[region]
+    # C at each curve's ends: a free (NaN) value holds the previous one along the path
+    gf_raw, gl_raw = g_pts[first].tolist(), g_pts[last].tolist()
+    g_first, g_last = np.empty(K), np.empty(K)
+    held = 0.0
+    for i in range(K):
+        gf = gf_raw[i] if gf_raw[i] == gf_raw[i] else held
+        gl = gl_raw[i] if gl_raw[i] == gl_raw[i] else gf
+        g_first[i], g_last[i], held = gf, gl, gl
 
-    def visiting():
-        for grp in groups_:
-            left = list(grp)
-            while left:
-                if prev_pt is None or len(left) == 1:
-                    yield left.pop(0)
-                    continue
-                starts = curves.start[left]
-                counts = curves.count[left]
-                pts = np.concatenate([np.arange(a, a + b) for a, b in zip(starts, counts)])
-                d = np.hypot(xyz[pts, 0] - prev_pt[0][0], xyz[pts, 1] - prev_pt[0][1])
-                best = np.minimum.reduceat(d, np.cumsum(counts) - counts)
-                yield left.pop(int(np.argmin(best)))
+    # ---- links i - 1 -> i, i = 1..K-1, all at once
+    p, q = last[:-1], first[1:]
+    dx, dy = xyz[q, 0] - xyz[p, 0], xyz[q, 1] - xyz[p, 1]
+    dxy = np.sqrt(dx * dx + dy * dy)
+    cand = (region[:-1] == region[1:]) & (dxy <= max_link)
+    n_int = np.where(cand, np.maximum(2, np.ceil(dxy * res).astype(np.int64) + 1) - 2, 0)
+    s_link = np.repeat(np.arange(K - 1), n_int)  # link of each interior sample
+    s_j = np.arange(s_link.shape[0]) - np.repeat(np.cumsum(n_int) - n_int, n_int) + 1
+    t = s_j * (1.0 / (n_int[s_link] + 1))  # np.linspace(0, 1, k)[1:-1], k = n_int + 2
+    lx = xyz[p[s_link], 0] + dx[s_link] * t
+    ly = xyz[p[s_link], 1] + dy[s_link] * t
+    lr, lc = zm.pixel_of(lx, ly)
+    h, w = labels.shape
+    ri = np.clip(np.rint(lr).astype(np.int64), 0, h - 1)
+    ci = np.clip(np.rint(lc).astype(np.int64), 0, w - 1)
+    r0 = np.clip(np.floor(lr).astype(np.int64), 0, h - 2)
+    c0 = np.clip(np.floor(lc).astype(np.int64), 0, w - 2)
+    reg_s = region[1:][s_link]
+    ok = (
+        (labels[ri, ci] == reg_s)
+        & (labels[r0, c0] == reg_s)
+        & (labels[r0 + 1, c0] == reg_s)
+        & (labels[r0, c0 + 1] == reg_s)
+        & (labels[r0 + 1, c0 + 1] == reg_s)
+    )
+    n_bad = np.bincount(s_link[~ok], minlength=K - 1) if K > 1 else np.zeros(0, np.int64)
+    feed = cand & (n_bad == 0)  # a feed link over the surface, else retract and approach
 
-    for c0 in visiting():
-        s, n = int(curves.start[c0]), int(curves.count[c0])
-        idx = np.arange(s, s + n)
-        region = int(curves.region[c0])
-        beta = float(beta_of_region[region])
-        if curves.closed[c0]:
-            area = _signed_area(xyz[idx, 0], xyz[idx, 1])
-            if (area < 0) == (config.planner.direction == "ccw"):
-                idx = idx[::-1]
-            if prev_pt is not None:
-                j = int(np.argmin(np.linalg.norm(xyz[idx, :2] - prev_pt[0][:2], axis=1)))
-                idx = np.roll(idx, -j)
-            idx = np.concatenate([idx, idx[:1]])
-        elif prev_pt is not None:
-            d_first = np.linalg.norm(xyz[idx[0], :2] - prev_pt[0][:2])
-            d_last = np.linalg.norm(xyz[idx[-1], :2] - prev_pt[0][:2])
-            if d_last < d_first:
-                idx = idx[::-1]
-        first = idx[0]
-        g_first = g_pts[first] if np.isfinite(g_pts[first]) else (prev_pt[1] if prev_pt is not None else 0.0)
-        # --- link from the previous end to this start
-        if prev_pt is None:
-            tip_axis = tool_axis(np.array([beta]), np.array([g_first]))[0]
-            tip = xyz[first] + R * np.asarray(curves.normal[first]) - R * tip_axis
-            add_synth(approach_points(tip, tip_axis), np.stack([tip_axis, tip_axis]), beta, g_first, 1, RAPID, -1)
-        else:
-            p_xyz, p_g, p_b, p_region = prev_pt
-            dxy = np.linalg.norm(xyz[first, :2] - p_xyz[:2])
-            feed_link = False
-            if p_region == region and dxy <= max_link:
-                k = max(2, int(np.ceil(dxy * res)) + 1)
-                t = np.linspace(0.0, 1.0, k)[1:-1]
-                lx = p_xyz[0] + (xyz[first, 0] - p_xyz[0]) * t
-                ly = p_xyz[1] + (xyz[first, 1] - p_xyz[1]) * t
-                lr, lc = zm.pixel_of(lx, ly)
-                h, w = labels.shape
-                ri = np.clip(np.rint(lr).astype(np.int64), 0, h - 1)
-                ci = np.clip(np.rint(lc).astype(np.int64), 0, w - 1)
-                r0 = np.clip(np.floor(lr).astype(np.int64), 0, h - 2)
-                c0_ = np.clip(np.floor(lc).astype(np.int64), 0, w - 2)
-                inside = np.all(
-                    (labels[ri, ci] == region)
-                    & (labels[r0, c0_] == region)
-                    & (labels[r0 + 1, c0_] == region)
-                    & (labels[r0, c0_ + 1] == region)
-                    & (labels[r0 + 1, c0_ + 1] == region)
-                )
-                if inside:
-                    feed_link = True
-                    if t.size:  # heights and normals are looked up for all links at once below
-                        lg = _interp_angle(p_g, g_first, t)
-                        nan = np.full(t.size, np.nan)
-                        add_synth(np.stack([lx, ly, nan], 1), np.stack([nan, nan, nan], 1), beta, lg, 0, LINK, region)
-            if not feed_link:
-                p_axis = tool_axis(np.array([p_b]), np.array([p_g]))[0]
-                n_prev = prev_pt_normal[0]
-                p_tip = p_xyz + R * n_prev - R * p_axis
-                add_synth(np.array([[p_tip[0], p_tip[1], z_clear]]), p_axis[None], p_b, p_g, 1, RAPID, -1)
-                q_axis = tool_axis(np.array([beta]), np.array([g_first]))[0]
-                q_tip = xyz[first] + R * curves.normal[first] - R * q_axis
-                add_synth(approach_points(q_tip, q_axis), np.stack([q_axis, q_axis]), beta, g_first, 1, RAPID, -1)
-        # --- the curve itself: first point reached by the link (feed), the rest cut
-        mv = np.full(idx.shape[0], CUT, dtype=np.uint8)
-        mv[0] = LINK
-        seg_idx.append(idx)
-        seg_move.append(mv)
-        seg_region.append(np.full(idx.shape[0], region, dtype=np.int32))
-        seg_curve.append(np.full(idx.shape[0], out_curve_id, dtype=np.int32))
-        row = (out_curve_id, region, n_out, idx.shape[0], float(curves.level_px[c0]), bool(curves.closed[c0]))
-        curve_rows.append(row)
-        n_out += idx.shape[0]
-        out_curve_id += 1
-        last = idx[-1]
-        g_last = g_pts[last] if np.isfinite(g_pts[last]) else g_first
-        prev_pt = (xyz[last], g_last, beta, region)
-        prev_pt_normal = (curves.normal[last],)
-    # final retract
-    p_xyz, p_g, p_b, _ = prev_pt
-    p_axis = tool_axis(np.array([p_b]), np.array([p_g]))[0]
-    p_tip = p_xyz + R * prev_pt_normal[0] - R * p_axis
-    add_synth(np.array([[p_tip[0], p_tip[1], z_clear]]), p_axis[None], p_b, p_g, 1, RAPID, -1)
+    # ---- synthetic points in path order: first approach (2), each link (its samples or 3), final retract (1)
+    piece = np.where(feed, n_int, 3)
+    off = 2 + np.cumsum(piece) - piece  # first synthetic row of link i - 1 -> i
+    n_synth = 2 + int(piece.sum()) + 1
+    s_cc = np.full((n_synth, 3), np.nan)
+    s_n = np.full((n_synth, 3), np.nan)
+    s_b = np.empty(n_synth)
+    s_g = np.empty(n_synth)
+    s_kind = np.ones(n_synth, dtype=np.uint8)  # 0: on-surface link point, 1: clearance point (normal = axis)
+    s_move = np.full(n_synth, RAPID, dtype=np.uint8)
+    s_region = np.full(n_synth, -1, dtype=np.int32)
+    fs = feed[s_link]  # samples of feed links
+    rows = off[s_link[fs]] + s_j[fs] - 1
+    s_cc[rows, 0], s_cc[rows, 1] = lx[fs], ly[fs]
+    s_b[rows] = beta[1:][s_link[fs]]
+    a_g, b_g = g_last[:-1][s_link[fs]], g_first[1:][s_link[fs]]
+    s_g[rows] = _interp_angle(a_g, b_g, t[fs])
+    s_kind[rows] = 0
+    s_move[rows] = LINK
+    s_region[rows] = reg_s[fs]
+    # retracts: from the end of curve i - 1 for every retracting link, and after the last curve
+    ret = np.nonzero(~feed)[0]
+    ret_from = np.concatenate([ret, [K - 1]])
+    ret_row = np.concatenate([off[ret], [n_synth - 1]])
+    p_axis = tool_axis(beta[ret_from], g_last[ret_from])
+    p_tip = xyz[last[ret_from]] + R * cn[last[ret_from]] - R * p_axis
+    s_cc[ret_row] = np.stack([p_tip[:, 0], p_tip[:, 1], np.full(ret_row.shape[0], z_clear)], 1)
+    s_n[ret_row] = p_axis
+    s_b[ret_row] = beta[ret_from]
+    s_g[ret_row] = g_last[ret_from]
+    # approaches: traverse above the start, then rapid to approach_mm above it, for the
+    # first curve and after every retract (placed again after lifting, below)
+    app_to = np.concatenate([[0], ret + 1])
+    app_row = np.concatenate([[0], off[ret] + 1])
+    q_axis = tool_axis(beta[app_to], g_first[app_to])
+    q_tip = xyz[first[app_to]] + R * cn[first[app_to]] - R * q_axis
+    for k_row, z_col in ((0, np.full(app_to.shape[0], z_clear)), (1, q_tip[:, 2] + approach_mm)):
+        r_ = app_row + k_row
+        s_cc[r_] = np.stack([q_tip[:, 0], q_tip[:, 1], z_col], 1)
+        s_n[r_] = q_axis
+        s_b[r_] = beta[app_to]
+        s_g[r_] = g_first[app_to]
 
-    # ---- assemble
-    # the first synthetic point (approach) was added before any curve: order pieces as appended
-    idx_all = np.concatenate(seg_idx)
-    move = np.concatenate(seg_move)
-    region_id = np.concatenate(seg_region)
-    curve_id = np.concatenate(seg_curve)
-    s_cc = np.concatenate(synth_cc)
-    s_n = np.concatenate(synth_n)
-    s_b = np.concatenate(synth_b)
-    s_g = np.concatenate(synth_g)
-    s_kind = np.concatenate(synth_kind)
+    # ---- assemble: before curve i its synthetic piece (negative ids), then its points
+    pre_start = np.concatenate([[0], off])
+    pre_len = np.concatenate([[2], piece])
+    seg: list[np.ndarray] = []
+    for i in range(K):
+        a = int(pre_start[i])
+        seg.append(np.arange(-1 - a, -1 - a - int(pre_len[i]), -1))
+        seg.append(orders[i])
+    seg.append(np.array([-n_synth]))
+    idx_all = np.concatenate(seg)
+    is_curve = idx_all >= 0
+    n_pts = idx_all.shape[0]
+    curve_start = np.cumsum(pre_len) + np.concatenate([[0], np.cumsum(length)[:-1]])  # path index of each curve's first point
+    owner = np.full(n_pts, -1, dtype=np.int64)  # visiting number of the curve a point belongs to
+    owner[is_curve] = np.repeat(np.arange(K), length)
+    ci_ = np.where(is_curve, idx_all, 0)
+    si = np.where(is_curve, 0, -1 - idx_all)
+    move = np.where(is_curve, CUT, s_move[si]).astype(np.uint8)
+    move[curve_start] = LINK  # the first point of a curve is reached by the link
+    region_id = np.where(is_curve, region[np.maximum(owner, 0)], s_region[si]).astype(np.int32)
+    curve_id = owner.astype(np.int32)
+    table = np.zeros(K, dtype=CURVE_DTYPE)
+    table["curve_id"] = np.arange(K)
+    table["region_id"] = region
+    table["start"] = curve_start
+    table["count"] = length
+    table["level_px"] = curves.level_px[vc]
+    table["closed"] = curves.closed[vc]
+
     on = s_kind == 0
     if on.any():
         lr, lc = zm.pixel_of(s_cc[on, 0], s_cc[on, 1])
-        s_cc[on, 2] = bilinear(zm.z, lr, lc)
-        s_n[on] = normals(bilinear(diffs.gx, lr, lc), bilinear(diffs.gy, lr, lc))
-    is_curve = idx_all >= 0
-    ci = np.where(is_curve, idx_all, 0)
-    si = np.where(is_curve, 0, -1 - idx_all)
-    cc = np.where(is_curve[:, None], xyz[ci], s_cc[si])
+        zg = bilinear_many((zm.z, diffs.gx, diffs.gy), lr, lc)
+        s_cc[on, 2] = zg[0]
+        s_n[on] = normals(zg[1], zg[2])
+    cc = np.where(is_curve[:, None], xyz[ci_], s_cc[si])
     b = np.where(is_curve, beta_of_region[np.maximum(region_id, 0)], s_b[si])
-    g = np.where(is_curve, g_pts[ci], s_g[si])
+    g = np.where(is_curve, g_pts[ci_], s_g[si])
     # C where the whole curve was free: hold the previous value along the path
     bad = ~np.isfinite(g)
     if bad.any():
@@ -246,7 +276,7 @@ def link_toolpath(
         g = np.where(bad, g[idx], g)
         g = np.where(np.isfinite(g), g, 0.0)
     axis = tool_axis(b, g)
-    nrm = np.where(is_curve[:, None], curves.normal[ci], s_n[si])
+    nrm = np.where(is_curve[:, None], cn[ci_], s_n[si])
     clear = ~is_curve & (s_kind[si] == 1)
     nrm = np.where(clear[:, None], axis, nrm)
     on_surface = is_curve | (s_kind[si] == 0)
@@ -261,7 +291,6 @@ def link_toolpath(
         ok = above >= 0
         cc[above[ok], 0] = tip_t[ok, 0]
         cc[above[ok], 1] = tip_t[ok, 1]
-    table = np.array(curve_rows, dtype=CURVE_DTYPE)
     tp = Toolpath.build(
         cc=cc,
         normal=nrm,
