@@ -9,9 +9,12 @@ Pixels outside the mask carry -inf.
 
 Blocks of B x B pixels whose highest pixel could not reach above the
 current height (block max + sqrt(R^2 - d_min^2) <= best, d_min the
-distance from the centre to the block) are skipped, so a ball that sits
-clear of the surface costs a few block tests instead of pi (R sigma)^2
-pixel tests. float64 arithmetic; checked on x64 (CPU).
+distance from the centre to the block) are skipped, and so are the
+B/2 x B/2 quarters of a block that passes, each on its own maximum: a
+ball that sits clear of the surface costs a few block tests instead of
+pi (R sigma)^2 pixel tests, and a ball tangent to a slope scans only the
+quarters near its contact (B even; ``quarter_max`` holds the quarters'
+maxima, ``block_max`` the blocks'). float64 arithmetic; checked on x64 (CPU).
 """
 
 import taichi as ti
@@ -22,6 +25,7 @@ def drop(
     xyz: ti.types.ndarray(dtype=ti.f64, ndim=2),
     zmap: ti.types.ndarray(dtype=ti.f32, ndim=2),
     block_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    quarter_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
     block: ti.i32,
     x0: ti.f64,
     y0: ti.f64,
@@ -36,6 +40,7 @@ def drop(
     bh = block_max.shape[0]
     bw = block_max.shape[1]
     k = ti.cast(radius * res, ti.i32) + 1
+    half = block // 2
     r2 = radius * radius
     for i in range(xyz.shape[0]):
         cx = xyz[i, 0]
@@ -61,20 +66,36 @@ def drop(
                 dmin2 = dx * dx + dy * dy
                 bz = ti.cast(block_max[ba, bb], ti.f64)
                 if dmin2 <= r2 and bz > -1.0e30 and bz + ti.sqrt(r2 - dmin2) > best:
-                    for a in range(ba * block, ti.min(h, ba * block + block)):
-                        py = y0 + (ti.cast(a, ti.f64) + 0.5) / res
-                        dy2 = (py - cy) * (py - cy)
-                        for b in range(bb * block, ti.min(w, bb * block + block)):
-                            zp = ti.cast(zmap[a, b], ti.f64)
-                            if zp > -1.0e30:
-                                px = x0 + (ti.cast(b, ti.f64) + 0.5) / res
-                                d2 = (px - cx) * (px - cx) + dy2
-                                if d2 <= r2:
-                                    zc = zp + ti.sqrt(r2 - d2)
-                                    if zc > best or (zc == best and bi >= 0 and (a < bi or (a == bi and b < bj))):
-                                        best = zc
-                                        bi = a
-                                        bj = b
+                    # the block's four B/2 x B/2 quarters, each tested on its own maximum
+                    for q in range(4):
+                        qa = ba * 2 + q // 2
+                        qb = bb * 2 + q % 2
+                        a0_ = qa * half
+                        b0_ = qb * half
+                        if a0_ < h and b0_ < w:
+                            qylo = y0 + (ti.cast(a0_, ti.f64) + 0.5) / res
+                            qyhi = y0 + (ti.cast(a0_ + half - 1, ti.f64) + 0.5) / res
+                            qxlo = x0 + (ti.cast(b0_, ti.f64) + 0.5) / res
+                            qxhi = x0 + (ti.cast(b0_ + half - 1, ti.f64) + 0.5) / res
+                            qdy = ti.max(0.0, ti.max(qylo - cy, cy - qyhi))
+                            qdx = ti.max(0.0, ti.max(qxlo - cx, cx - qxhi))
+                            qd2 = qdx * qdx + qdy * qdy
+                            qz = ti.cast(quarter_max[qa, qb], ti.f64)
+                            if qd2 <= r2 and qz > -1.0e30 and qz + ti.sqrt(r2 - qd2) > best:
+                                for a in range(a0_, ti.min(h, a0_ + half)):
+                                    py = y0 + (ti.cast(a, ti.f64) + 0.5) / res
+                                    dy2 = (py - cy) * (py - cy)
+                                    for b in range(b0_, ti.min(w, b0_ + half)):
+                                        zp = ti.cast(zmap[a, b], ti.f64)
+                                        if zp > -1.0e30:
+                                            px = x0 + (ti.cast(b, ti.f64) + 0.5) / res
+                                            d2 = (px - cx) * (px - cx) + dy2
+                                            if d2 <= r2:
+                                                zc = zp + ti.sqrt(r2 - d2)
+                                                if zc > best or (zc == best and bi >= 0 and (a < bi or (a == bi and b < bj))):
+                                                    best = zc
+                                                    bi = a
+                                                    bj = b
         z_out[i] = best
         pixel_out[i, 0] = bi
         pixel_out[i, 1] = bj

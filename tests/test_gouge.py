@@ -33,6 +33,35 @@ def test_drop_kernel_equals_numpy_twin(seed):
     assert k == reach.sum()
 
 
+@settings(deadline=None, max_examples=10)
+@given(st.integers(0, 10_000))
+def test_drop_kernel_prunes_exactly_for_tangent_balls(seed):
+    # balls tangent to a wavy surface: most are clear (pruned), some touch elsewhere
+    # (lifted); both must match the brute-force drop height over every pixel
+    rng = np.random.default_rng(seed)
+    k = rng.uniform(0.6, 1.6)
+    zm, X, Y = grid_zmap(lambda X, Y: 0.8 * np.sin(k * X) * np.cos(0.7 * Y) + 0.3 * X, xlim=(0, 8), ylim=(0, 6),
+                         resolution=10.0)
+    d = tpath.inclination.differentials(zm.z, zm.mask, resolution=zm.resolution)
+    rows, cols = rng.uniform(5, 55, 200), rng.uniform(5, 75, 200)
+    from tpath.curves import bilinear_many
+    from tpath.inclination import normals
+
+    z, gx, gy = bilinear_many((zm.z, d.gx, d.gy), rows, cols)
+    x, y = zm.xy_of(rows, cols)
+    cc = np.c_[x, y, z]
+    n = normals(gx, gy)
+    out_cc, out_n, lifted = lift_gouges(zm, cc, n, np.ones(200, bool), radius_mm=1.0)
+    centre_in = cc + n
+    want = drop_centre_z(zm, centre_in[:, 0], centre_in[:, 1], radius_mm=1.0)
+    centre_in = centre_in[:, 2]
+    up = want > centre_in + 1e-6
+    centre = out_cc + out_n
+    assert lifted == up.sum() and 0 < lifted < 200
+    assert np.allclose(centre[up, 2], want[up], atol=1e-6)
+    assert np.array_equal(out_cc[~up], cc[~up])
+
+
 def test_narrow_valley_is_lifted_not_gouged():
     # a V-groove narrower than the ball: a ball tangent on one flank would cut the other
     f = lambda x, y: 3.0 + 0.9 * np.abs(x - 10.0) ** 1.2  # noqa: E731

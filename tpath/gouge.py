@@ -17,8 +17,8 @@ from .zmap import ZMap
 BLOCK = 8  # pixels per side of the drop-cutter's pruning blocks
 
 
-def _drop_grid(zm: ZMap) -> tuple[np.ndarray, np.ndarray, int]:
-    """The Z-map with -3e38 outside the mask and its 8 x 8 block maxima, computed once per Z-map.
+def _drop_grid(zm: ZMap) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """The Z-map with -3e38 outside the mask, its 8 x 8 block and 4 x 4 quarter maxima, once per Z-map.
 
     The region path and both iso-planar benchmarks lift their balls over the
     same Z-map; the grid is kept on the ZMap object, tied to its ``z`` and
@@ -32,8 +32,10 @@ def _drop_grid(zm: ZMap) -> tuple[np.ndarray, np.ndarray, int]:
     hp, wp = -(-h // BLOCK) * BLOCK, -(-w // BLOCK) * BLOCK
     zpad = np.full((hp, wp), np.float32(-3.0e38), dtype=np.float32)
     zpad[:h, :w] = z
-    bmax = np.ascontiguousarray(zpad.reshape(hp // BLOCK, BLOCK, wp // BLOCK, BLOCK).max(axis=(1, 3)))
-    grid = (z, bmax, BLOCK)
+    half = BLOCK // 2
+    qmax = np.ascontiguousarray(zpad.reshape(hp // half, half, wp // half, half).max(axis=(1, 3)))
+    bmax = np.ascontiguousarray(qmax.reshape(hp // BLOCK, 2, wp // BLOCK, 2).max(axis=(1, 3)))
+    grid = (z, bmax, qmax, BLOCK)
     zm._drop_grid_cache = (zm.z, zm.mask, grid)  # type: ignore[attr-defined]
     return grid
 
@@ -55,12 +57,12 @@ def lift_gouges(zm: ZMap, cc: np.ndarray, normal: np.ndarray, sel: np.ndarray, *
     if idx.size == 0:
         return cc, normal, 0
     centre = cc[idx] + radius_mm * normal[idx]
-    z, bmax, block = _drop_grid(zm)
+    z, bmax, qmax, block = _drop_grid(zm)
     zc = np.empty(idx.size)
     pix = np.empty((idx.size, 2), dtype=np.int32)
     start = np.ascontiguousarray(centre.copy())
     start[:, 2] += tol_mm  # only heights above the ball's own centre (plus tol) matter
-    dropcutter.drop(start, z, bmax, block, zm.origin_mm[0], zm.origin_mm[1], zm.resolution, float(radius_mm), zc, pix)
+    dropcutter.drop(start, z, bmax, qmax, block, zm.origin_mm[0], zm.origin_mm[1], zm.resolution, float(radius_mm), zc, pix)
     lift = pix[:, 0] >= 0
     if not lift.any():
         return cc, normal, 0
