@@ -21,13 +21,15 @@ import taichi as ti
 
 
 @ti.func
-def _box_t(src: ti.template(), dst: ti.template(), n_ch: ti.i32, half: ti.i32):
-    """One box pass along rows, written transposed: (H, W * C) -> (W, H * C).
+def _box(src: ti.template(), dst: ti.template(), n_ch: ti.i32, half: ti.i32, transpose: ti.template()):
+    """One box pass along rows: (H, W * C) -> (H, W * C), or written transposed -> (W, H * C).
 
-    dst[j, i * C + c] = sum of src[i, (j - half .. j + half) * C + c] (zero
-    outside), accumulated in float64. Two calls give the 2-D box sum in the
-    original orientation, with every read contiguous (a pass down the
-    columns would stride through memory).
+    dst[i, j * C + c] (or dst[j, i * C + c]) = sum of src[i, (j - half ..
+    j + half) * C + c] (zero outside), accumulated in float64. Two
+    transposed calls give the 2-D box sum in the original orientation with
+    every read contiguous (a pass down the columns would stride through
+    memory); the writes of a transposed call stride, so passes that can
+    stay in their orientation do.
     """
     h = src.shape[0]
     w = src.shape[1] // n_ch
@@ -42,7 +44,10 @@ def _box_t(src: ti.template(), dst: ti.template(), n_ch: ti.i32, half: ti.i32):
                     acc -= ti.cast(src[i, k * n_ch + c], ti.f64)
                 o = j - half
                 if o >= 0:
-                    dst[o, i * n_ch + c] = ti.cast(acc, ti.f32)
+                    if ti.static(transpose):
+                        dst[o, i * n_ch + c] = ti.cast(acc, ti.f32)
+                    else:
+                        dst[i, o * n_ch + c] = ti.cast(acc, ti.f32)
 
 
 @ti.kernel
@@ -52,13 +57,17 @@ def smooth_masked(
     support: ti.types.ndarray(dtype=ti.u8, ndim=2),
     half: ti.i32,
     a: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    a_t: ti.types.ndarray(dtype=ti.f32, ndim=2),
     b: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    b_t: ti.types.ndarray(dtype=ti.f32, ndim=2),
     out: ti.types.ndarray(dtype=ti.f32, ndim=2),
 ):
     """out = box2(theta * support) / box2(support) on support, theta elsewhere in the mask, NaN outside.
 
-    a : (H, 2 W) and b : (W, 2 H) float32 scratch (theta and support
-    interleaved); box2 is two passes of a (2 half + 1) box.
+    a : (H, 2 W) float32 scratch (theta and support interleaved) and a_t :
+    (W, 2 H) the same memory; b, b_t a second such buffer. box2 is two
+    passes of a (2 half + 1) box along each axis: both along the rows, one
+    transposing pass, both along the columns (as rows), one transposing back.
     """
     for i in range(theta.shape[0]):  # rows in parallel
         for j in range(theta.shape[1]):
@@ -67,10 +76,10 @@ def smooth_masked(
                 s = 1.0
             a[i, 2 * j] = s * ti.select(support[i, j] != 0, theta[i, j], 0.0)
             a[i, 2 * j + 1] = s
-    _box_t(a, b, 2, half)
-    _box_t(b, a, 2, half)
-    _box_t(a, b, 2, half)
-    _box_t(b, a, 2, half)
+    _box(a, b, 2, half, False)
+    _box(b, a_t, 2, half, True)
+    _box(a_t, b_t, 2, half, False)
+    _box(b_t, a, 2, half, True)
     for i in range(theta.shape[0]):  # rows in parallel
         for j in range(theta.shape[1]):
             v = ti.math.nan
@@ -111,8 +120,8 @@ def convex_curvature(
             a[i, 3 * j] = ti.select(on, 1.0, 0.0)
             a[i, 3 * j + 1] = ti.select(on, gx[i, j], 0.0)
             a[i, 3 * j + 2] = ti.select(on, gy[i, j], 0.0)
-    _box_t(a, b, 3, half)
-    _box_t(b, a, 3, half)
+    _box(a, b, 3, half, True)
+    _box(b, a, 3, half, True)
     # channel 0 := 1 where the mean is defined; channels 1, 2 := the mean gradient
     for i in range(gx.shape[0]):  # rows in parallel
         for j in range(gx.shape[1]):

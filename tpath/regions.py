@@ -91,10 +91,13 @@ def smooth_theta(theta: np.ndarray, mask: np.ndarray, *, sigma_px: float, barrie
     support = m if barrier is None else m & ~np.asarray(barrier, dtype=np.uint8).astype(bool)
     t = np.ascontiguousarray(theta, dtype=np.float32)
     h, w = t.shape
-    a = np.empty((h, 2 * w), dtype=np.float32)
-    b = np.empty((w, 2 * h), dtype=np.float32)
+    a = np.empty(2 * h * w, dtype=np.float32)
+    b = np.empty(2 * h * w, dtype=np.float32)
     out = np.empty((h, w), dtype=np.float32)
-    boxfilter.smooth_masked(t, m, np.ascontiguousarray(support, dtype=np.uint8), box_width(sigma_px) // 2, a, b, out)
+    boxfilter.smooth_masked(
+        t, m, np.ascontiguousarray(support, dtype=np.uint8), box_width(sigma_px) // 2,
+        a.reshape(h, 2 * w), a.reshape(w, 2 * h), b.reshape(h, 2 * w), b.reshape(w, 2 * h), out,
+    )
     return out
 
 
@@ -140,11 +143,12 @@ def _islands(group_img: np.ndarray, barrier: np.ndarray | None = None) -> tuple[
     island_group = []
     offset = 0
     k = int(group_img.max()) + 1 if group_img.size and group_img.max() >= 0 else 0
+    lab = np.empty(group_img.shape, dtype=np.int32)
     for gid in range(k):  # one call per group (k is small: ~pi/2 / epsilon)
-        lab, n = ndimage.label(group_img == gid, structure=_EIGHT)
+        n = ndimage.label(group_img == gid, structure=_EIGHT, output=lab)
         if n:
-            sel = lab > 0
-            labels[sel] = lab[sel] - 1 + offset
+            lab += offset - 1  # 0 (background) becomes offset - 1 < offset: not copied
+            np.copyto(labels, lab, where=lab >= offset)
             island_group.append(np.full(n, gid, dtype=np.int32))
             offset += n
     ig = np.concatenate(island_group) if island_group else np.zeros(0, dtype=np.int32)
