@@ -136,9 +136,8 @@ def _recheck(uncovered, labels, field, rows, cols, step_px) -> np.ndarray:
     if ii.size == 0 or rows.size == 0:
         return uncovered
     h, w = labels.shape
-    pts = np.unique(
-        np.stack([np.clip(np.rint(rows), 0, h - 1), np.clip(np.rint(cols), 0, w - 1)], 1).astype(np.int64), axis=0
-    )
+    key = np.unique(np.clip(np.rint(rows), 0, h - 1).astype(np.int64) * w + np.clip(np.rint(cols), 0, w - 1).astype(np.int64))
+    pts = np.stack([key // w, key % w], 1)
     d, _ = cKDTree(pts).query(np.stack([ii, jj], 1), k=1)
     s = step_px[labels[ii, jj]]
     ok = (d <= 0.5 * s + 1.0) | ((field[ii, jj] < 0.5 * s) & (d <= s / np.sqrt(2.0) + 1.0))
