@@ -600,8 +600,8 @@ def link_toolpath_reference(
     beta_of_region, step_px_of_region : (n_regions,) B angle (rad) and projected step ds' (px).
     """
     from .curves import bilinear
-    from .gouge import lift_gouges
     from .inclination import normals
+    from .linking import finish_path
     from .machine import tool_axis
     from .toolpath import CURVE_DTYPE, CUT, LINK, RAPID, Toolpath
     R = config.tool.radius_mm
@@ -786,42 +786,8 @@ def link_toolpath_reference(
     cc = np.where(is_curve[:, None], xyz[ci], s_cc[si])
     b = np.where(is_curve, beta_of_region[np.maximum(region_id, 0)], s_b[si])
     g = np.where(is_curve, g_pts[ci], s_g[si])
-    # C where the whole curve was free: hold the previous value along the path
-    bad = ~np.isfinite(g)
-    if bad.any():
-        idx = np.where(~bad, np.arange(g.shape[0]), 0)
-        idx = np.maximum.accumulate(idx)
-        g = np.where(bad, g[idx], g)
-        g = np.where(np.isfinite(g), g, 0.0)
-    axis = tool_axis(b, g)
     nrm = np.where(is_curve[:, None], curves.normal[ci], s_n[si])
     clear = ~is_curve & (s_kind[si] == 1)
-    nrm = np.where(clear[:, None], axis, nrm)
     on_surface = is_curve | (s_kind[si] == 0)
-    cc, nrm, n_lifted = lift_gouges(zm, cc, nrm, on_surface, radius_mm=R)
-    # approach points go approach_mm straight above the (lifted) plunge target: a
-    # vertical move over a height field cannot collide
-    plunge = np.nonzero((move[1:] == LINK) & (move[:-1] == RAPID))[0] + 1
-    if plunge.size:
-        tip_t = cc[plunge] + R * nrm[plunge] - R * axis[plunge]
-        cc[plunge - 1] = tip_t + np.array([0.0, 0.0, approach_mm])
-        above = plunge - 2
-        ok = above >= 0
-        cc[above[ok], 0] = tip_t[ok, 0]
-        cc[above[ok], 1] = tip_t[ok, 1]
-    table = np.array(curve_rows, dtype=CURVE_DTYPE)
-    tp = Toolpath.build(
-        cc=cc,
-        normal=nrm,
-        axis=axis,
-        move=move,
-        radius_mm=R,
-        machine=config.machine,
-        b_rad=b,
-        c_rad=g,
-        region_id=region_id,
-        curve_id=curve_id,
-        curves=table,
-    )
-    tp.n_lifted = n_lifted  # type: ignore[attr-defined]
-    return tp
+    return finish_path(zm, config, cc=cc, normal=nrm, b=b, g=g, clear=clear, on_surface=on_surface, move=move,
+                       region_id=region_id, curve_id=curve_id, curves=np.array(curve_rows, dtype=CURVE_DTYPE))

@@ -268,6 +268,24 @@ def link_toolpath(
     cc = np.where(is_curve[:, None], xyz[ci_], s_cc[si])
     b = np.where(is_curve, beta_of_region[np.maximum(region_id, 0)], s_b[si])
     g = np.where(is_curve, g_pts[ci_], s_g[si])
+    nrm = np.where(is_curve[:, None], cn[ci_], s_n[si])
+    clear = ~is_curve & (s_kind[si] == 1)
+    on_surface = is_curve | (s_kind[si] == 0)
+    return finish_path(zm, config, cc=cc, normal=nrm, b=b, g=g, clear=clear, on_surface=on_surface, move=move,
+                       region_id=region_id, curve_id=curve_id, curves=table)
+
+
+def finish_path(zm: ZMap, config: Config, *, cc, normal, b, g, clear, on_surface, move, region_id, curve_id,
+                curves) -> Toolpath:
+    """The common end of linking: C held where free, axes, gouge lifting, vertical approaches, the Toolpath.
+
+    cc, normal : (N, 3); b, g : (N,) rad (g NaN where a whole curve was
+    free); clear : (N,) bool, clearance points (their normal becomes the
+    axis); on_surface : (N,) bool, points the drop-cutter checks; move,
+    region_id, curve_id : (N,); curves : the CURVE_DTYPE table.
+    """
+    R = config.tool.radius_mm
+    approach_mm = config.planner.approach_mm
     # C where the whole curve was free: hold the previous value along the path
     bad = ~np.isfinite(g)
     if bad.any():
@@ -276,10 +294,7 @@ def link_toolpath(
         g = np.where(bad, g[idx], g)
         g = np.where(np.isfinite(g), g, 0.0)
     axis = tool_axis(b, g)
-    nrm = np.where(is_curve[:, None], cn[ci_], s_n[si])
-    clear = ~is_curve & (s_kind[si] == 1)
-    nrm = np.where(clear[:, None], axis, nrm)
-    on_surface = is_curve | (s_kind[si] == 0)
+    nrm = np.where(clear[:, None], axis, normal)
     cc, nrm, n_lifted = lift_gouges(zm, cc, nrm, on_surface, radius_mm=R)
     # approach points go approach_mm straight above the (lifted) plunge target: a
     # vertical move over a height field cannot collide
@@ -302,7 +317,7 @@ def link_toolpath(
         c_rad=g,
         region_id=region_id,
         curve_id=curve_id,
-        curves=table,
+        curves=curves,
     )
     tp.n_lifted = n_lifted  # type: ignore[attr-defined]
     return tp
