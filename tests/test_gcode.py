@@ -286,3 +286,22 @@ def test_rs274_runner_reports_errors(tmp_path):
     assert any("F word missing" in e for e in canon.errors) and canon.returncode != 0
     canon = run_rs274(text.replace("M2\n", ""), tmp_path / "b", tool_number=1, tool_diameter=4.0)
     assert any("program end" in e for e in canon.errors)
+
+
+def test_written_files_follow_the_umask(tmp_path):
+    import os
+
+    import tpath
+    from tpath.io import write_part
+
+    old = os.umask(0o022)
+    try:
+        g = write_gcode(tmp_path / "a.ngc", small_path(), CFG, part_id="a")
+        r = tpath.plan(tpath.Surface.from_function(lambda x, y: 0.1 * x, (0, 20), (0, 20), 11),
+                       CFG.replace(**{"evaluation.benchmarks": False, "evaluation.verify": False}))
+        p = write_part(tmp_path / "a.h5", r)
+    finally:
+        os.umask(old)
+    # readable by the group and others, as any file this user creates (not mkstemp's 0600)
+    assert g.stat().st_mode & 0o777 == 0o644 and p.stat().st_mode & 0o777 == 0o644
+    assert not [q for q in tmp_path.iterdir() if q.name.startswith(".")]  # no temporary left behind

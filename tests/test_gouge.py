@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 import tpath
 from conftest import grid_zmap
 from tpath.config import Config
-from tpath.isoplanar import drop_centre_z
+from tpath._reference import drop_centre_z
 from tpath.gouge import lift_gouges
 from tpath.surface import Surface
 

@@ -574,16 +574,43 @@ def bilinear_reference(imgs, rows, cols):
     return out
 
 
+# --------------------------------------------------------------------------- dropcutter.drop
+def drop_centre_z(zm, x, y, *, radius_mm):
+    """Numpy twin of kernels/dropcutter.py::drop (through tpath.gouge.lift_gouges). Lowest ball-centre height (mm) at (x, y) that keeps the ball on or above every mask pixel centre.
+
+    max over mask pixels p with horizontal distance d <= R of z_p + sqrt(R^2 - d^2);
+    -inf where no mask pixel is in reach. x, y : (S,) mm -> (S,) float64.
+    """
+    x = np.asarray(x, dtype=np.float64).reshape(-1)
+    y = np.asarray(y, dtype=np.float64).reshape(-1)
+    out = np.full(x.shape[0], -np.inf)
+    if x.size == 0:
+        return out
+    h, w = zm.shape
+    res = zm.resolution
+    k = int(math.ceil(radius_mm * res)) + 1
+    oy, ox = np.mgrid[-k : k + 1, -k : k + 1]
+    oy, ox = oy.ravel(), ox.ravel()
+    z = np.asarray(zm.z, dtype=np.float64)
+    z = np.where(np.asarray(zm.mask, dtype=bool) & np.isfinite(z), z, -np.inf)
+    r2 = radius_mm * radius_mm
+    chunk = max(1, 2_000_000 // oy.size)
+    for s0 in range(0, x.size, chunk):
+        xs, ys = x[s0 : s0 + chunk], y[s0 : s0 + chunk]
+        row, col = zm.pixel_of(xs, ys)
+        rows = np.rint(row).astype(np.int64)[:, None] + oy[None, :]
+        cols = np.rint(col).astype(np.int64)[:, None] + ox[None, :]
+        inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+        rc, cc = np.clip(rows, 0, h - 1), np.clip(cols, 0, w - 1)
+        px, py = zm.xy_of(rc, cc)
+        d2 = (px - xs[:, None]) ** 2 + (py - ys[:, None]) ** 2
+        ok = inside & (d2 <= r2)
+        zz = np.where(ok, z[rc, cc] + np.sqrt(np.where(ok, r2 - d2, 0.0)), -np.inf)
+        out[s0 : s0 + chunk] = zz.max(axis=1)
+    return out
+
+
 # --------------------------------------------------------------------------- linking.link_toolpath
-def _signed_area(x, y):
-    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
-
-
-def _interp_angle(a, b, t):
-    d = (b - a + np.pi) % (2 * np.pi) - np.pi
-    return a + d * t
-
-
 def link_toolpath_reference(
     curves,
     gamma: np.ndarray,
@@ -601,9 +628,10 @@ def link_toolpath_reference(
     """
     from .curves import bilinear
     from .inclination import normals
-    from .linking import finish_path
+    from .linking import _interp_angle, _signed_area, finish_path
     from .machine import tool_axis
     from .toolpath import CURVE_DTYPE, CUT, LINK, RAPID, Toolpath
+
     R = config.tool.radius_mm
     ds = config.tool.step_mm
     max_link = 2.0 * ds if config.planner.max_link_mm is None else config.planner.max_link_mm

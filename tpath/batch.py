@@ -90,6 +90,7 @@ from pathlib import Path, PurePosixPath
 from typing import Any
 
 from . import catalogue as cat
+from .atomic import write_atomic
 from .config import Config
 from .runtime import tpath_version
 from .errors import TpathError
@@ -529,30 +530,17 @@ def _plan_bytes(
     return image, gcode_text, gcode_error, timings, kind
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    """Write bytes to a hidden temporary name beside ``path``, then rename."""
-    tmp = path.parent / f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp"
-    try:
-        with open(tmp, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
-
-
 def _store(out: Path, part_id: str, image: bytes, gcode_text: str | None, gcode_wanted: bool) -> float:
     """Write a part file (and its G-code, or drop a stale one); return seconds spent."""
     t0 = time.perf_counter()
     gpath = out / "gcode" / f"{part_id}.ngc"
     if gcode_text is not None:
         gpath.parent.mkdir(exist_ok=True)
-        _atomic_write(gpath, gcode_text.encode("ascii"))
+        write_atomic(gpath, gcode_text.encode("ascii"))
     elif gcode_wanted or gpath.exists():
         with contextlib.suppress(FileNotFoundError):
             gpath.unlink()  # a failed part keeps no stale program
-    _atomic_write(cat.part_file(out, part_id), image)
+    write_atomic(cat.part_file(out, part_id), image)
     return time.perf_counter() - t0
 
 

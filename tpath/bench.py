@@ -853,12 +853,14 @@ def format_table(rows: Sequence[Row], *, env: dict[str, Any] | None = None, mark
 
 def rich_table(rows: Sequence[Row], *, env: dict[str, Any] | None = None):
     """The rows as a :class:`rich.table.Table`."""
+    from rich.markup import escape
     from rich.table import Table
 
-    t = Table(title=header_line(env), title_justify="left", show_lines=False)
+    t = Table(title=escape(header_line(env)), title_justify="left", show_lines=False)
     for h in HEADERS:
         t.add_column(h, overflow="fold", justify="right" if h in ("tpath", "compile", "peer time", "ratio") else "left")
     for r, cells in zip(rows, table_rows(rows)):
+        cells = [escape(c) for c in cells]  # notes hold literal brackets ("pip install tpath[bench]")
         style = None if r.met is None else ("green" if r.met else "red")
         cells[8] = f"[{style}]{cells[8]}[/]" if style else cells[8]
         t.add_row(*cells)

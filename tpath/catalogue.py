@@ -31,6 +31,7 @@ from typing import Any
 import h5py
 import numpy as np
 
+from .atomic import temp_beside
 from .runtime import tpath_version
 
 log = logging.getLogger(__name__)
@@ -184,7 +185,7 @@ def write_catalogue(
         except OSError:
             created = None
     now = utc_now()
-    tmp = out / f".{CATALOGUE_NAME}.{os.getpid()}.tmp"
+    tmp = temp_beside(path)
     try:
         with h5py.File(tmp, "w") as f:
             f.attrs["tpath_format"] = "tpath.catalogue"

@@ -22,6 +22,7 @@ app = typer.Typer(
     no_args_is_help=True,
     help="tpath: region-based five-axis finishing tool paths from a Z-map image (Xu & Li 2019).",
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # help texts hold literal [brackets] ("[default 2]", "[machine]")
 )
 
 _STATE = {"debug": False}

@@ -262,7 +262,7 @@ def _command_line() -> str:
 
 def main() -> None:
     _STANDALONE["on"] = True
-    app = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
+    app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None)
     app.command()(run_command)
     app()
 

@@ -89,7 +89,7 @@ class PlannerConfig:
     max_link_mm: float | None = None
     #: retract height above the highest surface point (mm)
     clearance_mm: float = 5.0
-    #: rapids end this far off the next start along the tool axis; the rest is a feed plunge (mm)
+    #: rapids end this far straight above the next start (+Z); the rest is a feed plunge (mm)
     approach_mm: float = 2.0
     #: machine the visible top skin of a non-projectable surface
     allow_overhang: bool = False

@@ -147,7 +147,8 @@ def _recheck(uncovered, labels, field, rows, cols, step_px) -> np.ndarray:
 
 
 def _extra_levels(labels, field, uncovered, step_px):
-    """Label image and levels of the extra contours for the uncovered blobs."""
+    """Extra contours for the uncovered blobs: the neighbourhood label image (H, W) int32, each
+    blob's level (px), a step that gives one level per blob, and each blob's region."""
     from .kernels import coverage
 
     blobs, n = ndimage.label(uncovered, structure=_EIGHT)
@@ -166,7 +167,7 @@ def _extra_levels(labels, field, uncovered, step_px):
     ext = np.empty(labels.shape, dtype=np.int32)
     coverage.blob_reach(dist, flat, blobs.astype(np.int32, copy=False), np.ascontiguousarray(labels, dtype=np.int32),
                         blob_region.astype(np.int32), np.ascontiguousarray(s + 2.0), ext)
-    return ext, e.astype(np.float64), np.full(n, 1e12)
+    return ext, e.astype(np.float64), np.full(n, 1e12), blob_region.astype(np.int32)
 
 
 def cc_curves(
@@ -197,14 +198,10 @@ def cc_curves(
         ex = _extra_levels(labels, field, uncovered, step_px)
         if ex is None:
             break
-        ext_labels, e, big = ex
+        ext_labels, e, big, blob_region = ex
         pe = extract_levels(field, ext_labels, step_px=big, offset_px=e)
         if pe.start.shape[0] == 0:
             break
-        # the blob's region, from any pixel of the blob's neighbourhood
-        sel = ext_labels >= 0
-        blob_region = np.zeros(e.shape[0], dtype=np.int32)
-        np.maximum.at(blob_region, ext_labels[sel], labels[sel])
         parts.append((pe, blob_region[pe.label], np.ones(pe.start.shape[0], dtype=bool)))
         uncovered = _recheck(uncovered, labels, field, pe.points[:, 0], pe.points[:, 1], step_px)
     n_uncovered = int(uncovered.sum())

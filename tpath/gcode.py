@@ -41,13 +41,12 @@ command). Lines stay under 100 characters; no block repeats an axis word.
 from __future__ import annotations
 
 import logging
-import os
 import re
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from .atomic import write_atomic
 from .config import Config
 from .errors import PlanningError
 from .kinematics import estimate_time
@@ -227,15 +226,6 @@ def write_gcode(
     out = Path(path)
     text = gcode_text(toolpath, config, part_id=part_id, header_comment=header_comment)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
-    done = False
-    try:
-        with os.fdopen(fd, "w", encoding="ascii", newline="\n") as fh:
-            fh.write(text)
-        os.replace(tmp, out)
-        done = True
-    finally:
-        if not done:
-            Path(tmp).unlink(missing_ok=True)
+    write_atomic(out, text)
     log.info("wrote %s (%d blocks)", out, toolpath.n_points)
     return out

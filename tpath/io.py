@@ -13,13 +13,13 @@ from __future__ import annotations
 import io as _io
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import h5py
 import numpy as np
 
+from .atomic import temp_beside
 from .errors import TpathError
 from .regions import REGION_DTYPE
 from .result import SCHEMA_VERSION, Benchmark, ImageResult, PartResult
@@ -116,8 +116,7 @@ def write_part(path: str | Path, result: PartResult) -> Path:
     """Write a part file atomically (temporary name in the same folder, then rename)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
+    tmp = temp_beside(path)
     try:
         with h5py.File(tmp, "w") as f:
             _write(f, result)

@@ -199,41 +199,6 @@ def _unit(a: np.ndarray) -> np.ndarray:
     return a / np.linalg.norm(a, axis=-1, keepdims=True)
 
 
-def drop_centre_z(zm: ZMap, x: np.ndarray, y: np.ndarray, *, radius_mm: float) -> np.ndarray:
-    """Lowest ball-centre height (mm) at (x, y) that keeps the ball on or above every mask pixel centre.
-
-    max over mask pixels p with horizontal distance d <= R of z_p + sqrt(R^2 - d^2);
-    -inf where no mask pixel is in reach. x, y : (S,) mm -> (S,) float64.
-    """
-    x = np.asarray(x, dtype=np.float64).reshape(-1)
-    y = np.asarray(y, dtype=np.float64).reshape(-1)
-    out = np.full(x.shape[0], -np.inf)
-    if x.size == 0:
-        return out
-    h, w = zm.shape
-    res = zm.resolution
-    k = int(math.ceil(radius_mm * res)) + 1
-    oy, ox = np.mgrid[-k : k + 1, -k : k + 1]
-    oy, ox = oy.ravel(), ox.ravel()
-    z = np.asarray(zm.z, dtype=np.float64)
-    z = np.where(np.asarray(zm.mask, dtype=bool) & np.isfinite(z), z, -np.inf)
-    r2 = radius_mm * radius_mm
-    chunk = max(1, 2_000_000 // oy.size)
-    for s0 in range(0, x.size, chunk):
-        xs, ys = x[s0 : s0 + chunk], y[s0 : s0 + chunk]
-        row, col = zm.pixel_of(xs, ys)
-        rows = np.rint(row).astype(np.int64)[:, None] + oy[None, :]
-        cols = np.rint(col).astype(np.int64)[:, None] + ox[None, :]
-        inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
-        rc, cc = np.clip(rows, 0, h - 1), np.clip(cols, 0, w - 1)
-        px, py = zm.xy_of(rc, cc)
-        d2 = (px - xs[:, None]) ** 2 + (py - ys[:, None]) ** 2
-        ok = inside & (d2 <= r2)
-        zz = np.where(ok, z[rc, cc] + np.sqrt(np.where(ok, r2 - d2, 0.0)), -np.inf)
-        out[s0 : s0 + chunk] = zz.max(axis=1)
-    return out
-
-
 def _forward_fill_c(axis: np.ndarray, pole_tol: float) -> tuple[np.ndarray, np.ndarray]:
     """B, C (rad) of the axes with C held at its previous value where the axis is vertical."""
     horiz = np.hypot(axis[:, 0], axis[:, 1])
@@ -361,9 +326,15 @@ def isoplanar(
     # the same local gouge avoidance as the region path (drop-cutter on the Z-map)
     from .gouge import lift_gouges
 
-    lift_sel = move != RAPID
-    lift_sel[np.asarray(approach_at, dtype=np.int64)] = True  # approach points must be clear too
-    cc, nrm, _n_lifted = lift_gouges(zm, cc, nrm, lift_sel, radius_mm=radius)
+    cc, nrm, _n_lifted = lift_gouges(zm, cc, nrm, move != RAPID, radius_mm=radius)
+    # the approach (and the traverse before it) go straight above the lifted start
+    at = np.asarray(approach_at, dtype=np.int64)
+    start = at + 1
+    cc[at] = cc[start] + np.array([0.0, 0.0, approach_mm])
+    nrm[at] = nrm[start]
+    above = at - 1
+    cc[above] = cc[start] + np.c_[np.zeros((at.size, 2)), z_clear - (cc[start, 2] + radius * nrm[start, 2])]
+    nrm[above] = nrm[start]
     tp = Toolpath.build(
         cc=cc,
         normal=nrm,
@@ -391,9 +362,10 @@ def isoplanar(
 def _link(zm: ZMap, cc_a, n_a, ax_a, cc_b, n_b, ax_b, radius: float):
     """Intermediate points of a feed link between two contact points (excluding both ends).
 
-    The ball centre runs straight from one end to the other, lifted to the
-    drop-cutter height where the Z-map would be cut; normals and axes are
-    interpolated (normalised lerp), cc = centre - R normal.
+    The ball centre runs straight from one end to the other; normals and
+    axes are interpolated (normalised lerp), cc = centre - R normal. Where
+    the Z-map would be cut, the drop-cutter lifts the points with the rest of
+    the path (``tpath.gouge.lift_gouges``).
     """
     ca, cb = cc_a + radius * n_a, cc_b + radius * n_b
     planar = float(np.hypot(*(cb[:2] - ca[:2])))
@@ -402,8 +374,6 @@ def _link(zm: ZMap, cc_a, n_a, ax_a, cc_b, n_b, ax_b, radius: float):
         return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3))
     t = (np.arange(1, m + 1) / (m + 1))[:, None]
     centre = (1.0 - t) * ca + t * cb
-    lift = drop_centre_z(zm, centre[:, 0], centre[:, 1], radius_mm=radius)
-    centre[:, 2] = np.maximum(centre[:, 2], lift)
     n = _unit((1.0 - t) * n_a + t * n_b)
     ax = _unit((1.0 - t) * ax_a + t * ax_b)
     return centre - radius * n, n, ax

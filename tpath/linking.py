@@ -184,7 +184,7 @@ def link_toolpath(
         & (labels[r0, c0 + 1] == reg_s)
         & (labels[r0 + 1, c0 + 1] == reg_s)
     )
-    n_bad = np.bincount(s_link[~ok], minlength=K - 1) if K > 1 else np.zeros(0, np.int64)
+    n_bad = np.bincount(s_link[~ok], minlength=K - 1)
     feed = cand & (n_bad == 0)  # a feed link over the surface, else retract and approach
 
     # ---- synthetic points in path order: first approach (2), each link (its samples or 3), final retract (1)

@@ -29,7 +29,7 @@ from .config import Config
 from .curves import cc_curves, region_field
 from .distance import distance_field
 from .errors import PlanningError, ProjectabilityError, TpathError
-from .inclination import differentials
+from .inclination import Differentials, differentials
 from .linking import link_toolpath
 from .machine import limit_violations
 from .orientation import orient_curves
@@ -104,7 +104,8 @@ def path_metrics(tp: Toolpath, config: Config) -> dict[str, Any]:
     }
 
 
-def _verify(zm: ZMap, tp: Toolpath, config: Config, step_mm: float) -> tuple[dict[str, float], np.ndarray | None]:
+def _verify(zm: ZMap, diffs: Differentials, tp: Toolpath, config: Config) -> tuple[dict[str, float], np.ndarray | None]:
+    """Ball-sweep check of a path; the interior is the mask one flat step ds away from the border."""
     from .verify import check
 
     v = check(
@@ -114,6 +115,7 @@ def _verify(zm: ZMap, tp: Toolpath, config: Config, step_mm: float) -> tuple[dic
         scallop_mm=config.tool.scallop_mm,
         step_mm=config.tool.step_mm,
         spacing_px=config.evaluation.sweep_spacing_px,
+        gradient_xy=(diffs.gx, diffs.gy),
     )
     return {"max_scallop_mm": float(v.max_scallop_mm), "max_gouge_mm": float(v.max_gouge_mm)}, v.scallop
 
@@ -235,7 +237,7 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
     scallop = None
     if config.evaluation.verify and tp.n_points:
         with stages("verify"):
-            vm, scallop = _verify(zm, tp, config, step_all)
+            vm, scallop = _verify(zm, diffs, tp, config)
             metrics.update(vm)
     if config.evaluation.benchmarks:
         from .isoplanar import isoplanar
@@ -250,7 +252,7 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
                 bm["max_scallop_mm"] = math.nan
                 bm["max_gouge_mm"] = math.nan
                 if config.evaluation.verify and btp.n_points:
-                    bm.update(_verify(zm, btp, config, step_all)[0])
+                    bm.update(_verify(zm, diffs, btp, config)[0])
                 benchmarks[f"isoplanar_{direction}"] = Benchmark(btp, bm)
     for w in warnings:
         log.warning("%s: %s", label, w)

@@ -21,6 +21,7 @@ import math
 import numpy as np
 from scipy import ndimage
 
+from .distance import nearest_seed
 from .label_stats import bin_values, label_stats
 
 REGION_DTYPE = np.dtype(
@@ -88,7 +89,7 @@ def smooth_theta(theta: np.ndarray, mask: np.ndarray, *, sigma_px: float, barrie
         return theta
     runtime.ensure_init()
     m = np.ascontiguousarray(mask, dtype=np.uint8)
-    support = m if barrier is None else m & ~np.asarray(barrier, dtype=np.uint8).astype(bool)
+    support = m if barrier is None else (m != 0) & ~np.asarray(barrier, dtype=bool)
     t = np.ascontiguousarray(theta, dtype=np.float32)
     h, w = t.shape
     a = np.empty(2 * h * w, dtype=np.float32)
@@ -115,11 +116,11 @@ def creases(z: np.ndarray, mask: np.ndarray, *, resolution: float, angle_rad: fl
     from .kernels import stencil
 
     runtime.ensure_init()
+    if not 0.0 < angle_rad < math.pi / 2:
+        raise ValueError(f"angle_rad: expected in (0, pi/2), got {angle_rad}")
     zz = np.ascontiguousarray(z, dtype=np.float32)
     m = np.ascontiguousarray(mask, dtype=np.uint8)
     out = np.empty(zz.shape, dtype=np.uint8)
-    if not 0.0 < angle_rad < math.pi / 2:
-        raise ValueError(f"angle_rad: expected in (0, pi/2), got {angle_rad}")
     stencil.creases(zz, m, float(resolution), float(angle_rad), out)
     return out.view(bool)
 
@@ -136,9 +137,9 @@ def _islands(group_img: np.ndarray, barrier: np.ndarray | None = None) -> tuple[
         inner = np.where(barrier, -1, group_img)
         lab, ig = _islands(inner)
         if (lab >= 0).any():
-            _d, (ir, ic) = ndimage.distance_transform_edt(lab < 0, return_indices=True)
+            _d, nearest = nearest_seed(lab >= 0)
             fill = barrier & (group_img >= 0)
-            lab[fill] = lab[ir[fill], ic[fill]]
+            lab[fill] = lab.reshape(-1)[nearest[fill]]
         return lab, ig
     island_group = []
     offset = 0
@@ -250,7 +251,6 @@ def partition(
     min_region_area_mm2: float,
     step_mm: float,
     crease: np.ndarray | None = None,
-    theta_report: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Partition the inclination image into machining regions.
 
@@ -258,9 +258,8 @@ def partition(
     epsilon : rad; resolution : px/mm; min_region_area_mm2 : mm^2;
     step_mm : side step ds (mm) of the CC curves;
     crease : (H, W) bool, optional: C0 ridge pixels (:func:`creases`) that
-    no island may cross; theta_report : (H, W) float32, optional: the
-    inclination the table reports (ranges, means, beta) when ``theta`` is a
-    smoothed copy used only to draw the windows.
+    no island may cross. The table's ranges, means and beta are those of
+    ``theta`` itself (the smoothed inclination in the pipeline).
 
     Returns ``labels`` (H, W) int32 (region id, -1 outside) and the regions
     table (structured array of ``REGION_DTYPE``, ``n_curves`` left 0), with
@@ -268,9 +267,6 @@ def partition(
     """
     mask = np.asarray(mask, dtype=bool)
     g, means = groups(theta, mask, epsilon=epsilon)
-    raw = theta if theta_report is None else theta_report
-    if theta_report is not None and means.size:
-        means = label_stats(g, raw, means.size).mean
     islands, island_group = _islands(g, crease)
     min_px = float(min_region_area_mm2) * resolution**2
     labels, region_group = merge_small(islands, island_group, min_pixels=min_px)
@@ -278,8 +274,8 @@ def partition(
     table = np.zeros(n, dtype=REGION_DTYPE)
     if n == 0:
         return labels, table
-    st = label_stats(labels, raw, n)
-    cnt, tmin, tmax, tmean = st.count, st.min, st.max, st.total / np.maximum(st.count, 1)
+    st = label_stats(labels, theta, n)
+    cnt, tmin, tmax, tmean = st.count, st.min, st.max, st.mean
     table["region_id"] = np.arange(n)
     table["group_id"] = region_group
     table["beta_rad"] = means[region_group]

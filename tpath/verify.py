@@ -39,7 +39,6 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 
 from . import runtime
 from .errors import ConfigError
@@ -171,13 +170,26 @@ def interior_mask(mask: np.ndarray, *, min_distance_px: float) -> np.ndarray:
     """Mask pixels whose distance to the mask border is at least ``min_distance_px``.
 
     The distance (px) is from the pixel centre to the nearest pixel centre
-    outside the mask (exact EDT, ``scipy.ndimage.distance_transform_edt``);
-    the outside of the image counts as outside the mask. A mask pixel next to
-    the background is 1 px from the border.
+    outside the mask (the exact EDT, ``tpath.distance_field``); the outside
+    of the image counts as outside the mask. A mask pixel next to the
+    background is 1 px from the border.
     """
+    from .distance import distance_field
+
     m = np.pad(np.asarray(mask, dtype=bool), 1, constant_values=False)
-    dist = ndimage.distance_transform_edt(m)[1:-1, 1:-1]
-    return np.asarray(mask, dtype=bool) & (dist >= min_distance_px)
+    dist = distance_field(~m)[1:-1, 1:-1]
+    return m[1:-1, 1:-1] & (dist >= min_distance_px)
+
+
+def _interior(zm: ZMap, min_distance_px: float) -> np.ndarray:
+    """:func:`interior_mask` of the Z-map's mask, kept on the ZMap (the region path and both
+    benchmarks are checked against the same Z-map and step)."""
+    cached = getattr(zm, "_interior_cache", None)
+    if cached is not None and cached[0] is zm.mask and cached[1] == min_distance_px:
+        return cached[2]
+    interior = interior_mask(zm.mask, min_distance_px=min_distance_px)
+    zm._interior_cache = (zm.mask, min_distance_px, interior)  # type: ignore[attr-defined]
+    return interior
 
 
 def check(
@@ -188,13 +200,16 @@ def check(
     scallop_mm: float,
     step_mm: float,
     spacing_px: float = 0.5,
+    gradient_xy: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> VerifyResult:
     """Scallop and gouge check of a path against the Z-map design surface.
 
     radius_mm : ball radius R; scallop_mm : the planned scallop height h;
     step_mm : the side step ds, which sets the interior (mask pixels at least
     ``step_mm * zm.resolution`` px from the mask border, where a boundary pass
-    may legitimately leave more); spacing_px : ball sample spacing (px).
+    may legitimately leave more); spacing_px : ball sample spacing (px);
+    gradient_xy : the Z-map's (gx, gy), (H, W) mm/mm, when the caller has
+    them (computed here otherwise).
     """
     machined, n_balls = _sweep(zm, toolpath, radius_mm=radius_mm, spacing_px=spacing_px)
     mask = np.asarray(zm.mask, dtype=bool)
@@ -202,10 +217,10 @@ def check(
     reached = mask & np.isfinite(machined) & np.isfinite(design)
     scallop = np.full(machined.shape, np.nan, dtype=np.float32)
     scallop[reached] = machined[reached] - design[reached]
-    interior = interior_mask(mask, min_distance_px=step_mm * zm.resolution)
+    interior = _interior(zm, step_mm * zm.resolution)
     inner = interior & reached
     if inner.any():
-        gx, gy = gradient(design, mask, resolution=zm.resolution)
+        gx, gy = gradient(design, mask, resolution=zm.resolution) if gradient_xy is None else gradient_xy
         cos_theta = 1.0 / np.sqrt(1.0 + gx[inner].astype(np.float64) ** 2 + gy[inner].astype(np.float64) ** 2)
         max_scallop_v = float(scallop[inner].max())
         max_scallop = float(np.max(scallop[inner] * cos_theta))
