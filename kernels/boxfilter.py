@@ -71,11 +71,9 @@ def smooth_masked(
     """
     for i in range(theta.shape[0]):  # rows in parallel
         for j in range(theta.shape[1]):
-            s = ti.f32(0.0)
-            if support[i, j] != 0:
-                s = 1.0
-            a[i, 2 * j] = s * ti.select(support[i, j] != 0, theta[i, j], 0.0)
-            a[i, 2 * j + 1] = s
+            on = support[i, j] != 0
+            a[i, 2 * j] = ti.select(on, theta[i, j], 0.0)
+            a[i, 2 * j + 1] = ti.select(on, 1.0, 0.0)
     _box(a, b, 2, half, False)
     _box(b, a_t, 2, half, True)
     _box(a_t, b_t, 2, half, False)

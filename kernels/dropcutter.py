@@ -5,7 +5,7 @@ which the ball touches but does not enter the Z-map, when that is above the
 given z: max over pixels p with horizontal distance d <= R of
 z_p + sqrt(R^2 - d^2), with the pixel that attains it (the first in
 row-major order on ties, so the result does not depend on thread order).
-Pixels outside the mask carry -inf.
+Pixels outside the mask carry a height below -1e30 (the host passes -3e38).
 
 Blocks of B x B pixels whose highest pixel could not reach above the
 current height (block max + sqrt(R^2 - d_min^2) <= best, d_min the
@@ -18,6 +18,27 @@ maxima, ``block_max`` the blocks'). float64 arithmetic; checked on x64 (CPU).
 """
 
 import taichi as ti
+
+
+@ti.func
+def _centre(o: ti.f64, k: ti.i32, res: ti.f64) -> ti.f64:
+    """Coordinate (mm) of pixel centre k along an axis starting at o."""
+    return o + (ti.cast(k, ti.f64) + 0.5) / res
+
+
+@ti.func
+def _may_reach(a0: ti.i32, b0: ti.i32, n: ti.i32, zmax: ti.f32, cx: ti.f64, cy: ti.f64, best: ti.f64,
+               x0: ti.f64, y0: ti.f64, res: ti.f64, r2: ti.f64) -> ti.i32:
+    """1 when the n x n pixels from (a0, b0), highest zmax, could lift the ball centred at (cx, cy) above best."""
+    dy = ti.max(0.0, ti.max(_centre(y0, a0, res) - cy, cy - _centre(y0, a0 + n - 1, res)))
+    dx = ti.max(0.0, ti.max(_centre(x0, b0, res) - cx, cx - _centre(x0, b0 + n - 1, res)))
+    d2 = dx * dx + dy * dy
+    z = ti.cast(zmax, ti.f64)
+    out = 0
+    if d2 <= r2 and z > -1.0e30:
+        if z + ti.sqrt(r2 - d2) > best:
+            out = 1
+    return out
 
 
 @ti.kernel
@@ -55,47 +76,30 @@ def drop(
         b0 = ti.max(0, cj - k) // block
         b1 = ti.min(w - 1, cj + k) // block
         for ba in range(a0, ti.min(bh, a1 + 1)):
-            # block rows [ba*B, ba*B + B) -> y extent of the pixel centres
-            ylo = y0 + (ti.cast(ba * block, ti.f64) + 0.5) / res
-            yhi = y0 + (ti.cast(ba * block + block - 1, ti.f64) + 0.5) / res
-            dy = ti.max(0.0, ti.max(ylo - cy, cy - yhi))
             for bb in range(b0, ti.min(bw, b1 + 1)):
-                xlo = x0 + (ti.cast(bb * block, ti.f64) + 0.5) / res
-                xhi = x0 + (ti.cast(bb * block + block - 1, ti.f64) + 0.5) / res
-                dx = ti.max(0.0, ti.max(xlo - cx, cx - xhi))
-                dmin2 = dx * dx + dy * dy
-                bz = ti.cast(block_max[ba, bb], ti.f64)
-                if dmin2 <= r2 and bz > -1.0e30 and bz + ti.sqrt(r2 - dmin2) > best:
+                if _may_reach(ba * block, bb * block, block, block_max[ba, bb], cx, cy, best, x0, y0, res, r2):
                     # the block's four B/2 x B/2 quarters, each tested on its own maximum
                     for q in range(4):
                         qa = ba * 2 + q // 2
                         qb = bb * 2 + q % 2
                         a0_ = qa * half
                         b0_ = qb * half
-                        if a0_ < h and b0_ < w:
-                            qylo = y0 + (ti.cast(a0_, ti.f64) + 0.5) / res
-                            qyhi = y0 + (ti.cast(a0_ + half - 1, ti.f64) + 0.5) / res
-                            qxlo = x0 + (ti.cast(b0_, ti.f64) + 0.5) / res
-                            qxhi = x0 + (ti.cast(b0_ + half - 1, ti.f64) + 0.5) / res
-                            qdy = ti.max(0.0, ti.max(qylo - cy, cy - qyhi))
-                            qdx = ti.max(0.0, ti.max(qxlo - cx, cx - qxhi))
-                            qd2 = qdx * qdx + qdy * qdy
-                            qz = ti.cast(quarter_max[qa, qb], ti.f64)
-                            if qd2 <= r2 and qz > -1.0e30 and qz + ti.sqrt(r2 - qd2) > best:
-                                for a in range(a0_, ti.min(h, a0_ + half)):
-                                    py = y0 + (ti.cast(a, ti.f64) + 0.5) / res
-                                    dy2 = (py - cy) * (py - cy)
-                                    for b in range(b0_, ti.min(w, b0_ + half)):
-                                        zp = ti.cast(zmap[a, b], ti.f64)
-                                        if zp > -1.0e30:
-                                            px = x0 + (ti.cast(b, ti.f64) + 0.5) / res
-                                            d2 = (px - cx) * (px - cx) + dy2
-                                            if d2 <= r2:
-                                                zc = zp + ti.sqrt(r2 - d2)
-                                                if zc > best or (zc == best and bi >= 0 and (a < bi or (a == bi and b < bj))):
-                                                    best = zc
-                                                    bi = a
-                                                    bj = b
+                        if (a0_ < h and b0_ < w
+                                and _may_reach(a0_, b0_, half, quarter_max[qa, qb], cx, cy, best, x0, y0, res, r2)):
+                            for a in range(a0_, ti.min(h, a0_ + half)):
+                                py = _centre(y0, a, res)
+                                dy2 = (py - cy) * (py - cy)
+                                for b in range(b0_, ti.min(w, b0_ + half)):
+                                    zp = ti.cast(zmap[a, b], ti.f64)
+                                    if zp > -1.0e30:
+                                        px = _centre(x0, b, res)
+                                        d2 = (px - cx) * (px - cx) + dy2
+                                        if d2 <= r2:
+                                            zc = zp + ti.sqrt(r2 - d2)
+                                            if zc > best or (zc == best and bi >= 0 and (a < bi or (a == bi and b < bj))):
+                                                best = zc
+                                                bi = a
+                                                bj = b
         z_out[i] = best
         pixel_out[i, 0] = bi
         pixel_out[i, 1] = bj

@@ -46,6 +46,7 @@ def edt_exact(
     block: ti.i32,
     index: ti.types.ndarray(dtype=ti.i32, ndim=2),
     want_index: ti.template(),
+    rep: ti.i32,
 ):
     """Exact distance in px from every pixel to its nearest seed.
 
@@ -60,15 +61,18 @@ def edt_exact(
     index : (H, W) int32 out, flat index ``row * W + col`` of the nearest
         seed (ties: the one the envelope meets first); written only when
         ``want_index`` (else pass any (1, 1) array).
+    rep : ``tpath.runtime.loop_rep()``: the block and chunk loops run
+        ``items * rep`` iterations, every rep-th working, so that they spread
+        over the CPU threads.
     """
     h = seeds.shape[0]
     w = seeds.shape[1]
     # ---- column pass: out[i, j] = row of the nearest seed in column j ----
     n_blocks = (w + block - 1) // block
-    # one block per task: the CPU backend would otherwise give a thread 512
-    # iterations and run a loop over fewer than 1,024 blocks on one thread
-    ti.loop_config(block_dim=1)
-    for b in range(n_blocks):
+    for t_b in range(n_blocks * rep):  # every rep-th iteration works: blocks spread over the threads
+        if t_b % rep != 0:
+            continue
+        b = t_b // rep
         j0 = b * block
         j1 = ti.min(j0 + block, w)
         for j in range(j0, j1):
@@ -89,8 +93,10 @@ def edt_exact(
                     out[i, j] = below
     # ---- row pass: lower envelope of the parabolas of row i --------------
     n_chunks = v.shape[0]
-    ti.loop_config(block_dim=1)
-    for c in range(n_chunks):
+    for t_c in range(n_chunks * rep):
+        if t_c % rep != 0:
+            continue
+        c = t_c // rep
         i0 = (c * h) // n_chunks
         i1 = ((c + 1) * h) // n_chunks
         for i in range(i0, i1):

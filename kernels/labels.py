@@ -83,7 +83,7 @@ def bin_values(
     k: ti.i32,
     out: ti.types.ndarray(dtype=ti.i32, ndim=2),
 ):
-    """out = min(floor((v - lo) / width), k - 1) inside the mask, -1 outside."""
+    """out = clip(floor((v - lo) / width), 0, k - 1) inside the mask, -1 outside."""
     for i in range(values.shape[0]):  # rows in parallel
         for j in range(values.shape[1]):
             g = -1

@@ -43,10 +43,16 @@ def thin_polylines(pts: ti.types.ndarray(dtype=ti.f64, ndim=2),
                    count: ti.types.ndarray(dtype=ti.i64, ndim=1),
                    closed: ti.types.ndarray(dtype=ti.i32, ndim=1),
                    tol2: ti.f64,
-                   keep: ti.types.ndarray(dtype=ti.i32, ndim=1)):
-    """keep[i] = 1 for the kept points; pts (M, 3) float64, keep (M,) zero on entry."""
-    ti.loop_config(block_dim=1)  # one curve per task (the CPU default of 512 would serialise a few hundred)
-    for k in range(start.shape[0]):
+                   keep: ti.types.ndarray(dtype=ti.i32, ndim=1),
+                   rep: ti.i32):
+    """keep[i] = 1 for the kept points; pts (M, 3) float64, keep (M,) zero on entry.
+
+    rep : ``tpath.runtime.loop_rep()`` (a few hundred curves spread over the CPU threads).
+    """
+    for t_k in range(start.shape[0] * rep):
+        if t_k % rep != 0:
+            continue
+        k = t_k // rep
         s = start[k]
         n = count[k]
         if n > 0:

@@ -43,18 +43,20 @@ the same code (float64 there too).
 
 import taichi as ti
 
-NEG_INF = -3.0e38
 #: bounding boxes are widened by this many px before rounding to centres
 BOX_SLACK_PX = 1.0e-6
 #: relative bound on the rounding of an edge function (thousands of ulps)
 EDGE_SLACK = 1.0e-12
 #: rows of a triangle narrower than this (columns) are scanned over the whole box
 SPAN_MIN_COLS = 6
-#: Taichi 1.7's CPU range-for hands each thread one contiguous chunk of at least
-#: 512 iterations: a loop over fewer than 512 x threads items runs on one thread.
-#: The loops over a few heavy items (chunks, bands) therefore run over
-#: ``items * REP`` iterations of which every REP-th does the work.
-REP = 512
+
+
+@ti.func
+def _chunk(c: ti.i32, n: ti.i32, n_chunks: ti.i32):
+    """Faces [f0, f1) of chunk c of n_chunks (products in int64: c * n overflows int32 past ~2**31)."""
+    f0 = ti.cast(ti.cast(c, ti.i64) * n // n_chunks, ti.i32)
+    f1 = ti.cast(ti.cast(c + 1, ti.i64) * n // n_chunks, ti.i32)
+    return f0, f1
 
 
 @ti.func
@@ -107,7 +109,7 @@ def bin_count(
     count (C, n_bands), zero on entry: count[c, b] = faces of chunk c (the
     faces c F / C .. (c + 1) F / C - 1) listed in band b. One task per
     chunk, so no atomics. Faces with a zero projected area or no centre
-    column in the image cover nothing. rep: see :data:`REP` (1 on a GPU).
+    column in the image cover nothing. rep: see ``tpath.runtime.FEW_ITEMS_REP`` (1 on a GPU).
     """
     n = faces.shape[0]
     n_chunks = count.shape[0]
@@ -115,7 +117,8 @@ def bin_count(
         if t % rep != 0:
             continue
         c = t // rep
-        for f in range((c * n) // n_chunks, ((c + 1) * n) // n_chunks):
+        f0, f1 = _chunk(c, n, n_chunks)
+        for f in range(f0, f1):
             r0, r1 = _face_rows(verts, faces, f, x0, y0, res, height, width)
             tri_r0[f] = r0
             tri_r1[f] = r1
@@ -144,7 +147,8 @@ def bin_fill(
         if t % rep != 0:
             continue
         c = t // rep
-        for f in range((c * n) // n_chunks, ((c + 1) * n) // n_chunks):
+        f0, f1 = _chunk(c, n, n_chunks)
+        for f in range(f0, f1):
             r0 = tri_r0[f]
             r1 = tri_r1[f]
             if r1 >= r0:
@@ -349,7 +353,7 @@ def scan_bands(
 ):
     """Bands b = s, s + slots, s + 2 slots, ... per slot s (each band in one thread);
     xs (W,), ys (H,) float64: pixel-centre coordinates (mm). On a CPU, slots = the
-    threads and rep = :data:`REP`, so each thread takes an interleaved share of the
+    threads and rep = ``tpath.runtime.FEW_ITEMS_REP``, so each thread takes an interleaved share of the
     bands; on a GPU slots = the bands and rep = 1.
 
     mode 0 (raster): the Z-map (H, W) float32 mm, NaN where no face covers the

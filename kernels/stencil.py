@@ -46,14 +46,6 @@ def _atan_pos(x: ti.f32) -> ti.f32:
 
 
 @ti.func
-def _atan_signed(x: ti.f32) -> ti.f32:
-    r = _atan_pos(ti.abs(x))
-    if x < 0.0:
-        r = -r
-    return r
-
-
-@ti.func
 def _inside(mask: ti.template(), a: ti.i32, b: ti.i32) -> ti.i32:
     return 0 <= a < mask.shape[0] and 0 <= b < mask.shape[1] and mask[a, b] != 0
 
@@ -188,4 +180,4 @@ def creases(
                     flag |= _jump((z[i, j + 1] - c) * res, (c - z[i, j - 1]) * res, tan_a)
                 if 0 < i < h - 1 and mask[i - 1, j] != 0 and mask[i + 1, j] != 0:
                     flag |= _jump((z[i + 1, j] - c) * res, (c - z[i - 1, j]) * res, tan_a)
-            out[i, j] = flag
+            out[i, j] = ti.cast(flag, ti.u8)

@@ -42,7 +42,9 @@ def test_drop_kernel_prunes_exactly_for_tangent_balls(seed):
     k = rng.uniform(0.6, 1.6)
     zm, X, Y = grid_zmap(lambda X, Y: 0.8 * np.sin(k * X) * np.cos(0.7 * Y) + 0.3 * X, xlim=(0, 8), ylim=(0, 6),
                          resolution=10.0)
-    d = tpath.inclination.differentials(zm.z, zm.mask, resolution=zm.resolution)
+    from tpath.inclination import differentials
+
+    d = differentials(zm.z, zm.mask, resolution=zm.resolution)
     rows, cols = rng.uniform(5, 55, 200), rng.uniform(5, 75, 200)
     from tpath.curves import bilinear_many
     from tpath.inclination import normals

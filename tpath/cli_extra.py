@@ -50,8 +50,18 @@ def gcode_command(
         raise _fail(str(exc), 1)
 
 
-def _rows_from_part(path: Path, machine=None) -> list[dict]:
-    """One row per path of a part file; with ``machine`` the times are re-estimated from the stored paths."""
+def _scallop_target(config_json) -> float:
+    """h (mm) of the config a part was planned with (NaN when unknown)."""
+    try:
+        text = config_json.decode() if isinstance(config_json, bytes) else str(config_json)
+        return float(json.loads(text)["tool"]["scallop_mm"])
+    except (ValueError, KeyError, TypeError):
+        return math.nan
+
+
+def _rows_from_part(path: Path, machine=None) -> list[dict] | None:
+    """One row per path of a part file (None for a failed part); with ``machine`` the times are
+    re-estimated from the stored paths. Each row carries the part's planned scallop ``h_mm``."""
     import h5py
 
     if machine is not None:
@@ -60,23 +70,25 @@ def _rows_from_part(path: Path, machine=None) -> list[dict]:
 
         r = read_part(path)
         if not r.ok:
-            return []
+            return None
+        h = _scallop_target(r.provenance.get("config_json"))
         out = []
         paths = [("region", r.toolpath, r.metrics)] + [(k, b.toolpath, b.metrics) for k, b in r.benchmarks.items()]
         for name, tp, m in paths:
             est = estimate_time(tp, machine)
-            out.append({"part": r.part_id, "path": name, **m, "est_time_s": est.total_s})
+            out.append({"part": r.part_id, "path": name, **m, "est_time_s": est.total_s, "h_mm": h})
         return out
     rows = []
     with h5py.File(path, "r") as f:
         pid = f.attrs.get("part_id", path.stem)
         pid = pid.decode() if isinstance(pid, bytes) else str(pid)
         if f.attrs.get("status", b"") not in ("ok", b"ok"):
-            return rows
+            return None
+        h = _scallop_target(f["provenance"].attrs.get("config_json")) if "provenance" in f else math.nan
         groups = [("region", f["metrics"])] + [(k, g) for k, g in f.get("benchmarks", {}).items()]
         for name, g in groups:
             a = {k: (v.item() if hasattr(v, "item") else v) for k, v in g.attrs.items()}
-            rows.append({"part": pid, "path": name, **a})
+            rows.append({"part": pid, "path": name, **a, "h_mm": h})
     return rows
 
 
@@ -114,23 +126,31 @@ def compare_command(
     else:
         raise _fail(f"{p}: no such file or folder")
     rows: list[dict] = []
+    n_failed = 0
     for f in files:
         try:
-            rows.extend(_rows_from_part(f, machine))
+            got = _rows_from_part(f, machine)
         except OSError as exc:
             typer.echo(f"tpath: warning: {f}: unreadable ({exc})", err=True)
+            continue
+        if got is None:
+            n_failed += 1
+        else:
+            rows.extend(got)
     if not rows:
         raise _fail(f"{p}: no ok part files with metrics found", 1)
     if as_json:
         typer.echo(json.dumps(rows, indent=1, default=float))
         return
-    t = Table(title="Region path vs iso-planar benchmarks (paper Table 1 and Fig. 27)")
-    for col in ("part", "path", "length mm", "time s", "region saves", "B travel deg", "C travel deg", "scallop mm", "gouge mm"):
+    times_for = f"the machine in {config}" if config is not None else "the machine each part was planned for"
+    t = Table(title=f"Region path vs iso-planar benchmarks (paper Table 1 and Fig. 27); times for {times_for}")
+    for col in ("part", "path", "cut length mm", "time s", "region saves", "B travel deg", "C travel deg", "scallop mm", "gouge mm"):
         t.add_column(col, justify="left" if col in ("part", "path") else "right")
     by_part: dict[str, dict[str, dict]] = {}
     for r in rows:
         by_part.setdefault(r["part"], {})[r["path"]] = r
     totals: dict[str, float] = {}
+    n_over = 0
 
     def f(v, d=1):
         return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.{d}f}"
@@ -144,12 +164,22 @@ def compare_command(
             tm = r.get("est_time_s")
             totals[name] = totals.get(name, 0.0) + (tm or 0.0)
             rel = "" if name == "region" or not base or not tm else f"{100 * (1 - base / tm):+.0f} %"
+            sc = r.get("max_scallop_mm")
+            over = sc is not None and math.isfinite(sc) and sc > r.get("h_mm", math.nan)  # NaN h: no mark
+            n_over += over
             t.add_row(
                 part, name, f(r.get("path_length_mm")), f(tm), rel, f(r.get("b_travel_deg")), f(r.get("c_travel_deg")),
-                f(r.get("max_scallop_mm"), 3), f(r.get("max_gouge_mm"), 4),
+                f(sc, 3) + (" *" if over else ""), f(r.get("max_gouge_mm"), 4),
             )
-    console = Console(width=None if sys.stdout.isatty() else 132)
+    console = Console(width=None if sys.stdout.isatty() else 140)
     console.print(t)
+    console.print("cut length: cutting moves only; region saves: machining time the region path saves against that path "
+                  "(negative: it takes longer)")
+    if n_over:
+        console.print(f"* {n_over} path(s) leave a scallop above the planned height h (tool.scallop_mm); scallop mm is "
+                      "the largest interior scallop of the ball sweep")
+    if n_failed:
+        console.print(f"{n_failed} failed part file(s) not included (see `tpath inspect`)")
     if "region" in totals:
         for name in ("isoplanar_x", "isoplanar_y"):
             if totals.get(name):

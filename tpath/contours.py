@@ -334,7 +334,7 @@ def thin(points3d, start, count, closed, *, tolerance: float) -> np.ndarray:
     runtime.ensure_init()
     from .kernels import polyline as kp
 
-    kp.thin_polylines(points3d, start, count, closed.astype(np.int32), tol * tol, keep)
+    kp.thin_polylines(points3d, start, count, closed.astype(np.int32), tol * tol, keep, runtime.loop_rep())
     return keep.astype(bool)
 
 

@@ -142,7 +142,7 @@ def _exact(seeds_u8: np.ndarray, want_index: bool) -> tuple[np.ndarray, np.ndarr
     fv = np.empty((n_chunks, w + 1), dtype=np.float64)
     z = np.empty((n_chunks, w + 1), dtype=np.float64)
     index = np.empty((h, w), dtype=np.int32) if want_index else _dummy()
-    k.edt_exact(seeds_u8, out, v, rv, fv, z, block, index, want_index)
+    k.edt_exact(seeds_u8, out, v, rv, fv, z, block, index, want_index, runtime.loop_rep())
     return out.view(np.float32), (index if want_index else None)
 
 

@@ -212,6 +212,19 @@ def threads() -> int | None:
     return None if _state["threads"] is None else int(_state["threads"])
 
 
+#: Taichi 1.7's CPU range-for hands each thread one contiguous chunk of at least
+#: 512 iterations (``ti.loop_config(block_dim=...)`` does not change that), so a
+#: loop over fewer than 512 x threads items runs on one thread. Kernels that loop
+#: over a few heavy items (row chunks, column blocks, bands, curves) take a
+#: ``rep`` argument, run ``items * rep`` iterations and work on every rep-th.
+FEW_ITEMS_REP = 512
+
+
+def loop_rep() -> int:
+    """The ``rep`` of the loops over few heavy items: :data:`FEW_ITEMS_REP` on the CPU, 1 on a GPU."""
+    return 1 if is_gpu() else FEW_ITEMS_REP
+
+
 def is_gpu() -> bool:
     """True when kernels run on CUDA or Vulkan."""
     return arch() in ("cuda", "vulkan")

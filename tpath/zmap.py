@@ -106,7 +106,7 @@ def _bins(verts: np.ndarray, faces: np.ndarray, x0: float, y0: float, res: float
     # chunks of faces, each counted and sorted by one task (no atomics, face order kept)
     n_chunks = max(1, min(n // 256, 4 * (runtime.threads() or 1)))
     count = np.zeros((n_chunks, n_bands), dtype=np.int32)
-    raster.bin_count(verts, faces, x0, y0, res, h, w, band_rows, count, tri_r0, tri_r1, _rep())
+    raster.bin_count(verts, faces, x0, y0, res, h, w, band_rows, count, tri_r0, tri_r1, runtime.loop_rep())
     per_band = count.sum(axis=0, dtype=np.int64)
     np.cumsum(per_band, out=start[1:])
     tris = np.empty(max(int(start[-1]), 1), dtype=np.int32)
@@ -114,15 +114,8 @@ def _bins(verts: np.ndarray, faces: np.ndarray, x0: float, y0: float, res: float
         offset = np.cumsum(count, axis=0, dtype=np.int64)
         offset -= count
         offset += start[:-1]
-        raster.bin_fill(tri_r0, tri_r1, band_rows, offset, tris, _rep())
+        raster.bin_fill(tri_r0, tri_r1, band_rows, offset, tris, runtime.loop_rep())
     return start, tris, tri_r0, tri_r1
-
-
-def _rep() -> int:
-    """Iterations per work item of the loops over few heavy items (see ``tpath.kernels.raster.REP``)."""
-    from .kernels import raster
-
-    return 1 if runtime.is_gpu() else raster.REP
 
 
 def _slots(n_bands: int) -> int:
@@ -172,7 +165,7 @@ def rasterise(
     z = np.empty((h, w), dtype=np.float32)
     raster.scan_bands(
         verts, tris, _centres(x0, res, w), _centres(y0, res, h), start, band_tris, tri_r0, tri_r1, band_rows, x0, res,
-        0, 0.0, z, _DUMMY_U8, _DUMMY_I32, _DUMMY_I32, _slots(start.shape[0] - 1), _rep(),
+        0, 0.0, z, _DUMMY_U8, _DUMMY_I32, _DUMMY_I32, _slots(start.shape[0] - 1), runtime.loop_rep(),
     )
     mask = np.equal(z, z)  # False exactly on NaN: no face covers the centre
     return z, mask
@@ -217,6 +210,6 @@ def hidden_faces(surface, zm: ZMap, *, tol_mm: float | None = None) -> tuple[np.
         m = np.ascontiguousarray(zm.mask, dtype=np.bool_).view(np.uint8)
         raster.scan_bands(
             verts, faces, _centres(x0, res, w), _centres(y0, res, h), start, band_tris, tri_r0, tri_r1,
-            BAND_ROWS, x0, res, 1, float(tol_mm), z, m, covered, hidden, _slots(start.shape[0] - 1), _rep(),
+            BAND_ROWS, x0, res, 1, float(tol_mm), z, m, covered, hidden, _slots(start.shape[0] - 1), runtime.loop_rep(),
         )
     return covered, hidden
