@@ -137,13 +137,16 @@ def plan(
             write_gcode(gcode, result.toolpath, cfg, part_id=result.part_id)
         if not quiet:
             m = result.metrics
+            sc = m["max_scallop_mm"]
+            h = cfg.tool.scallop_mm
+            scallop = "scallop not checked" if math.isnan(sc) else (
+                f"max scallop {_fmt(sc)} mm ({'above' if sc > h else 'within'} h = {_fmt(h)} mm)"
+            )
             typer.echo(
                 f"{file.name}: ok, {m['n_regions']} regions, {m['n_curves']} curves, {m['n_points']} points, "
-                f"path {m['path_length_mm']:.1f} mm, est. {m['est_time_s']:.1f} s, "
-                f"max scallop {_fmt(m['max_scallop_mm'])} mm -> {dest}"
+                f"cut path {m['path_length_mm']:.1f} mm, est. {m['est_time_s']:.1f} s, {scallop} -> {dest}"
             )
-            for w in result.warnings:
-                typer.echo(f"warning: {w}", err=True)
+            # the part's warnings were logged by the planner (stderr), once
     except typer.Exit:
         raise
     except TpathError as exc:

@@ -28,6 +28,8 @@ def gcode_command(
     from .gcode import write_gcode
     from .io import read_part
 
+    if not part.exists():
+        raise _fail(f"{part}: no such file")
     try:
         r = read_part(part)
         if not r.ok:

@@ -236,6 +236,11 @@ def run_command(
                 reporter.close()
             typer.echo("tpath run: interrupted; rerun to finish the remaining parts", err=True)
             raise typer.Exit(130) from None
+        if summary.n_parts == 0:
+            from .surface import SUPPORTED_SUFFIXES
+
+            typer.echo(f"tpath run: warning: {dir}: no surface files found (looked for {' '.join(SUPPORTED_SUFFIXES)})",
+                       err=True)
         if quiet:
             for r in summary.failures:
                 typer.echo(f"failed {r.source_path}: {r.error}", err=True)

@@ -287,7 +287,11 @@ class Config:
             raise ConfigError(f"{p}: config file not found") from None
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
             raise ConfigError(f"{p}: not valid TOML ({exc})") from None
-        return cls.from_dict(data, source=str(p))
+        try:
+            return cls.from_dict(data, source=str(p))
+        except ConfigError as exc:  # a value check names its key; say which file it came from
+            msg = str(exc)
+            raise ConfigError(msg if msg.startswith(f"{p}:") else f"{p}: {msg}") from None
 
     def replace(self, **overrides: Any) -> Config:
         """A copy with dotted-key overrides, e.g. ``replace(**{"tool.radius_mm": 3})``."""

@@ -147,10 +147,13 @@ def _attrs_dict(obj: h5py.HLObject) -> dict[str, Any]:
 
 
 def _open(path: str | Path) -> h5py.File:
+    p = Path(path)
+    if not p.is_file():
+        raise TpathError(f"{path}: {'is a directory, not a part file' if p.is_dir() else 'no such file'}")
     try:
         f = h5py.File(path, "r")
-    except (OSError, FileNotFoundError) as exc:
-        raise TpathError(f"{path}: cannot open as HDF5 ({exc})") from None
+    except OSError:  # h5py's text carries its C-library errno dump; the reason is plain
+        raise TpathError(f"{path}: not an HDF5 file (a tpath part file is written by `tpath plan` or `tpath run`)") from None
     fmt = f.attrs.get("tpath_format", "")
     if isinstance(fmt, bytes):
         fmt = fmt.decode()

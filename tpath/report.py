@@ -67,8 +67,8 @@ def part_text(path: Path) -> str:
                 )
             except json.JSONDecodeError:
                 pass
-        if "mesh" in f:
-            m = _attrs(f["mesh"])
+        m = _attrs(f["mesh"]) if "mesh" in f else {}
+        if m.get("n_faces") not in (None, ""):  # a part that failed before loading has no mesh facts
             b = np.asarray(m.get("bounds_mm", np.zeros((2, 3))))
             size = b[1] - b[0] if b.shape == (2, 3) else b
             lines.append(

@@ -46,6 +46,11 @@ def test_plan_writes_a_schema_1_part_file(dome_stl, tmp_path):
     text = (tmp_path / "d.ngc").read_text()
     assert text.count("\nG1 ") + text.count("\nG0 ") >= n - 1 and "M2" in text
 
+    # the one-line summary states the scallop against the planned h (R 2, h 0.25 by default)
+    with h5py.File(out, "r") as f:
+        sc = float(f["metrics"].attrs["max_scallop_mm"])
+    assert f"({'above' if sc > 0.25 else 'within'} h = 0.25 mm)" in res.output
+
     res = runner.invoke(app, ["inspect", str(out)])
     assert res.exit_code == 0 and "regions:" in res.output and "path_length_mm" in res.output
 
@@ -84,6 +89,17 @@ def test_bad_input_is_one_line_and_exit_1(tmp_path, content, reason):
     assert len(line) == 1 and "bad.stl" in line[0] and "Traceback" not in err
     with h5py.File(tmp_path / "bad.h5", "r") as f:
         assert f.attrs["status"] == "failed" and "bad.stl" in f.attrs["error"]
+
+
+def test_a_bad_value_in_a_config_file_names_the_file(dome_stl, tmp_path):
+    toml = tmp_path / "neg.toml"
+    toml.write_text("[tool]\nradius_mm = -2\n")
+    res = runner.invoke(app, ["plan", str(dome_stl), "-c", str(toml)])
+    err = res.stderr if hasattr(res, "stderr") else res.output
+    assert res.exit_code == 2
+    assert [l for l in err.splitlines() if l.startswith("tpath: error:")] == [
+        f"tpath: error: {toml}: tool.radius_mm: expected > 0, got -2"
+    ]
 
 
 def test_usage_errors_exit_2(tmp_path):

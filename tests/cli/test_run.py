@@ -141,6 +141,7 @@ def test_empty_folder_is_a_complete_empty_catalogue(tmp_path):
     got = catalogue.read_catalogue(tmp_path / "empty.tpath" / "catalogue.h5")
     assert got["summary"] == [] and got["attrs"]["n_parts"] == 0
     assert "0 part(s) to plan, 0 up to date" in r.stderr
+    assert "empty: no surface files found (looked for .stl" in r.stderr  # a folder with nothing to plan is said so
 
 
 def test_rich_progress_on_a_terminal():
