@@ -92,7 +92,7 @@ from typing import Any
 from . import catalogue as cat
 from .atomic import write_atomic
 from .config import Config
-from .runtime import tpath_version
+from .runtime import tpath_version, utc_now
 from .errors import TpathError
 from .lock import RunLock
 
@@ -409,10 +409,6 @@ def _sha256(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
-def _utc() -> str:
-    return cat.utc_now()
-
-
 def _failed_result(part_id: str, error: str, provenance: dict[str, Any]):
     from .result import PartResult
 
@@ -481,7 +477,7 @@ def _plan_bytes(
     t0 = time.perf_counter()
     base = _base_provenance(meta, config, data, sidecar)
     timings["hash_s"] = time.perf_counter() - t0
-    started = _utc()
+    started = utc_now()
     t0 = time.perf_counter()
     try:
         extra = {"part_id": meta["part_id"]} if _takes_part_id(planner) else {}
@@ -494,7 +490,7 @@ def _plan_bytes(
         text = " ".join(str(exc).split())
         reason = f"{type(exc).__name__}: {text}" if text else type(exc).__name__
         log.debug("%s: planner raised\n%s", meta["part_id"], traceback.format_exc())
-        base.update(started_utc=started, finished_utc=_utc(), elapsed_s=time.perf_counter() - t0,
+        base.update(started_utc=started, finished_utc=utc_now(), elapsed_s=time.perf_counter() - t0,
                     traceback=traceback.format_exc())
         result = _failed_result(meta["part_id"], f"planner raised {reason}", base)
         kind = "exception"
@@ -507,7 +503,7 @@ def _plan_bytes(
     for key in ("config_json", "config_sha256", "host"):
         prov.setdefault(key, base[key])
     prov.setdefault("started_utc", started)
-    prov.setdefault("finished_utc", _utc())
+    prov.setdefault("finished_utc", utc_now())
     prov.setdefault("elapsed_s", timings["plan_s"])
     result.provenance = prov
     if result.status != "ok" and not result.error:

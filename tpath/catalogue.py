@@ -20,7 +20,6 @@ one, so a reader sees either the previous catalogue or the new one.
 
 from __future__ import annotations
 
-import datetime as _dt
 import logging
 import math
 import os
@@ -32,7 +31,7 @@ import h5py
 import numpy as np
 
 from .atomic import temp_beside
-from .runtime import tpath_version
+from .runtime import tpath_version, utc_now
 
 log = logging.getLogger(__name__)
 
@@ -64,10 +63,6 @@ SUMMARY_DTYPE = np.dtype(
     + [(name, "<f8") for name in FLOAT_METRICS]
 )
 SUMMARY_FIELDS = SUMMARY_DTYPE.names
-
-
-def utc_now() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
 
 
 def _text(value: Any) -> str:

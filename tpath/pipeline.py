@@ -8,7 +8,6 @@ batch entry point: it never raises for a bad part and returns a failed
 
 from __future__ import annotations
 
-import datetime as _dt
 import hashlib
 import json
 import logging
@@ -25,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from . import runtime
+from .runtime import utc_now
 from .config import Config
 from .curves import cc_curves, region_field
 from .distance import distance_field
@@ -42,10 +42,6 @@ from .toolpath import CUT, LINK, RAPID, Toolpath
 from .zmap import ZMap, zmap
 
 log = logging.getLogger(__name__)
-
-
-def utc_now() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="milliseconds")
 
 
 class _Stages:

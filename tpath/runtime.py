@@ -230,6 +230,13 @@ def is_gpu() -> bool:
     return arch() in ("cuda", "vulkan")
 
 
+def utc_now() -> str:
+    """The current UTC time as ISO 8601 with a Z, e.g. ``2026-12-12T22:31:14.057123Z`` (every provenance time)."""
+    import datetime as _dt
+
+    return _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
+
+
 def tpath_version() -> str:
     """The installed tpath version, or ``"unknown"`` when running from an uninstalled source tree."""
     from importlib.metadata import PackageNotFoundError, version
