@@ -167,7 +167,7 @@ def run_command(
                                         show_default=False, metavar="DIR")],
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Output folder (default: DIR.tpath beside DIR).")] = None,
     workers: Annotated[Optional[int], typer.Option("--workers", "-w", help="Local worker processes (default: the cores); 0 plans in this process.")] = None,
-    scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Run on a Dask cluster instead: tcp://HOST:PORT (needs the dask extra: pip install tpath\\[dask]).")] = None,
+    scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Run on a Dask cluster instead: tcp://HOST:PORT (needs the dask extra: pip install tpath[dask]).")] = None,
     force: Annotated[bool, typer.Option("--force", help="Plan every part again, even up-to-date ones.")] = False,
     timeout: Annotated[Optional[float], typer.Option("--timeout", help="Per-part time limit, seconds; a part past it is recorded as failed.")] = None,
     gcode: Annotated[bool, typer.Option("--gcode", help="Also write OUT/gcode/<part_id>.ngc for every ok part.")] = False,
@@ -186,7 +186,7 @@ def run_command(
 ) -> None:
     """Plan every part below DIR into OUT: part files, catalogue.h5, run.log (and G-code)."""
     from .batch import run_catalogue
-    from .config import Config
+    from .cli import config_from_options
 
     err = Console(stderr=True)
     outc = Console()
@@ -194,19 +194,8 @@ def run_command(
     reporter = None
     try:
         try:
-            cfg = Config.from_toml(config) if config is not None else Config()
-            overrides = {
-                "tool.radius_mm": radius,
-                "tool.scallop_mm": scallop,
-                "planner.epsilon_rad": epsilon,
-                "image.resolution_px_per_mm": resolution,
-                "planner.allow_overhang": allow_overhang,
-                "evaluation.benchmarks": benchmarks,
-                "evaluation.verify": verify,
-            }
-            overrides = {k: v for k, v in overrides.items() if v is not None}
-            if overrides:
-                cfg = cfg.replace(**overrides)
+            cfg = config_from_options(config, radius, scallop, epsilon, resolution, None, None, allow_overhang, benchmarks,
+                                      verify)
             if quiet:
                 reporter = None
             elif err.is_terminal:

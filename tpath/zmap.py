@@ -146,11 +146,14 @@ def rasterise(
     origin_mm: tuple[float, float],
     shape: tuple[int, int],
     resolution: float,
+    bins: tuple | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Z-map of a triangle soup on a given pixel grid.
 
-    vertices : (V, 3) float64 mm; faces : (F, 3) int32.
-    Returns z (H, W) float32 (NaN outside) and mask (H, W) bool.
+    vertices : (V, 3) float64 mm; faces : (F, 3) int32; bins : the faces
+    listed per band of rows (:func:`_bins` of the same mesh and grid), when
+    the caller already has them. Returns z (H, W) float32 (NaN outside) and
+    mask (H, W) bool.
     """
     from .kernels import raster
 
@@ -161,7 +164,7 @@ def rasterise(
     x0, y0 = float(origin_mm[0]), float(origin_mm[1])
     res = float(resolution)
     band_rows = BAND_ROWS
-    start, band_tris, tri_r0, tri_r1 = _bins(verts, tris, x0, y0, res, h, w, band_rows)
+    start, band_tris, tri_r0, tri_r1 = bins if bins is not None else _bins(verts, tris, x0, y0, res, h, w, band_rows)
     z = np.empty((h, w), dtype=np.float32)
     raster.scan_bands(
         verts, tris, _centres(x0, res, w), _centres(y0, res, h), start, band_tris, tri_r0, tri_r1, band_rows, x0, res,
@@ -181,8 +184,12 @@ def zmap(surface, resolution: float = 10.0, margin: float = 1.0, *, max_pixels: 
     verts, faces = _as_arrays(surface)
     b = np.array([verts[:, 0].min(), verts[:, 1].min(), verts[:, 0].max(), verts[:, 1].max()])
     x0, y0, w, h = image_geometry(tuple(b), resolution, margin, max_pixels=max_pixels)
-    z, mask = rasterise(verts, faces, origin_mm=(x0, y0), shape=(h, w), resolution=resolution)
-    return ZMap(z=z, mask=mask, origin_mm=(x0, y0), resolution=float(resolution), margin_mm=float(margin))
+    runtime.ensure_init()
+    bins = _bins(verts, faces, x0, y0, float(resolution), h, w, BAND_ROWS)
+    z, mask = rasterise(verts, faces, origin_mm=(x0, y0), shape=(h, w), resolution=resolution, bins=bins)
+    zm = ZMap(z=z, mask=mask, origin_mm=(x0, y0), resolution=float(resolution), margin_mm=float(margin))
+    zm._bins_cache = (surface, bins)  # type: ignore[attr-defined]  # hidden_faces bins the same mesh again
+    return zm
 
 
 def hidden_faces(surface, zm: ZMap, *, tol_mm: float | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -204,7 +211,11 @@ def hidden_faces(surface, zm: ZMap, *, tol_mm: float | None = None) -> tuple[np.
         span = float(np.ptp(verts, axis=0).max()) if verts.size else 1.0
         tol_mm = max(1e-6, 1e-5 * span)
     x0, y0, res = float(zm.origin_mm[0]), float(zm.origin_mm[1]), float(zm.resolution)
-    start, band_tris, tri_r0, tri_r1 = _bins(verts, faces, x0, y0, res, h, w, BAND_ROWS)
+    cached = getattr(zm, "_bins_cache", None)
+    if cached is not None and cached[0] is surface:
+        start, band_tris, tri_r0, tri_r1 = cached[1]
+    else:
+        start, band_tris, tri_r0, tri_r1 = _bins(verts, faces, x0, y0, res, h, w, BAND_ROWS)
     if faces.shape[0] and start[-1]:
         z = np.ascontiguousarray(zm.z, dtype=np.float32)
         m = np.ascontiguousarray(zm.mask, dtype=np.bool_).view(np.uint8)
