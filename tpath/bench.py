@@ -127,7 +127,8 @@ class Timing:
     first_s: float
     median_s: float
     times: list[float]
-    result: Any = None
+    result: Any = None  #: the first call's result
+    last: Any = None  #: the last warm call's result
 
     @property
     def compile_s(self) -> float:
@@ -143,8 +144,11 @@ def _once(fn: Callable[[], Any]) -> tuple[float, Any]:
 def timed(fn: Callable[[], Any], *, repeats: int = 3) -> Timing:
     """A first (warm-up) call, then the median of ``repeats`` calls; keeps the first call's result."""
     first, out = _once(fn)
-    times = [_once(fn)[0] for _ in range(max(1, repeats))]
-    return Timing(first, statistics.median(times), times, out)
+    times, last = [], None
+    for _ in range(max(1, repeats)):
+        dt, last = _once(fn)
+        times.append(dt)
+    return Timing(first, statistics.median(times), times, out, last)
 
 
 def paired(fn_a: Callable[[], Any], fn_b: Callable[[], Any] | None, *, repeats: int = 3,
@@ -361,7 +365,7 @@ def bench_zmap(tris: Sequence[int], sides: Sequence[int], *, repeats: int, skip:
             z, mask = a.result
             err = float(np.max(np.abs(z[mask] - truth[mask]))) if mask.any() else math.nan
             miss = int(mask.size - mask.sum())
-            ulp = float(np.max(np.abs(z[mask] - truth[mask]) / np.spacing(np.abs(truth[mask]).astype(np.float32))))
+            ulp = float(np.max(np.abs(z[mask] - truth[mask]) / np.spacing(np.abs(truth[mask]).astype(np.float32)))) if mask.any() else math.nan
             row = Row("zmap", case, a.median_s, "Embree ray casting (embreex, float32)", target=">= 10x at 2048² and up" if side >= 2048 else "",
                       error=err, error_unit="mm", compile_s=a.compile_s,
                       extra={"tris": int(faces.shape[0]), "side": side, "miss_px": miss, "err_ulp_f32": ulp})
@@ -593,8 +597,7 @@ def bench_plan(*, repeats: int, arch: str, process_runs: int = 3, memory_side: i
     t = timed(lambda: plan(s, cfg), repeats=max(repeats, 11))  # a noisy step on a shared machine: more calls
     r = t.result
     stages = json.loads(r.provenance["stage_seconds_json"])
-    # stage seconds of the warm runs (the result kept is the first call's)
-    warm = plan(s, cfg)
+    warm = t.last  # stage seconds of a warm call
     stages_warm = json.loads(warm.provenance["stage_seconds_json"])
     ratio = _ratio(PAPER_PLAN_S, t.median_s)
     rows.append(Row("plan", f"paper part ({s.n_faces:,} facets, 100x100 mm, 10 px/mm, region path)", t.median_s,

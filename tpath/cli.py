@@ -113,7 +113,7 @@ def plan(
     quiet: bool = QuietOpt,
     debug: bool = DebugOpt,
 ) -> None:
-    """Plan one part and write its part file (HDF5, SPEC 6)."""
+    """Plan one part and write its part file (HDF5, schema 1: see the README's "Output" section)."""
     _setup_logging(verbose, quiet)
     try:
         from . import runtime

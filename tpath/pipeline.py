@@ -34,7 +34,7 @@ from .linking import link_toolpath
 from .machine import limit_violations
 from .orientation import orient_curves
 from .projectability import analyse
-from .regions import creases, partition, smooth_theta
+from .regions import creases, partition, projected_step_px, smooth_theta
 from .stepover import convex_curvature, region_steps
 from .result import Benchmark, ImageResult, PartResult
 from .surface import Surface, load, orient_open_surface
@@ -184,7 +184,7 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
                 labels, kappa, len(regions), radius_mm=config.tool.radius_mm, scallop_mm=config.tool.scallop_mm, exclude=near_crease
             )
             regions["step_mm"] = steps
-            regions["step_px"] = zm.resolution * steps * np.cos(regions["theta_max_rad"])
+            regions["step_px"] = projected_step_px(steps, regions["theta_max_rad"], zm.resolution)
             step_all = float(steps.min())
     with stages("distance"):
         field = region_field(labels)

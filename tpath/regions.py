@@ -242,6 +242,11 @@ def merge_small(labels: np.ndarray, island_group: np.ndarray, *, min_pixels: flo
     return out, group[present]
 
 
+def projected_step_px(step_mm, theta_max_rad, resolution: float):
+    """Eq. 8: the side step ds (mm, along the surface) projected into the image, sigma ds cos(theta_max), px."""
+    return resolution * np.asarray(step_mm, dtype=np.float64) * np.cos(theta_max_rad)
+
+
 def partition(
     theta: np.ndarray,
     mask: np.ndarray,
@@ -285,5 +290,5 @@ def partition(
     table["pixel_count"] = cnt
     table["area_mm2"] = cnt / resolution**2
     table["step_mm"] = step_mm
-    table["step_px"] = resolution * step_mm * np.cos(tmax)
+    table["step_px"] = projected_step_px(step_mm, tmax, resolution)
     return labels, table
