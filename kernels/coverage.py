@@ -59,7 +59,7 @@ def blob_reach(
     """out = b (0-based) where the nearest blob pixel (flat index ``nearest``) is blob b,
     dist <= reach[b] and the pixel lies in blob b's region; -1 elsewhere.
 
-    blobs : (H, W) int32, 1-based blob ids (0: none), as from ``ndimage.label``.
+    blobs : (H, W) int32, 0-based blob ids (-1: none), as from ``tpath.islands.islands``.
     """
     w = labels.shape[1]
     for i in range(labels.shape[0]):  # rows in parallel
@@ -67,7 +67,7 @@ def blob_reach(
             v = -1
             f = nearest[i, j]
             if f >= 0:
-                b = blobs[f // w, f % w] - 1
+                b = blobs[f // w, f % w]
                 if b >= 0 and ti.cast(dist[i, j], ti.f64) <= reach[b] and labels[i, j] == blob_region[b]:
                     v = b
             out[i, j] = v

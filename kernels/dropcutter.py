@@ -103,3 +103,45 @@ def drop(
         z_out[i] = best
         pixel_out[i, 0] = bi
         pixel_out[i, 1] = bj
+
+
+@ti.kernel
+def drop_grid(
+    z: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    mask: ti.types.ndarray(dtype=ti.u8, ndim=2),
+    fill: ti.f32,
+    q: ti.i32,
+    z_out: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    quarter_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    block_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
+):
+    """z_out = z on the mask, ``fill`` elsewhere; the maxima of its q x q quarters and 2q x 2q blocks.
+
+    z, mask, z_out : (H, W); quarter_max : (2 ceil(H/2q), 2 ceil(W/2q));
+    block_max : (ceil(H/2q), ceil(W/2q)); pixels past the image count as
+    ``fill``. One pass over the image, quarter rows in parallel.
+    """
+    h = z.shape[0]
+    w = z.shape[1]
+    nqj = quarter_max.shape[1]
+    for qi in range(quarter_max.shape[0]):  # quarter rows in parallel
+        for qj in range(nqj):
+            m = fill
+            for a in range(q):
+                i = qi * q + a
+                if i < h:
+                    for b in range(q):
+                        j = qj * q + b
+                        if j < w:
+                            v = fill
+                            if mask[i, j] != 0:
+                                v = z[i, j]
+                            z_out[i, j] = v
+                            m = ti.max(m, v)
+            quarter_max[qi, qj] = m
+    for bi in range(block_max.shape[0]):
+        for bj in range(block_max.shape[1]):
+            block_max[bi, bj] = ti.max(
+                ti.max(quarter_max[2 * bi, 2 * bj], quarter_max[2 * bi, 2 * bj + 1]),
+                ti.max(quarter_max[2 * bi + 1, 2 * bj], quarter_max[2 * bi + 1, 2 * bj + 1]),
+            )

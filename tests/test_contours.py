@@ -385,11 +385,12 @@ def test_coverage_kernels_equal_numpy_twins():
     assert np.array_equal(out.view(bool), want) and n == want.sum() and 0 < n < (labels >= 0).sum()
 
     blobs, nb = ndimage.label(rng.random((h, w)) < 0.02)
-    d, flat = nearest_seed(blobs > 0)
+    blobs = blobs.astype(np.int32) - 1  # 0-based, -1: none
+    d, flat = nearest_seed(blobs >= 0)
     region = rng.integers(0, 2, nb).astype(np.int32)
     reach = rng.uniform(2, 10, nb)
     ext = np.empty((h, w), np.int32)
-    coverage.blob_reach(d, flat, blobs.astype(np.int32), labels, region, reach, ext)
+    coverage.blob_reach(d, flat, blobs, labels, region, reach, ext)
     assert np.array_equal(ext, blob_reach_reference(d, flat, blobs, labels, region, reach))
     assert (ext >= 0).sum() > 0
 

@@ -9,9 +9,26 @@ from hypothesis import strategies as st
 import tpath
 from conftest import grid_zmap
 from tpath.config import Config
-from tpath._reference import drop_centre_z
-from tpath.gouge import lift_gouges
+from tpath._reference import drop_centre_z, drop_grid_reference
+from tpath.gouge import BLOCK, _drop_grid, lift_gouges
+from tpath.zmap import ZMap
 from tpath.surface import Surface
+
+
+@settings(deadline=None, max_examples=15)
+@given(st.integers(0, 10_000), st.integers(1, 37), st.integers(1, 37))
+def test_drop_grid_kernel_equals_numpy_twin(seed, h, w):
+    # every shape, including ones that are not a multiple of the block
+    rng = np.random.default_rng(seed)
+    z = rng.normal(size=(h, w)).astype(np.float32)
+    mask = rng.random((h, w)) < 0.7
+    zm = ZMap(z=z, mask=mask, origin_mm=(0.0, 0.0), resolution=1.0)
+    got = _drop_grid(zm)
+    want = drop_grid_reference(z, mask, block=BLOCK)
+    assert got[3] == BLOCK
+    for a, b in zip(got[:3], want):
+        np.testing.assert_array_equal(a, b)
+    assert _drop_grid(zm) is got  # cached per Z-map
 
 
 @settings(deadline=None, max_examples=15)

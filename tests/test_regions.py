@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from conftest import grid_zmap
 from tpath.inclination import differentials
@@ -132,6 +134,50 @@ def test_label_stats_equal_numpy():
     t = values.astype(np.float64)
     want = np.where(labels >= 0, np.clip(np.floor((t + 1.0) / 0.5), 0, 2), -1)
     assert np.array_equal(g, want)
+
+
+@settings(deadline=None, max_examples=40)
+@given(st.integers(0, 10_000), st.integers(1, 60), st.integers(1, 60), st.integers(1, 5), st.booleans())
+def test_island_kernels_equal_one_scipy_label_per_value(seed, h, w, k, smooth):
+    from scipy import ndimage
+
+    from tpath._reference import islands_reference
+    from tpath.islands import islands
+
+    rng = np.random.default_rng(seed)
+    if smooth:  # banded values with long, winding islands (U shapes join late in the scan)
+        f = ndimage.uniform_filter(rng.normal(size=(h, w)), 5)
+        v = np.digitize(f, np.quantile(f, np.linspace(0, 1, k + 1)[1:-1])).astype(np.int32)
+        v[rng.random((h, w)) < 0.05] = -1
+    else:
+        v = rng.integers(-1, k, (h, w)).astype(np.int32)
+    lab, val = islands(v)
+    want_lab, want_val = islands_reference(v)
+    np.testing.assert_array_equal(lab, want_lab)
+    np.testing.assert_array_equal(val, want_val)
+
+
+def test_islands_of_a_spiral_and_of_nothing():
+    from tpath.islands import islands
+
+    # a spiral: one island whose arms meet only through the scan's later rows
+    n = 41
+    v = np.full((n, n), -1, np.int32)
+    i, j, di, dj, lo, hi = 0, 0, 0, 1, 0, n - 1
+    for _ in range(n * n):
+        v[i, j] = 0
+        ni, nj = i + di, j + dj
+        if not (lo <= ni <= hi and lo <= nj <= hi) or (0 <= ni + di < n and 0 <= nj + dj < n and v[ni + di, nj + dj] == 0):
+            di, dj = dj, -di
+            ni, nj = i + di, j + dj
+            if v[ni, nj] == 0:
+                break
+        i, j = ni, nj
+    assert (v == 0).sum() > n * n // 2  # the spiral fills half the square
+    lab, val = islands(v)
+    assert set(np.unique(lab)) == {-1, 0} and val.tolist() == [0]
+    lab, val = islands(np.full((7, 9), -1, np.int32))
+    assert (lab == -1).all() and val.size == 0
 
 
 @pytest.mark.parametrize("angle", [0.0, math.pi / 2, 2.0])

@@ -547,7 +547,7 @@ def uncovered_reference(dist, field, labels, step_px):
 
 def blob_reach_reference(dist, nearest, blobs, labels, blob_region, reach):
     """Numpy twin of kernels/coverage.py::blob_reach."""
-    near = np.where(nearest >= 0, blobs.ravel()[np.maximum(nearest, 0).ravel()].reshape(blobs.shape) - 1, -1)
+    near = np.where(nearest >= 0, blobs.ravel()[np.maximum(nearest, 0).ravel()].reshape(blobs.shape), -1)
     ok = near >= 0
     b = np.maximum(near, 0)
     ok &= (dist.astype(np.float64) <= np.asarray(reach)[b]) & (labels == np.asarray(blob_region)[b])
@@ -575,6 +575,35 @@ def bilinear_reference(imgs, rows, cols):
 
 
 # --------------------------------------------------------------------------- dropcutter.drop
+def islands_reference(values):
+    """numpy/scipy twin of ``tpath.islands.islands``: one 8-connected ``ndimage.label`` per value, value after value."""
+    from scipy import ndimage
+
+    v = np.asarray(values)
+    labels = np.full(v.shape, -1, dtype=np.int32)
+    vals = []
+    offset = 0
+    for g in np.unique(v[v >= 0]):
+        lab, n = ndimage.label(v == g, structure=np.ones((3, 3), bool))
+        labels[lab > 0] = lab[lab > 0] - 1 + offset
+        vals += [g] * n
+        offset += n
+    return labels, np.asarray(vals, dtype=np.int32)
+
+
+def drop_grid_reference(z, mask, *, block):
+    """numpy twin of ``kernels.dropcutter.drop_grid``: masked z (-3e38 outside), its block/2 quarter and block maxima."""
+    z = np.where(mask, z, np.float32(-3.0e38)).astype(np.float32)
+    h, w = z.shape
+    hp, wp = -(-h // block) * block, -(-w // block) * block
+    zpad = np.full((hp, wp), np.float32(-3.0e38), dtype=np.float32)
+    zpad[:h, :w] = z
+    half = block // 2
+    qmax = zpad.reshape(hp // half, half, wp // half, half).max(axis=(1, 3))
+    bmax = qmax.reshape(hp // block, 2, wp // block, 2).max(axis=(1, 3))
+    return z, bmax, qmax
+
+
 def drop_centre_z(zm, x, y, *, radius_mm):
     """Numpy twin of kernels/dropcutter.py::drop (through tpath.gouge.lift_gouges). Lowest ball-centre height (mm) at (x, y) that keeps the ball on or above every mask pixel centre.
 

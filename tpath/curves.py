@@ -30,16 +30,15 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
 
 from .contours import extract_levels, thin
 from .distance import boundary_pixels, distance_field, nearest_seed
 from .inclination import Differentials, normals
+from .islands import islands
+from .label_stats import label_stats
 from .zmap import ZMap
 
 log = logging.getLogger(__name__)
-
-_EIGHT = np.ones((3, 3), dtype=bool)
 
 
 @dataclass
@@ -151,21 +150,19 @@ def _extra_levels(labels, field, uncovered, step_px):
     blob's level (px), a step that gives one level per blob, and each blob's region."""
     from .kernels import coverage
 
-    blobs, n = ndimage.label(uncovered, structure=_EIGHT)
+    blobs, blob_value = islands(uncovered.view(np.int8).astype(np.int32) - 1)  # 0-based ids, -1 covered
+    n = blob_value.size
     if n == 0:
         return None
-    on = blobs > 0
-    b = blobs[on] - 1
-    m = np.full(n, -np.inf)
-    np.maximum.at(m, b, field[on].astype(np.float64))
-    blob_region = np.zeros(n, dtype=np.int64)
-    np.maximum.at(blob_region, b, labels[on].astype(np.int64))
+    on = blobs >= 0
+    m = label_stats(blobs, field, n).max
+    blob_region = np.maximum(label_stats(blobs, labels.astype(np.float32), n).max, 0).astype(np.int64)
     s = step_px[blob_region]
     e = np.maximum(m - s / (2.0 * np.sqrt(2.0)), 0.5 * m)
     # neighbourhood of each blob (nearest blob within one step), inside its region
     dist, flat = nearest_seed(on)
     ext = np.empty(labels.shape, dtype=np.int32)
-    coverage.blob_reach(dist, flat, blobs.astype(np.int32, copy=False), np.ascontiguousarray(labels, dtype=np.int32),
+    coverage.blob_reach(dist, flat, blobs, np.ascontiguousarray(labels, dtype=np.int32),
                         blob_region.astype(np.int32), np.ascontiguousarray(s + 2.0), ext)
     return ext, e.astype(np.float64), np.full(n, 1e12), blob_region.astype(np.int32)
 

@@ -27,14 +27,19 @@ def _drop_grid(zm: ZMap) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     cached = getattr(zm, "_drop_grid_cache", None)
     if cached is not None and cached[0] is zm.z and cached[1] is zm.mask:
         return cached[2]
-    z = np.where(zm.mask, zm.z, np.float32(-3.0e38)).astype(np.float32)
-    h, w = z.shape
-    hp, wp = -(-h // BLOCK) * BLOCK, -(-w // BLOCK) * BLOCK
-    zpad = np.full((hp, wp), np.float32(-3.0e38), dtype=np.float32)
-    zpad[:h, :w] = z
-    half = BLOCK // 2
-    qmax = np.ascontiguousarray(zpad.reshape(hp // half, half, wp // half, half).max(axis=(1, 3)))
-    bmax = np.ascontiguousarray(qmax.reshape(hp // BLOCK, 2, wp // BLOCK, 2).max(axis=(1, 3)))
+    from . import runtime
+    from .kernels import dropcutter
+
+    runtime.ensure_init()
+    h, w = zm.z.shape
+    nbi, nbj = -(-h // BLOCK), -(-w // BLOCK)
+    z = np.empty((h, w), dtype=np.float32)
+    qmax = np.empty((2 * nbi, 2 * nbj), dtype=np.float32)
+    bmax = np.empty((nbi, nbj), dtype=np.float32)
+    dropcutter.drop_grid(
+        np.ascontiguousarray(zm.z, dtype=np.float32), np.ascontiguousarray(zm.mask, dtype=np.uint8),
+        -3.0e38, BLOCK // 2, z, qmax, bmax,
+    )
     grid = (z, bmax, qmax, BLOCK)
     zm._drop_grid_cache = (zm.z, zm.mask, grid)  # type: ignore[attr-defined]
     return grid

@@ -19,9 +19,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import ndimage
-
 from .distance import nearest_seed
+from .islands import islands
 from .label_stats import bin_values, label_stats
 
 REGION_DTYPE = np.dtype(
@@ -39,8 +38,6 @@ REGION_DTYPE = np.dtype(
         ("n_curves", "<i4"),
     ]
 )
-
-_EIGHT = np.ones((3, 3), dtype=bool)
 
 
 def group_count(theta_min: float, theta_max: float, epsilon: float) -> int:
@@ -132,28 +129,14 @@ def _islands(group_img: np.ndarray, barrier: np.ndarray | None = None) -> tuple[
     the island of its nearest non-barrier pixel, so an island never reaches
     across a crease.
     """
-    labels = np.full(group_img.shape, -1, dtype=np.int32)
     if barrier is not None and barrier.any():
-        inner = np.where(barrier, -1, group_img)
-        lab, ig = _islands(inner)
+        lab, ig = islands(np.where(barrier, -1, group_img))
         if (lab >= 0).any():
             _d, nearest = nearest_seed(lab >= 0)
             fill = barrier & (group_img >= 0)
             lab[fill] = lab.reshape(-1)[nearest[fill]]
         return lab, ig
-    island_group = []
-    offset = 0
-    k = int(group_img.max()) + 1 if group_img.size and group_img.max() >= 0 else 0
-    lab = np.empty(group_img.shape, dtype=np.int32)
-    for gid in range(k):  # one call per group (k is small: ~pi/2 / epsilon)
-        n = ndimage.label(group_img == gid, structure=_EIGHT, output=lab)
-        if n:
-            lab += offset - 1  # 0 (background) becomes offset - 1 < offset: not copied
-            np.copyto(labels, lab, where=lab >= offset)
-            island_group.append(np.full(n, gid, dtype=np.int32))
-            offset += n
-    ig = np.concatenate(island_group) if island_group else np.zeros(0, dtype=np.int32)
-    return labels, ig
+    return islands(group_img)
 
 
 def _border_counts(labels: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
