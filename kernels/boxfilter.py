@@ -11,30 +11,30 @@ normalisation by the mask's own window sum cancels the box area):
   differenced over ``d`` pixels, and the convex normal curvature from the
   Hessian's smallest eigenvalue (``tpath.stepover.convex_curvature``).
 
-Rows run in parallel for the horizontal pass and columns for the vertical
-one; pixel loops are nested range loops (a struct-for over an ndarray
-decomposes every index and is several times slower on the CPU). numpy twins: ``tpath._reference.smooth_theta_reference`` and
+Channels are interleaved per pixel, (H, W * C). A pass along the rows runs
+the rows in parallel; a pass down the columns runs strips of ``STRIP``
+adjacent columns in parallel, each keeping its STRIP running sums in
+registers while it walks down the rows, so every read and write is a
+contiguous stretch of a row and no pass needs a transposed copy. The
+first row pass reads the inputs directly and the last column pass writes
+the result, so each filter makes one pass per box and axis and no more.
+Pixel loops are nested range loops (a struct-for over an ndarray
+decomposes every index and is several times slower on the CPU). numpy
+twins: ``tpath._reference.smooth_theta_reference`` and
 ``convex_curvature_reference``. Checked on x64 (CPU).
 """
 
 import taichi as ti
 
+STRIP = 48  # columns per strip of a column pass: 24 pixels of 2 channels, 16 of 3
+
 
 @ti.func
-def _box(src: ti.template(), dst: ti.template(), n_ch: ti.i32, half: ti.i32, transpose: ti.template()):
-    """One box pass along rows: (H, W * C) -> (H, W * C), or written transposed -> (W, H * C).
-
-    dst[i, j * C + c] (or dst[j, i * C + c]) = sum of src[i, (j - half ..
-    j + half) * C + c] (zero outside), accumulated in float64. Two
-    transposed calls give the 2-D box sum in the original orientation with
-    every read contiguous (a pass down the columns would stride through
-    memory); the writes of a transposed call stride, so passes that can
-    stay in their orientation do.
-    """
-    h = src.shape[0]
+def _box_rows(src: ti.template(), dst: ti.template(), n_ch: ti.template(), half: ti.i32):
+    """One box pass along the rows: dst[i, j * C + c] = sum of src[i, (j - half .. j + half) * C + c], zero outside."""
     w = src.shape[1] // n_ch
-    for i in range(h):  # rows in parallel
-        for c in range(n_ch):
+    for i in range(src.shape[0]):  # rows in parallel
+        for c in ti.static(range(n_ch)):
             acc = ti.f64(0.0)
             for j in range(w + half):
                 if j < w:
@@ -44,10 +44,40 @@ def _box(src: ti.template(), dst: ti.template(), n_ch: ti.i32, half: ti.i32, tra
                     acc -= ti.cast(src[i, k * n_ch + c], ti.f64)
                 o = j - half
                 if o >= 0:
-                    if ti.static(transpose):
-                        dst[o, i * n_ch + c] = ti.cast(acc, ti.f32)
-                    else:
-                        dst[i, o * n_ch + c] = ti.cast(acc, ti.f32)
+                    dst[i, o * n_ch + c] = ti.cast(acc, ti.f32)
+
+
+@ti.func
+def _column_sums(src: ti.template(), acc: ti.template(), i: ti.i32, j0: ti.i32, half: ti.i32):
+    """Advance the running sums of the strip from column j0 to row i: add row i, drop row i - 2 half - 1."""
+    h = src.shape[0]
+    k = i - 2 * half - 1
+    if i < h:
+        for u in ti.static(range(STRIP // 24)):  # unrolled in loops of at most 32
+            for v in ti.static(range(24)):
+                acc[u * 24 + v] += ti.cast(src[i, j0 + u * 24 + v], ti.f64)
+    if k >= 0:
+        for u in ti.static(range(STRIP // 24)):
+            for v in ti.static(range(24)):
+                acc[u * 24 + v] -= ti.cast(src[k, j0 + u * 24 + v], ti.f64)
+
+
+@ti.func
+def _box_columns(src: ti.template(), dst: ti.template(), half: ti.i32):
+    """One box pass down the columns: dst[i, n] = sum of src[i - half .. i + half, n], zero outside.
+
+    The row length must be a multiple of STRIP (the scratch buffers are padded).
+    """
+    for s in range(src.shape[1] // STRIP):  # strips of columns in parallel
+        j0 = s * STRIP
+        acc = ti.Vector([0.0] * STRIP, dt=ti.f64)
+        for i in range(src.shape[0] + half):
+            _column_sums(src, acc, i, j0, half)
+            o = i - half
+            if o >= 0:
+                for u in ti.static(range(STRIP // 24)):
+                    for v in ti.static(range(24)):
+                        dst[o, j0 + u * 24 + v] = ti.cast(acc[u * 24 + v], ti.f32)
 
 
 @ti.kernel
@@ -57,36 +87,56 @@ def smooth_masked(
     support: ti.types.ndarray(dtype=ti.u8, ndim=2),
     half: ti.i32,
     a: ti.types.ndarray(dtype=ti.f32, ndim=2),
-    a_t: ti.types.ndarray(dtype=ti.f32, ndim=2),
     b: ti.types.ndarray(dtype=ti.f32, ndim=2),
-    b_t: ti.types.ndarray(dtype=ti.f32, ndim=2),
     out: ti.types.ndarray(dtype=ti.f32, ndim=2),
 ):
     """out = box2(theta * support) / box2(support) on support, theta elsewhere in the mask, NaN outside.
 
-    a : (H, 2 W) float32 scratch (theta and support interleaved) and a_t :
-    (W, 2 H) the same memory; b, b_t a second such buffer. box2 is two
-    passes of a (2 half + 1) box along each axis: both along the rows, one
-    transposing pass, both along the columns (as rows), one transposing back.
+    a, b : (H, Wp) float32 scratch, Wp >= 2 W a multiple of STRIP (theta
+    and support interleaved). box2 is two passes of a (2 half + 1) box
+    along each axis: rows, rows, columns, and a last column pass that
+    writes ``out``.
     """
-    for i in range(theta.shape[0]):  # rows in parallel
-        for j in range(theta.shape[1]):
-            on = support[i, j] != 0
-            a[i, 2 * j] = ti.select(on, theta[i, j], 0.0)
-            a[i, 2 * j + 1] = ti.select(on, 1.0, 0.0)
-    _box(a, b, 2, half, False)
-    _box(b, a_t, 2, half, True)
-    _box(a_t, b_t, 2, half, False)
-    _box(b_t, a, 2, half, True)
-    for i in range(theta.shape[0]):  # rows in parallel
-        for j in range(theta.shape[1]):
-            v = ti.math.nan
-            if mask[i, j] != 0:
-                v = theta[i, j]
-                den = a[i, 2 * j + 1]
-                if support[i, j] != 0 and den > 0.5:  # den counts pixels
-                    v = a[i, 2 * j] / den
-            out[i, j] = v
+    h = theta.shape[0]
+    w = theta.shape[1]
+    for i in range(h):  # rows in parallel: the first row pass, reading theta and support
+        acc0 = ti.f64(0.0)
+        acc1 = ti.f64(0.0)
+        for j in range(w + half):
+            if j < w:
+                if support[i, j] != 0:
+                    acc0 += ti.cast(theta[i, j], ti.f64)
+                    acc1 += 1.0
+            k = j - 2 * half - 1
+            if k >= 0:
+                if support[i, k] != 0:
+                    acc0 -= ti.cast(theta[i, k], ti.f64)
+                    acc1 -= 1.0
+            o = j - half
+            if o >= 0:
+                a[i, 2 * o] = ti.cast(acc0, ti.f32)
+                a[i, 2 * o + 1] = ti.cast(acc1, ti.f32)
+        for j in range(2 * w, a.shape[1]):
+            a[i, j] = 0.0
+    _box_rows(a, b, 2, half)  # the padding columns get sums too; they never reach out
+    _box_columns(b, a, half)
+    for s in range(a.shape[1] // STRIP):  # the last column pass, writing out
+        j0 = s * STRIP
+        acc = ti.Vector([0.0] * STRIP, dt=ti.f64)
+        for i in range(h + half):
+            _column_sums(a, acc, i, j0, half)
+            o = i - half
+            if o >= 0:
+                for t in ti.static(range(STRIP // 2)):
+                    j = j0 // 2 + t
+                    if j < w:
+                        v = ti.math.nan
+                        if mask[o, j] != 0:
+                            v = theta[o, j]
+                            den = ti.cast(acc[2 * t + 1], ti.f32)
+                            if support[o, j] != 0 and den > 0.5:  # den counts pixels
+                                v = ti.cast(acc[2 * t], ti.f32) / den
+                        out[o, j] = v
 
 
 @ti.kernel
@@ -104,42 +154,66 @@ def convex_curvature(
 ):
     """Largest convex normal curvature (1/mm, >= 0) at the box's scale; 0 outside the mask.
 
-    a : (H, 3 W) and b : (W, 3 H) float32 scratch. The mean gradient (sx, sy) over the
-    box is kept where more than ``min_count`` box pixels are on the surface; zxx, zyy and
-    zxy are central differences of it over d pixels (span = 2 d / sigma mm);
-    kappa = -lambda_min / sqrt(1 + sx^2 + sy^2), where every difference has
-    both ends defined, else 0.
+    a, b : (H, Wp) float32 scratch, Wp >= 3 W a multiple of STRIP. The mean
+    gradient (sx, sy) over the box is kept where more than ``min_count`` box
+    pixels are on the surface; zxx, zyy and zxy are central differences of
+    it over d pixels (span = 2 d / sigma mm); kappa = -lambda_min /
+    sqrt(1 + sx^2 + sy^2), where every difference has both ends defined,
+    else 0.
     """
     h = gx.shape[0]
     w = gx.shape[1]
-    for i in range(gx.shape[0]):  # rows in parallel
-        for j in range(gx.shape[1]):
-            on = mask[i, j] != 0
-            a[i, 3 * j] = ti.select(on, 1.0, 0.0)
-            a[i, 3 * j + 1] = ti.select(on, gx[i, j], 0.0)
-            a[i, 3 * j + 2] = ti.select(on, gy[i, j], 0.0)
-    _box(a, b, 3, half, True)
-    _box(b, a, 3, half, True)
-    # channel 0 := 1 where the mean is defined; channels 1, 2 := the mean gradient
-    for i in range(gx.shape[0]):  # rows in parallel
-        for j in range(gx.shape[1]):
-            wt = a[i, 3 * j]
-            if wt > min_count:
-                a[i, 3 * j + 1] = a[i, 3 * j + 1] / wt
-                a[i, 3 * j + 2] = a[i, 3 * j + 2] / wt
-                a[i, 3 * j] = 1.0
-            else:
-                a[i, 3 * j] = 0.0
-    for i in range(gx.shape[0]):  # rows in parallel
-        for j in range(gx.shape[1]):
+    for i in range(h):  # rows in parallel: the row pass, reading the mask and the gradient
+        c0 = ti.f64(0.0)
+        c1 = ti.f64(0.0)
+        c2 = ti.f64(0.0)
+        for j in range(w + half):
+            if j < w:
+                if mask[i, j] != 0:
+                    c0 += 1.0
+                    c1 += ti.cast(gx[i, j], ti.f64)
+                    c2 += ti.cast(gy[i, j], ti.f64)
+            k = j - 2 * half - 1
+            if k >= 0:
+                if mask[i, k] != 0:
+                    c0 -= 1.0
+                    c1 -= ti.cast(gx[i, k], ti.f64)
+                    c2 -= ti.cast(gy[i, k], ti.f64)
+            o = j - half
+            if o >= 0:
+                a[i, 3 * o] = ti.cast(c0, ti.f32)
+                a[i, 3 * o + 1] = ti.cast(c1, ti.f32)
+                a[i, 3 * o + 2] = ti.cast(c2, ti.f32)
+        for j in range(3 * w, a.shape[1]):
+            a[i, j] = 0.0
+    # the column pass; channel 0 := 1 where the mean is defined, channels 1, 2 := the mean gradient
+    for s in range(a.shape[1] // STRIP):  # strips of columns in parallel
+        j0 = s * STRIP
+        acc = ti.Vector([0.0] * STRIP, dt=ti.f64)
+        for i in range(h + half):
+            _column_sums(a, acc, i, j0, half)
+            o = i - half
+            if o >= 0:
+                for t in ti.static(range(STRIP // 3)):
+                    wt = ti.cast(acc[3 * t], ti.f32)
+                    if wt > min_count:
+                        b[o, j0 + 3 * t] = 1.0
+                        b[o, j0 + 3 * t + 1] = ti.cast(acc[3 * t + 1], ti.f32) / wt
+                        b[o, j0 + 3 * t + 2] = ti.cast(acc[3 * t + 2], ti.f32) / wt
+                    else:
+                        b[o, j0 + 3 * t] = 0.0
+                        b[o, j0 + 3 * t + 1] = ti.cast(acc[3 * t + 1], ti.f32)
+                        b[o, j0 + 3 * t + 2] = ti.cast(acc[3 * t + 2], ti.f32)
+    for i in range(h):  # rows in parallel
+        for j in range(w):
             k = ti.f32(0.0)
-            if (mask[i, j] != 0 and a[i, 3 * j] > 0.0 and d <= i < h - d and d <= j < w - d
-                    and a[i, 3 * (j - d)] > 0.0 and a[i, 3 * (j + d)] > 0.0 and a[i - d, 3 * j] > 0.0 and a[i + d, 3 * j] > 0.0):
-                zxx = (a[i, 3 * (j + d) + 1] - a[i, 3 * (j - d) + 1]) / span
-                zyy = (a[i + d, 3 * j + 2] - a[i - d, 3 * j + 2]) / span
-                zxy = 0.5 * ((a[i + d, 3 * j + 1] - a[i - d, 3 * j + 1]) / span + (a[i, 3 * (j + d) + 2] - a[i, 3 * (j - d) + 2]) / span)
+            if (mask[i, j] != 0 and b[i, 3 * j] > 0.0 and d <= i < h - d and d <= j < w - d
+                    and b[i, 3 * (j - d)] > 0.0 and b[i, 3 * (j + d)] > 0.0 and b[i - d, 3 * j] > 0.0 and b[i + d, 3 * j] > 0.0):
+                zxx = (b[i, 3 * (j + d) + 1] - b[i, 3 * (j - d) + 1]) / span
+                zyy = (b[i + d, 3 * j + 2] - b[i - d, 3 * j + 2]) / span
+                zxy = 0.5 * ((b[i + d, 3 * j + 1] - b[i - d, 3 * j + 1]) / span + (b[i, 3 * (j + d) + 2] - b[i, 3 * (j - d) + 2]) / span)
                 lam = 0.5 * (zxx + zyy) - ti.sqrt(0.25 * (zxx - zyy) ** 2 + zxy * zxy)
-                sx = a[i, 3 * j + 1]
-                sy = a[i, 3 * j + 2]
+                sx = b[i, 3 * j + 1]
+                sy = b[i, 3 * j + 2]
                 k = ti.max(-lam / ti.sqrt(1.0 + sx * sx + sy * sy), 0.0)
             out[i, j] = k

@@ -89,13 +89,11 @@ def smooth_theta(theta: np.ndarray, mask: np.ndarray, *, sigma_px: float, barrie
     support = m if barrier is None else (m != 0) & ~np.asarray(barrier, dtype=bool)
     t = np.ascontiguousarray(theta, dtype=np.float32)
     h, w = t.shape
-    a = np.empty(2 * h * w, dtype=np.float32)
-    b = np.empty(2 * h * w, dtype=np.float32)
+    wp = -(-2 * w // boxfilter.STRIP) * boxfilter.STRIP
+    a = np.empty((h, wp), dtype=np.float32)
+    b = np.empty((h, wp), dtype=np.float32)
     out = np.empty((h, w), dtype=np.float32)
-    boxfilter.smooth_masked(
-        t, m, np.ascontiguousarray(support, dtype=np.uint8), box_width(sigma_px) // 2,
-        a.reshape(h, 2 * w), a.reshape(w, 2 * h), b.reshape(h, 2 * w), b.reshape(w, 2 * h), out,
-    )
+    boxfilter.smooth_masked(t, m, np.ascontiguousarray(support, dtype=np.uint8), box_width(sigma_px) // 2, a, b, out)
     return out
 
 

@@ -84,8 +84,9 @@ def convex_curvature(
     half = w // 2
     d = max(1, half)
     h0, w0 = m.shape
-    a = np.empty((h0, 3 * w0), dtype=np.float32)
-    b = np.empty((w0, 3 * h0), dtype=np.float32)
+    wp = -(-3 * w0 // boxfilter.STRIP) * boxfilter.STRIP
+    a = np.empty((h0, wp), dtype=np.float32)
+    b = np.empty((h0, wp), dtype=np.float32)
     out = np.empty((h0, w0), dtype=np.float32)
     boxfilter.convex_curvature(
         np.ascontiguousarray(gx, dtype=np.float32),
