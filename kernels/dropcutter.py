@@ -27,6 +27,23 @@ def _centre(o: ti.f64, k: ti.i32, res: ti.f64) -> ti.f64:
 
 
 @ti.func
+def _may_exceed(zp: ti.f64, q: ti.f64, best: ti.f64) -> ti.i32:
+    """0 only when zp + sqrt(q) < best for certain (q >= 0), without a sqrt.
+
+    sqrt(q) < gap is tested as q < gap'^2 with gap' = gap - 1e-9 (1 + |best|)
+    mm and a relative margin of 1e-9 on the square, both far above the
+    rounding of either form, so a pixel or block that the rounded
+    ``zp + sqrt(q) >= best`` would take is never dropped here.
+    """
+    gap = best - zp - 1.0e-9 * (1.0 + ti.abs(best))
+    out = 1
+    if gap > 0.0:
+        if q < gap * gap * (1.0 - 1.0e-9):
+            out = 0
+    return out
+
+
+@ti.func
 def _may_reach(a0: ti.i32, b0: ti.i32, n: ti.i32, zmax: ti.f32, cx: ti.f64, cy: ti.f64, best: ti.f64,
                x0: ti.f64, y0: ti.f64, res: ti.f64, r2: ti.f64) -> ti.i32:
     """1 when the n x n pixels from (a0, b0), highest zmax, could lift the ball centred at (cx, cy) above best."""
@@ -36,7 +53,7 @@ def _may_reach(a0: ti.i32, b0: ti.i32, n: ti.i32, zmax: ti.f32, cx: ti.f64, cy: 
     z = ti.cast(zmax, ti.f64)
     out = 0
     if d2 <= r2 and z > -1.0e30:
-        if z + ti.sqrt(r2 - d2) > best:
+        if _may_exceed(z, r2 - d2, best):  # z + sqrt(r2 - d2) > best, erring towards 1
             out = 1
     return out
 
@@ -94,7 +111,8 @@ def drop(
                                     if zp > -1.0e30:
                                         px = _centre(x0, b, res)
                                         d2 = (px - cx) * (px - cx) + dy2
-                                        if d2 <= r2:
+                                        # the sqrt only for pixels that may reach best
+                                        if d2 <= r2 and _may_exceed(zp, r2 - d2, best):
                                             zc = zp + ti.sqrt(r2 - d2)
                                             if zc > best or (zc == best and bi >= 0 and (a < bi or (a == bi and b < bj))):
                                                 best = zc
