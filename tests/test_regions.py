@@ -82,6 +82,27 @@ def test_small_islands_merge_into_the_longest_neighbour():
     assert tab["theta_max_rad"][labels[0, 0]] > 0.85  # the merged speck widens its theta range, reported
 
 
+@settings(deadline=None, max_examples=40)
+@given(st.integers(0, 10_000), st.integers(2, 50), st.integers(2, 50), st.floats(2.0, 60.0))
+def test_merge_small_equals_its_whole_image_twin(seed, h, w, min_px):
+    # many islands of all sizes, some touching only diagonally, some on the image border
+    from scipy import ndimage
+
+    from tpath._reference import merge_small_reference
+    from tpath.islands import islands
+    from tpath.regions import merge_small
+
+    rng = np.random.default_rng(seed)
+    f = ndimage.uniform_filter(rng.normal(size=(h, w)), 3)
+    v = np.digitize(f, np.quantile(f, [0.25, 0.5, 0.75])).astype(np.int32)
+    v[rng.random((h, w)) < 0.03] = -1
+    lab, grp = islands(v)
+    got = merge_small(lab, grp, min_pixels=min_px)
+    want = merge_small_reference(lab, grp, min_pixels=min_px)
+    np.testing.assert_array_equal(got[0], want[0])
+    np.testing.assert_array_equal(got[1], want[1])
+
+
 def test_crease_kernel_equals_numpy_twin():
     from tpath._reference import creases_reference
 

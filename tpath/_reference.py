@@ -575,6 +575,93 @@ def bilinear_reference(imgs, rows, cols):
 
 
 # --------------------------------------------------------------------------- dropcutter.drop
+# --------------------------------------------------------------------------- regions.merge_small
+def _border_counts_reference(labels: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Shared border (8-neighbour pixel pairs) between distinct labels: (a, b, count), each pair both ways."""
+    pairs = []
+    h, w = labels.shape
+    padded = np.pad(labels, 1, constant_values=-1)
+    a = labels
+    for di, dj in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        b = padded[1 + di : h + 1 + di, 1 + dj : w + 1 + dj]
+        sel = (a != b) & (a >= 0) & (b >= 0)
+        pairs.append(np.stack([a[sel], b[sel]], 1))
+    p = np.concatenate(pairs) if pairs else np.zeros((0, 2), dtype=np.int64)
+    p = np.concatenate([p, p[:, ::-1]]).astype(np.int64)
+    if p.size == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64)
+    code = p[:, 0] * n + p[:, 1]
+    uniq, cnt = np.unique(code, return_counts=True)
+    return uniq // n, uniq % n, cnt
+
+
+def merge_small_reference(labels: np.ndarray, island_group: np.ndarray, *, min_pixels: float) -> tuple[np.ndarray, np.ndarray]:
+    """Twin of ``tpath.regions.merge_small`` (border counts over the whole image). Merge islands smaller than min_pixels into the neighbour they share most border with.
+
+    The shared borders are counted once over the image (8-neighbour pixel
+    pairs); the merging then runs on the island adjacency graph, smallest
+    island first: an island takes its best neighbour's id (most shared
+    border, ties to the larger area, then the lower id), the neighbour
+    inherits its area and borders, and a neighbour that is still small
+    comes up again in its turn. Islands with no neighbour stay. Returns the
+    labels renumbered 0..n-1 (in order of the old ids) and each new label's
+    group.
+    """
+    import heapq
+
+    labels = np.asarray(labels)
+    n = int(island_group.shape[0])
+    group = island_group.copy()
+    if n == 0:
+        return labels.copy(), group
+    areas = np.bincount(labels[labels >= 0], minlength=n).astype(np.int64)
+    small = (areas < min_pixels) & (areas > 0)
+    if not small.any():
+        return labels.copy(), group
+    a, b, cnt = _border_counts_reference(labels, n)
+    adj: dict[int, dict[int, int]] = {}
+    for x, y, c in zip(a.tolist(), b.tolist(), cnt.tolist()):  # one entry per adjacent island pair
+        adj.setdefault(x, {})[y] = c
+    area = areas.tolist()
+    target = np.arange(n)
+    heap = [(area[i], i) for i in np.nonzero(small)[0].tolist()]
+    heapq.heapify(heap)
+    while heap:
+        ar, s_ = heapq.heappop(heap)
+        if target[s_] != s_ or ar != area[s_] or area[s_] >= min_pixels:
+            continue  # merged already, stale entry, or grown large enough
+        nb = adj.get(s_, {})
+        if not nb:
+            continue
+        t = min(nb, key=lambda u: (-nb[u], -area[u], u))
+        target[s_] = t
+        area[t] += area[s_]
+        nt = adj.setdefault(t, {})
+        nt.pop(s_, None)
+        for u, c in nb.items():
+            if u == t:
+                continue
+            nt[u] = nt.get(u, 0) + c
+            nu = adj[u]
+            nu.pop(s_, None)
+            nu[t] = nu.get(t, 0) + c
+        adj.pop(s_, None)
+        if area[t] < min_pixels:
+            heapq.heappush(heap, (area[t], t))
+    # resolve chains (s -> t -> ...) by pointer jumping
+    for _ in range(64):
+        nxt = target[target]
+        if np.array_equal(nxt, target):
+            break
+        target = nxt
+    merged = np.where(labels >= 0, target[np.maximum(labels, 0)], -1)
+    present = np.unique(merged[merged >= 0])
+    remap = np.full(n, -1, dtype=np.int32)
+    remap[present] = np.arange(present.shape[0], dtype=np.int32)
+    out = np.where(merged >= 0, remap[np.maximum(merged, 0)], -1).astype(np.int32)
+    return out, group[present]
+
+
 def islands_reference(values):
     """numpy/scipy twin of ``tpath.islands.islands``: one 8-connected ``ndimage.label`` per value, value after value."""
     from scipy import ndimage

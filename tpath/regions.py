@@ -137,21 +137,34 @@ def _islands(group_img: np.ndarray, barrier: np.ndarray | None = None) -> tuple[
     return islands(group_img)
 
 
-def _border_counts(labels: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Shared border (8-neighbour pixel pairs) between distinct labels: (a, b, count), each pair both ways."""
-    pairs = []
+def _border_counts(labels: np.ndarray, n: int, small: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Shared border (8-neighbour pixel pairs) between distinct labels, both ways: (a, b, count).
+
+    Only the pairs that involve a ``small`` label (bool (n,)) are counted:
+    merging never reads the border between two islands that are both large.
+    The pixels of small islands are found once, and only their eight
+    neighbours are looked at.
+    """
     h, w = labels.shape
-    padded = np.pad(labels, 1, constant_values=-1)
-    a = labels
-    for di, dj in ((0, 1), (1, 0), (1, 1), (1, -1)):
-        b = padded[1 + di : h + 1 + di, 1 + dj : w + 1 + dj]
-        sel = (a != b) & (a >= 0) & (b >= 0)
-        pairs.append(np.stack([a[sel], b[sel]], 1))
-    p = np.concatenate(pairs) if pairs else np.zeros((0, 2), dtype=np.int64)
-    p = np.concatenate([p, p[:, ::-1]]).astype(np.int64)
-    if p.size == 0:
+    flat = labels.reshape(-1)
+    p = np.flatnonzero(small[np.maximum(flat, 0)] & (flat >= 0))  # pixels of small islands
+    pi, pj = np.divmod(p, w)
+    la = flat[p]
+    pairs = []
+    for di, dj in ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)):
+        qi, qj = pi + di, pj + dj
+        ok = (qi >= 0) & (qi < h) & (qj >= 0) & (qj < w)
+        lb = np.full(p.shape, -1, dtype=flat.dtype)
+        lb[ok] = flat[qi[ok] * w + qj[ok]]
+        sel = (lb >= 0) & (lb != la)
+        a, b = la[sel], lb[sel]
+        pairs.append(np.stack([a, b], 1))
+        big = ~small[b]  # the pair seen from the large side, which no small pixel scan gives
+        pairs.append(np.stack([b[big], a[big]], 1))
+    pr = np.concatenate(pairs).astype(np.int64) if pairs else np.zeros((0, 2), dtype=np.int64)
+    if pr.size == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64)
-    code = p[:, 0] * n + p[:, 1]
+    code = pr[:, 0] * n + pr[:, 1]
     uniq, cnt = np.unique(code, return_counts=True)
     return uniq // n, uniq % n, cnt
 
@@ -175,11 +188,11 @@ def merge_small(labels: np.ndarray, island_group: np.ndarray, *, min_pixels: flo
     group = island_group.copy()
     if n == 0:
         return labels.copy(), group
-    areas = np.bincount(labels[labels >= 0], minlength=n).astype(np.int64)
+    areas = np.bincount(labels.reshape(-1) + 1, minlength=n + 1)[1:].astype(np.int64)  # (-1 -> bin 0)
     small = (areas < min_pixels) & (areas > 0)
     if not small.any():
         return labels.copy(), group
-    a, b, cnt = _border_counts(labels, n)
+    a, b, cnt = _border_counts(labels, n, small)
     adj: dict[int, dict[int, int]] = {}
     for x, y, c in zip(a.tolist(), b.tolist(), cnt.tolist()):  # one entry per adjacent island pair
         adj.setdefault(x, {})[y] = c
@@ -215,12 +228,11 @@ def merge_small(labels: np.ndarray, island_group: np.ndarray, *, min_pixels: flo
         if np.array_equal(nxt, target):
             break
         target = nxt
-    merged = np.where(labels >= 0, target[np.maximum(labels, 0)], -1)
-    present = np.unique(merged[merged >= 0])
+    present = np.unique(target[areas > 0])
     remap = np.full(n, -1, dtype=np.int32)
     remap[present] = np.arange(present.shape[0], dtype=np.int32)
-    out = np.where(merged >= 0, remap[np.maximum(merged, 0)], -1).astype(np.int32)
-    return out, group[present]
+    lut = np.append(remap[target], np.int32(-1)).astype(np.int32)  # old id -> new id; index -1 -> -1
+    return lut[labels], group[present]
 
 
 def projected_step_px(step_mm, theta_max_rad, resolution: float):
