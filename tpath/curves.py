@@ -236,19 +236,19 @@ def cc_curves(
 
     # lift to 3D
     x, y = zm.xy_of(rr, cc_)
-    z, gx, gy = bilinear_many((zm.z, diffs.gx, diffs.gy), rr, cc_)
-    xyz = np.stack([x, y, z], axis=1)
-    nrm = normals(gx, gy)
+    xyz = np.stack([x, y, bilinear(zm.z, rr, cc_)], axis=1)
 
-    # thin to the chordal tolerance
+    # thin to the chordal tolerance; normals only at the points kept
     keep = thin(xyz, new_start, new_count, closed[order], tolerance=chordal_tolerance_mm)
     kc = np.add.reduceat(keep.astype(np.int64), new_start) if new_start.size else np.zeros(0, np.int64)
     ks = np.cumsum(kc) - kc
+    rk, ck = rr[keep], cc_[keep]
+    gx, gy = bilinear_many((diffs.gx, diffs.gy), rk, ck)
     return CCCurves(
-        rows=rr[keep],
-        cols=cc_[keep],
+        rows=rk,
+        cols=ck,
         xyz=xyz[keep],
-        normal=nrm[keep],
+        normal=normals(gx, gy),
         start=ks.astype(np.int64),
         count=kc.astype(np.int64),
         closed=closed[order],

@@ -21,7 +21,7 @@ import math
 import numpy as np
 from .distance import nearest_seed
 from .islands import islands
-from .label_stats import bin_values, label_stats
+from .label_stats import bin_values, label_stats, masked_range
 
 REGION_DTYPE = np.dtype(
     [
@@ -55,8 +55,7 @@ def groups(theta: np.ndarray, mask: np.ndarray, *, epsilon: float) -> tuple[np.n
     m = np.asarray(mask, dtype=bool)
     if not m.any():
         return np.full(theta.shape, -1, dtype=np.int32), np.zeros(0)
-    tm = np.where(m, theta, np.float32(np.nan))
-    lo, hi = float(np.fmin.reduce(tm, axis=None)), float(np.fmax.reduce(tm, axis=None))
+    lo, hi = masked_range(theta, m)
     k = group_count(lo, hi, epsilon)
     width = (hi - lo) / k if hi > lo else 1.0
     g = bin_values(theta, m, lo=lo, width=width, k=k)
