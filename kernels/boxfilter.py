@@ -26,7 +26,7 @@ twins: ``tpath._reference.smooth_theta_reference`` and
 
 import taichi as ti
 
-STRIP = 48  # columns per strip of a column pass: 24 pixels of 2 channels, 16 of 3
+STRIP = 24  # columns per strip of a column pass: 12 pixels of 2 channels, 8 of 3
 
 
 @ti.func
