@@ -152,7 +152,7 @@ def _extra_levels(labels, field, uncovered, step_px):
     blob's level (px), a step that gives one level per blob, and each blob's region."""
     from .kernels import coverage
 
-    blobs, blob_value = islands(uncovered.view(np.int8).astype(np.int32) - 1)  # 0-based ids, -1 covered
+    blobs, blob_value = islands(uncovered.astype(np.int32) - 1)  # 0-based ids, -1 where covered
     n = blob_value.size
     if n == 0:
         return None

@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
 from .distance import nearest_seed
 from .islands import islands
 from .label_stats import bin_values, label_stats, masked_range
