@@ -92,23 +92,3 @@ def bin_values(
                 g = ti.max(g, 0)
             out[i, j] = g
 
-
-@ti.kernel
-def masked_range(
-    values: ti.types.ndarray(dtype=ti.f32, ndim=2),
-    mask: ti.types.ndarray(dtype=ti.u8, ndim=2),
-    lo: ti.types.ndarray(dtype=ti.f32, ndim=1),
-    hi: ti.types.ndarray(dtype=ti.f32, ndim=1),
-):
-    """lo[i], hi[i] = min and max of row i over the mask, ignoring NaN (+inf / -inf when none)."""
-    for i in range(values.shape[0]):  # rows in parallel
-        a = ti.math.inf
-        b = -ti.math.inf
-        for j in range(values.shape[1]):
-            if mask[i, j] != 0:
-                v = values[i, j]
-                if v == v:  # not NaN
-                    a = ti.min(a, v)
-                    b = ti.max(b, v)
-        lo[i] = a
-        hi[i] = b

@@ -134,7 +134,7 @@ def test_smoothing_kernel_equals_numpy_twin(barrier):
 
 
 def test_label_stats_equal_numpy():
-    from tpath.label_stats import bin_values, label_stats, masked_range
+    from tpath.label_stats import bin_values, label_stats
 
     rng = np.random.default_rng(8)
     labels = rng.integers(-1, 7, (123, 77)).astype(np.int32)
@@ -151,10 +151,6 @@ def test_label_stats_equal_numpy():
     np.maximum.at(hi, lab, v)
     assert np.array_equal(st.min, lo) and np.array_equal(st.max, hi)
     assert st.count[4] == 0 and np.isnan(st.mean[4])
-    vn = values.copy()
-    vn[::7, ::5] = np.nan  # NaN is ignored, as by np.fmin / np.fmax
-    assert masked_range(vn, labels >= 0) == (float(np.nanmin(vn[labels >= 0])), float(np.nanmax(vn[labels >= 0])))
-    assert masked_range(values, np.zeros(values.shape, bool)) == (np.inf, -np.inf)
     g = bin_values(values, labels >= 0, lo=-1.0, width=0.5, k=3)
     t = values.astype(np.float64)
     want = np.where(labels >= 0, np.clip(np.floor((t + 1.0) / 0.5), 0, 2), -1)

@@ -25,23 +25,15 @@ def islands(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if v.size == 0:
         return np.full(v.shape, -1, dtype=np.int32), np.zeros(0, dtype=np.int32)
     counts = np.empty(h, dtype=np.int32)
-    ik.count_runs(v, counts)
+    row_max = np.empty(h, dtype=np.int32)
+    ik.count_runs(v, counts, row_max)
     offsets = np.zeros(h + 1, dtype=np.int32)
     np.cumsum(counts, out=offsets[1:])
     n_runs = int(offsets[-1])
-    m = max(n_runs, 1)
-    start = np.empty(m, dtype=np.int32)
-    end = np.empty(m, dtype=np.int32)
-    value = np.empty(m, dtype=np.int32)
-    parent = np.empty(m, dtype=np.int32)
-    if n_runs:
-        ik.emit_runs(v, offsets, start, end, value)
-        ik.join_runs(offsets, start[:n_runs], end[:n_runs], value[:n_runs], parent[:n_runs])
-    roots = np.flatnonzero(parent[:n_runs] == np.arange(n_runs))  # raster order of first pixels
-    order = roots[np.argsort(value[roots], kind="stable")]  # value after value
-    rank = np.empty(n_runs if n_runs else 1, dtype=np.int32)
-    rank[order] = np.arange(order.size, dtype=np.int32)
-    run_label = np.ascontiguousarray(rank[parent[:n_runs]]) if n_runs else rank
+    if n_runs == 0:
+        return np.full(v.shape, -1, dtype=np.int32), np.zeros(0, dtype=np.int32)
+    start, end, value, parent, run_label, island_value = (np.empty(n_runs, dtype=np.int32) for _ in range(6))
+    per_value = np.zeros(int(row_max.max()) + 1, dtype=np.int32)
     labels = np.empty((h, w), dtype=np.int32)
-    ik.paint_runs(offsets, start, end, run_label, labels)
-    return labels, value[order].astype(np.int32)
+    n = ik.label_runs(v, offsets, start, end, value, parent, per_value, run_label, island_value, labels)
+    return labels, island_value[:n].copy()

@@ -57,20 +57,6 @@ def label_stats(labels: np.ndarray, values: np.ndarray, n: int, *, exclude: np.n
     return LabelStats(count.sum(axis=0)[:n], total.sum(axis=0)[:n], lo.min(axis=0)[:n], hi.max(axis=0)[:n])
 
 
-def masked_range(values: np.ndarray, mask: np.ndarray) -> tuple[float, float]:
-    """Smallest and largest value (float) of ``values`` (H, W) over ``mask``, NaN ignored; (inf, -inf) when none."""
-    from .kernels import labels as lk
-
-    runtime.ensure_init()
-    val = np.ascontiguousarray(values, dtype=np.float32)
-    if val.ndim != 2 or val.size == 0:
-        return float("inf"), float("-inf")
-    lo = np.empty(val.shape[0], dtype=np.float32)
-    hi = np.empty(val.shape[0], dtype=np.float32)
-    lk.masked_range(val, np.ascontiguousarray(mask, dtype=np.uint8), lo, hi)
-    return float(lo.min()), float(hi.max())
-
-
 def bin_values(values: np.ndarray, mask: np.ndarray, *, lo: float, width: float, k: int) -> np.ndarray:
     """(H, W) int32: min(floor((v - lo)/width), k - 1) inside the mask (values >= lo), -1 outside."""
     from .kernels import labels as lk

@@ -22,7 +22,7 @@ import numpy as np
 
 from .distance import nearest_seed
 from .islands import islands
-from .label_stats import bin_values, label_stats, masked_range
+from .label_stats import bin_values, label_stats
 
 REGION_DTYPE = np.dtype(
     [
@@ -56,7 +56,8 @@ def groups(theta: np.ndarray, mask: np.ndarray, *, epsilon: float) -> tuple[np.n
     m = np.asarray(mask, dtype=bool)
     if not m.any():
         return np.full(theta.shape, -1, dtype=np.int32), np.zeros(0)
-    lo, hi = masked_range(theta, m)
+    tm = np.where(m, theta, np.float32(np.nan))  # (numpy: a kernel here costs a fresh process more than it saves)
+    lo, hi = float(np.fmin.reduce(tm, axis=None)), float(np.fmax.reduce(tm, axis=None))
     k = group_count(lo, hi, epsilon)
     width = (hi - lo) / k if hi > lo else 1.0
     g = bin_values(theta, m, lo=lo, width=width, k=k)
