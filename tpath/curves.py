@@ -138,8 +138,8 @@ def _recheck(uncovered, labels, field, rows, cols, step_px) -> np.ndarray:
     key = np.unique(np.clip(np.rint(rows), 0, h - 1).astype(np.int64) * w + np.clip(np.rint(cols), 0, w - 1).astype(np.int64))
     pts = np.stack([key // w, key % w], 1)
     s = step_px[labels[ii, jj]]
-    # no vertex farther than the widest rule allows can cover: the search stops there (d = inf)
-    reach = float(np.max(np.maximum(0.5 * s, s / np.sqrt(2.0)) + 1.0)) * (1.0 + 1e-9) + 1e-9
+    # no vertex farther than the wider rule (s/sqrt(2) + 1) allows can cover: the search stops there (d = inf)
+    reach = (float(s.max()) / np.sqrt(2.0) + 1.0) * (1.0 + 1e-9)
     d, _ = cKDTree(pts).query(np.stack([ii, jj], 1), k=1, distance_upper_bound=reach)
     ok = (d <= 0.5 * s + 1.0) | ((field[ii, jj] < 0.5 * s) & (d <= s / np.sqrt(2.0) + 1.0))
     out = uncovered.copy()
