@@ -136,8 +136,6 @@ def derivatives(
                     crease[i, j] = ti.u8(0)
             else:
                 cf = 0
-                if ti.static(want_crease):
-                    cf = _crease_at(z, mask, i, j, res, tan_a)  # stored last: no store between the reads
                 c = z[i, j]
                 # n[di, dj] with di along rows (+Y), dj along columns (+X)
                 zmm = c
@@ -164,7 +162,11 @@ def derivatives(
                     zpm = z[i + 1, j - 1]
                     zp0 = z[i + 1, j]
                     zpp = z[i + 1, j + 1]
+                    if ti.static(want_crease):  # both axes have both neighbours: _crease_at on the values read
+                        cf = _jump((z0p - c) * res, (c - z0m) * res, tan_a) | _jump((zp0 - c) * res, (c - zm0) * res, tan_a)
                 else:
+                    if ti.static(want_crease):
+                        cf = _crease_at(z, mask, i, j, res, tan_a)  # stored last: no store between the reads
                     zmm = _diag(z, mask, i, j, -1, -1)
                     zm0 = _axis(z, mask, i, j, -1, 0)
                     zmp = _diag(z, mask, i, j, -1, 1)
