@@ -45,10 +45,10 @@ def _may_exceed(zp: ti.f64, q: ti.f64, best: ti.f64) -> ti.i32:
 
 @ti.func
 def _may_reach(a0: ti.i32, b0: ti.i32, n: ti.i32, zmax: ti.f32, cx: ti.f64, cy: ti.f64, best: ti.f64,
-               x0: ti.f64, y0: ti.f64, res: ti.f64, r2: ti.f64) -> ti.i32:
+               xs: ti.template(), ys: ti.template(), r2: ti.f64) -> ti.i32:
     """1 when the n x n pixels from (a0, b0), highest zmax, could lift the ball centred at (cx, cy) above best."""
-    dy = ti.max(0.0, ti.max(_centre(y0, a0, res) - cy, cy - _centre(y0, a0 + n - 1, res)))
-    dx = ti.max(0.0, ti.max(_centre(x0, b0, res) - cx, cx - _centre(x0, b0 + n - 1, res)))
+    dy = ti.max(0.0, ti.max(ys[a0] - cy, cy - ys[a0 + n - 1]))
+    dx = ti.max(0.0, ti.max(xs[b0] - cx, cx - xs[b0 + n - 1]))
     d2 = dx * dx + dy * dy
     z = ti.cast(zmax, ti.f64)
     out = 0
@@ -71,8 +71,15 @@ def drop(
     radius: ti.f64,
     z_out: ti.types.ndarray(dtype=ti.f64, ndim=1),
     pixel_out: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    xs: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    ys: ti.types.ndarray(dtype=ti.f64, ndim=1),
 ):
-    """z_out[i] = max(xyz[i, 2], drop height); pixel_out[i] = touched (row, col) when higher, else -1."""
+    """z_out[i] = max(xyz[i, 2], drop height); pixel_out[i] = touched (row, col) when higher, else -1.
+
+    xs, ys : (bw B,), (bh B,) float64 scratch, filled here with the pixel
+    centres (mm) of every column and row of the blocks (``_centre``), so a
+    pixel test looks its centre up instead of dividing by the resolution.
+    """
     h = zmap.shape[0]
     w = zmap.shape[1]
     bh = block_max.shape[0]
@@ -80,6 +87,10 @@ def drop(
     k = ti.cast(radius * res, ti.i32) + 1
     half = block // 2
     r2 = radius * radius
+    for b in range(xs.shape[0]):
+        xs[b] = _centre(x0, b, res)
+    for a in range(ys.shape[0]):
+        ys[a] = _centre(y0, a, res)
     for i in range(xyz.shape[0]):
         cx = xyz[i, 0]
         cy = xyz[i, 1]
@@ -94,7 +105,7 @@ def drop(
         b1 = ti.min(w - 1, cj + k) // block
         for ba in range(a0, ti.min(bh, a1 + 1)):
             for bb in range(b0, ti.min(bw, b1 + 1)):
-                if _may_reach(ba * block, bb * block, block, block_max[ba, bb], cx, cy, best, x0, y0, res, r2):
+                if _may_reach(ba * block, bb * block, block, block_max[ba, bb], cx, cy, best, xs, ys, r2):
                     # the block's four B/2 x B/2 quarters, each tested on its own maximum
                     for q in range(4):
                         qa = ba * 2 + q // 2
@@ -102,14 +113,14 @@ def drop(
                         a0_ = qa * half
                         b0_ = qb * half
                         if (a0_ < h and b0_ < w
-                                and _may_reach(a0_, b0_, half, quarter_max[qa, qb], cx, cy, best, x0, y0, res, r2)):
+                                and _may_reach(a0_, b0_, half, quarter_max[qa, qb], cx, cy, best, xs, ys, r2)):
                             for a in range(a0_, ti.min(h, a0_ + half)):
-                                py = _centre(y0, a, res)
+                                py = ys[a]
                                 dy2 = (py - cy) * (py - cy)
                                 for b in range(b0_, ti.min(w, b0_ + half)):
                                     zp = ti.cast(zmap[a, b], ti.f64)
                                     if zp > -1.0e30:
-                                        px = _centre(x0, b, res)
+                                        px = xs[b]
                                         d2 = (px - cx) * (px - cx) + dy2
                                         # the sqrt only for pixels that may reach best
                                         if d2 <= r2 and _may_exceed(zp, r2 - d2, best):

@@ -67,7 +67,9 @@ def lift_gouges(zm: ZMap, cc: np.ndarray, normal: np.ndarray, sel: np.ndarray, *
     pix = np.empty((idx.size, 2), dtype=np.int32)
     start = np.ascontiguousarray(centre.copy())
     start[:, 2] += tol_mm  # only heights above the ball's own centre (plus tol) matter
-    dropcutter.drop(start, z, bmax, qmax, block, zm.origin_mm[0], zm.origin_mm[1], zm.resolution, float(radius_mm), zc, pix)
+    xs, ys = np.empty(bmax.shape[1] * block), np.empty(bmax.shape[0] * block)  # pixel centres, filled by the kernel
+    dropcutter.drop(start, z, bmax, qmax, block, zm.origin_mm[0], zm.origin_mm[1], zm.resolution, float(radius_mm), zc, pix,
+                    xs, ys)
     lift = pix[:, 0] >= 0
     if not lift.any():
         return cc, normal, 0
