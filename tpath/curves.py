@@ -204,8 +204,11 @@ def _extra_levels(labels, field, uncovered, step_px):
     if n == 0:
         return None
     on = blobs >= 0
-    m = label_stats(blobs, field, n).max
-    blob_region = np.maximum(label_stats(blobs, labels.astype(np.float32), n).max, 0).astype(np.int64)
+    # per-blob maxima over the blob pixels alone (a few thousand), as one (1, N) row
+    at = np.flatnonzero(on)
+    b_at = blobs.ravel()[at][None, :]
+    m = label_stats(b_at, field.ravel()[at][None, :], n).max
+    blob_region = np.maximum(label_stats(b_at, labels.ravel()[at].astype(np.float32)[None, :], n).max, 0).astype(np.int64)
     s = step_px[blob_region]
     e = np.maximum(m - s / (2.0 * np.sqrt(2.0)), 0.5 * m)
     # neighbourhood of each blob (nearest blob within one step), inside its region
