@@ -3,7 +3,13 @@
 Only standard HDF5 types are written: numbers, fixed-size arrays, compound
 tables and UTF-8 strings, so ``h5dump`` and any HDF5 library read them.
 Images are stored chunked with gzip level 1 (standard filters), shuffled
-where that pays (all but the mean curvature).
+where that pays (all but the mean curvature); so are the tool path's arrays.
+tpath applies the two filters itself and writes each finished chunk
+(:func:`_write_filtered`): the byte shuffle in numpy and the deflate with
+ISA-L (``isal``, the same zlib stream as zlib's level 1, about ten times
+faster; stdlib ``zlib`` when isal is missing). The file declares the
+standard shuffle and deflate filters, so every HDF5 reader inflates it as
+if HDF5 had compressed it.
 A part file is written to a temporary name beside its destination and
 renamed, so a reader never sees half a file.
 """
@@ -18,6 +24,11 @@ from typing import Any
 
 import h5py
 import numpy as np
+
+try:  # ISA-L's deflate: the same zlib stream, about ten times faster than zlib at level 1
+    from isal.isal_zlib import compress as _deflate
+except ImportError:  # pragma: no cover - isal is a dependency; stdlib zlib gives the same format
+    from zlib import compress as _deflate
 
 from .atomic import temp_beside
 from .errors import TpathError
@@ -59,6 +70,9 @@ def _set_attrs(obj: h5py.HLObject, attrs: dict[str, Any]) -> None:
 _NO_SHUFFLE = {"mean_curvature"}
 
 
+_CHUNK_BYTES = 2**18  # 256 KiB: a 256 x 256 float32 image tile
+
+
 def _image_kwargs(shape: tuple[int, ...], name: str = "") -> dict[str, Any]:
     if len(shape) != 2 or shape[0] * shape[1] < 4096:
         return {}
@@ -66,12 +80,55 @@ def _image_kwargs(shape: tuple[int, ...], name: str = "") -> dict[str, Any]:
                 shuffle=name not in _NO_SHUFFLE)
 
 
+def _rows_kwargs(arr: np.ndarray) -> dict[str, Any]:
+    """Chunks of whole rows (about 256 KiB) with shuffle + gzip 1 for an array of more than 4096 values."""
+    if arr.size <= 4096 or arr.ndim == 0:
+        return {}
+    row = max(1, int(np.prod(arr.shape[1:], dtype=np.int64)) * arr.dtype.itemsize)
+    rows = int(min(arr.shape[0], max(1, _CHUNK_BYTES // row)))
+    return dict(chunks=(rows,) + arr.shape[1:], compression="gzip", compression_opts=1, shuffle=True)
+
+
+def _filtered_chunk(block: np.ndarray, shuffle: bool) -> bytes:
+    """The bytes HDF5's shuffle then deflate (level 1) filters make of one full chunk."""
+    raw = np.ascontiguousarray(block)
+    if shuffle and raw.dtype.itemsize > 1:  # HDF5's shuffle: byte k of every element, k = 0 .. itemsize - 1
+        data = raw.view(np.uint8).reshape(-1, raw.dtype.itemsize).T.tobytes()
+    else:
+        data = raw.tobytes()
+    return _deflate(data, 1)
+
+
+def _write_filtered(g: h5py.Group, name: str, arr: np.ndarray, kw: dict[str, Any]) -> h5py.Dataset:
+    """Create dataset ``name`` with ``kw`` (chunks, gzip 1, shuffle or not) and write ``arr`` chunk by chunk,
+    each filtered here (:func:`_filtered_chunk`); without filters in ``kw``, a plain write.
+
+    Edge chunks are padded to the full chunk shape with zeros, as HDF5 stores
+    them; readers see only the dataset's extent.
+    """
+    if kw.get("compression") != "gzip" or kw.get("compression_opts") != 1:
+        return g.create_dataset(name, data=arr, **kw)
+    arr = np.ascontiguousarray(arr)
+    ds = g.create_dataset(name, shape=arr.shape, dtype=arr.dtype, **kw)
+    chunks = ds.chunks
+    shuffle = bool(kw.get("shuffle"))
+    counts = [-(-n // c) for n, c in zip(arr.shape, chunks)]
+    for index in np.ndindex(*counts):
+        start = tuple(i * c for i, c in zip(index, chunks))
+        block = arr[tuple(slice(s0, s0 + c) for s0, c in zip(start, chunks))]
+        if block.shape != chunks:
+            full = np.zeros(chunks, dtype=arr.dtype)
+            full[tuple(slice(0, n) for n in block.shape)] = block
+            block = full
+        ds.id.write_direct_chunk(start, _filtered_chunk(block, shuffle), 0)
+    return ds
+
+
 def _write_toolpath(g: h5py.Group, tp: Toolpath, *, full: bool) -> None:
     names = _TOOLPATH_ARRAYS + (_TOOLPATH_EXTRA if full else ())
     for name in names:
         arr = np.asarray(getattr(tp, name))
-        kw = dict(compression="gzip", compression_opts=1, shuffle=True) if arr.size > 4096 else {}
-        g.create_dataset(name, data=arr, **kw)
+        _write_filtered(g, name, arr, _rows_kwargs(arr))
     if full:
         g.create_dataset("curves", data=np.asarray(tp.curves, dtype=CURVE_DTYPE))
 
@@ -89,7 +146,7 @@ def _write(f: h5py.File, r: PartResult) -> None:
         im = f.create_group("image")
         for name in _IMAGE_ARRAYS:
             arr = np.asarray(getattr(r.image, name)).astype(_IMAGE_DTYPES[name], copy=False)
-            im.create_dataset(name, data=arr, **_image_kwargs(arr.shape, name))
+            _write_filtered(im, name, arr, _image_kwargs(arr.shape, name))
         im.attrs["resolution_px_per_mm"] = float(r.image.resolution_px_per_mm)
         im.attrs["margin_mm"] = float(r.image.margin_mm)
         im.attrs["origin_mm"] = np.asarray(r.image.origin_mm, dtype=np.float64)
@@ -108,7 +165,7 @@ def _write(f: h5py.File, r: PartResult) -> None:
     if r.scallop is not None:
         vg = f.create_group("verify")
         s = np.asarray(r.scallop, dtype=np.float32)
-        vg.create_dataset("scallop", data=s, **_image_kwargs(s.shape))
+        _write_filtered(vg, "scallop", s, _image_kwargs(s.shape))
         vg["scallop"].attrs["units"] = "mm"
 
 
