@@ -65,15 +65,16 @@ def _axis(z: ti.template(), mask: ti.template(), i: ti.i32, j: ti.i32, di: ti.i3
 
 
 @ti.func
-def _diag(z: ti.template(), mask: ti.template(), i: ti.i32, j: ti.i32, di: ti.i32, dj: ti.i32) -> ti.f32:
-    """z at p + (di, dj) for a diagonal step; mirror, else the sum of the two axis steps."""
+def _neighbour(z: ti.template(), mask: ti.template(), i: ti.i32, j: ti.i32, di: ti.i32, dj: ti.i32) -> ti.f32:
+    """z at p + (di, dj): the pixel, else the mirror extrapolation; else, for a diagonal step, the sum of
+    the two axis steps (:func:`_axis`), and for an axis step the centre value."""
     c = z[i, j]
     v = c
     if _inside(mask, i + di, j + dj):
         v = z[i + di, j + dj]
     elif _inside(mask, i - di, j - dj):
         v = 2.0 * c - z[i - di, j - dj]
-    else:
+    elif di != 0 and dj != 0:
         v = _axis(z, mask, i, j, di, 0) + _axis(z, mask, i, j, 0, dj) - c
     return v
 
@@ -167,14 +168,20 @@ def derivatives(
                 else:
                     if ti.static(want_crease):
                         cf = _crease_at(z, mask, i, j, res, tan_a)  # stored last: no store between the reads
-                    zmm = _diag(z, mask, i, j, -1, -1)
-                    zm0 = _axis(z, mask, i, j, -1, 0)
-                    zmp = _diag(z, mask, i, j, -1, 1)
-                    z0m = _axis(z, mask, i, j, 0, -1)
-                    z0p = _axis(z, mask, i, j, 0, 1)
-                    zpm = _diag(z, mask, i, j, 1, -1)
-                    zp0 = _axis(z, mask, i, j, 1, 0)
-                    zpp = _diag(z, mask, i, j, 1, 1)
+                    # the eight neighbours in row-major order, by one (runtime) loop: one inlined copy of
+                    # the rule instead of eight keeps the kernel quick to translate in every process
+                    nb = ti.Vector([c, c, c, c, c, c, c, c], dt=ti.f32)
+                    for k in range(8):
+                        q = k + k // 4  # skip the centre (index 4 of the 3 x 3)
+                        nb[k] = _neighbour(z, mask, i, j, q // 3 - 1, q % 3 - 1)
+                    zmm = nb[0]
+                    zm0 = nb[1]
+                    zmp = nb[2]
+                    z0m = nb[3]
+                    z0p = nb[4]
+                    zpm = nb[5]
+                    zp0 = nb[6]
+                    zpp = nb[7]
                 sx = (zmp + 2.0 * z0p + zpp) - (zmm + 2.0 * z0m + zpm)
                 sy = (zpm + 2.0 * zp0 + zpp) - (zmm + 2.0 * zm0 + zmp)
                 dx = sx * res / 8.0
