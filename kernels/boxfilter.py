@@ -30,22 +30,34 @@ twins: ``tpath._reference.smooth_theta_reference`` and
 ``convex_curvature_reference``. Checked on x64 (CPU).
 """
 
+import numpy as np
 import taichi as ti
 
 STRIP = 24  # columns per strip of a column pass: 12 pixels of 2 channels, 8 of 3
 
 
+def strips(a: np.ndarray) -> np.ndarray:
+    """A (H, Wp) scratch image (Wp a multiple of STRIP) as (H, Wp / STRIP, STRIP): its strips, no copy."""
+    return a.reshape(a.shape[0], a.shape[1] // STRIP, STRIP)
+
+
+STRIP_F32 = ti.types.vector(STRIP, ti.f32)  # one strip's values on one row: a scratch image seen as (H, Wp / STRIP)
+
+
 @ti.func
-def _column_sums(src: ti.template(), acc: ti.template(), i: ti.i32, j0: ti.i32, half: ti.i32):
-    """Advance the running sums of the strip from column j0 to row i: add row i, drop row i - 2 half - 1."""
+def _column_sums(src: ti.template(), acc: ti.template(), i: ti.i32, s: ti.i32, half: ti.i32):
+    """Advance the running sums of strip s (``src`` the strip view) to row i: add row i, drop row i - 2 half - 1.
+
+    Whole-strip vector operations: Taichi expands them into the STRIP
+    scalar operations in C++, not in its Python front end, so the kernel
+    stays quick to translate in every process.
+    """
     h = src.shape[0]
     k = i - 2 * half - 1
     if i < h:
-        for v in ti.static(range(STRIP)):
-            acc[v] += ti.cast(src[i, j0 + v], ti.f64)
+        acc += ti.cast(src[i, s], ti.f64)
     if k >= 0:
-        for v in ti.static(range(STRIP)):
-            acc[v] -= ti.cast(src[k, j0 + v], ti.f64)
+        acc -= ti.cast(src[k, s], ti.f64)
 
 
 @ti.kernel
@@ -56,13 +68,16 @@ def smooth_masked(
     half: ti.i32,
     a: ti.types.ndarray(dtype=ti.f32, ndim=2),
     b: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    a_s: ti.types.ndarray(dtype=STRIP_F32, ndim=2),
+    b_s: ti.types.ndarray(dtype=STRIP_F32, ndim=2),
     out: ti.types.ndarray(dtype=ti.f32, ndim=2),
     rep: ti.i32,
 ):
     """out = box2(theta * support) / box2(support) on support, theta elsewhere in the mask, NaN outside.
 
     a, b : (H, Wp) float32 scratch, Wp >= 2 W a multiple of STRIP (theta
-    and support interleaved). box2 is two passes of a (2 half + 1) box
+    and support interleaved); a_s, b_s : the same buffers as (H, Wp / STRIP)
+    strips (``strips``). box2 is two passes of a (2 half + 1) box
     along each axis. Each axis takes one walk: the first box's running sum
     is written to ``a`` and, rounded to float32 as a separate pass would
     have read it, fed straight into the second box's running sum, which
@@ -107,24 +122,23 @@ def smooth_masked(
             if o2 >= 0:
                 b[i, 2 * o2] = ti.cast(bcc0, ti.f32)
                 b[i, 2 * o2 + 1] = ti.cast(bcc1, ti.f32)
-    for t_s in range(a.shape[1] // STRIP * rep):  # both column boxes in one walk per strip, writing out
+    for t_s in range(a_s.shape[1] * rep):  # both column boxes in one walk per strip, writing out
         if t_s % rep != 0:
             continue
-        j0 = t_s // rep * STRIP
+        s = t_s // rep
+        j0 = s * STRIP
         acc = ti.Vector([0.0] * STRIP, dt=ti.f64)
         bcc = ti.Vector([0.0] * STRIP, dt=ti.f64)
         for i in range(h + 2 * half):
-            _column_sums(b, acc, i, j0, half)
+            _column_sums(b_s, acc, i, s, half)
             o = i - half  # first box's output row, the second box's input row
             if 0 <= o < h:
-                for v in ti.static(range(STRIP)):
-                    x = ti.cast(acc[v], ti.f32)
-                    a[o, j0 + v] = x
-                    bcc[v] += ti.cast(x, ti.f64)
+                x = ti.cast(acc, ti.f32)
+                a_s[o, s] = x
+                bcc += ti.cast(x, ti.f64)
             k2 = o - 2 * half - 1
             if k2 >= 0:
-                for v in ti.static(range(STRIP)):
-                    bcc[v] -= ti.cast(a[k2, j0 + v], ti.f64)
+                bcc -= ti.cast(a_s[k2, s], ti.f64)
             o2 = o - half
             if o2 >= 0:
                 for t in ti.static(range(STRIP // 2)):
@@ -149,13 +163,15 @@ def convex_curvature(
     span: ti.f32,
     min_count: ti.f32,
     a: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    a_s: ti.types.ndarray(dtype=STRIP_F32, ndim=2),
     b: ti.types.ndarray(dtype=ti.f32, ndim=2),
     out: ti.types.ndarray(dtype=ti.f32, ndim=2),
     rep: ti.i32,
 ):
     """Largest convex normal curvature (1/mm, >= 0) at the box's scale; 0 outside the mask.
 
-    a, b : (H, Wp) float32 scratch, Wp >= 3 W a multiple of STRIP. The mean
+    a, b : (H, Wp) float32 scratch, Wp >= 3 W a multiple of STRIP; a_s : a
+    as (H, Wp / STRIP) strips (``strips``). The mean
     gradient (sx, sy) over the box is kept where more than ``min_count`` box
     pixels are on the surface; zxx, zyy and zxy are central differences of
     it over d pixels (span = 2 d / sigma mm); kappa = -lambda_min /
@@ -188,13 +204,14 @@ def convex_curvature(
         for j in range(3 * w, a.shape[1]):
             a[i, j] = 0.0
     # the column pass; channel 0 := 1 where the mean is defined, channels 1, 2 := the mean gradient
-    for t_s in range(a.shape[1] // STRIP * rep):  # strips of columns in parallel, one per task
+    for t_s in range(a_s.shape[1] * rep):  # strips of columns in parallel, one per task
         if t_s % rep != 0:
             continue
-        j0 = t_s // rep * STRIP
+        s = t_s // rep
+        j0 = s * STRIP
         acc = ti.Vector([0.0] * STRIP, dt=ti.f64)
         for i in range(h + half):
-            _column_sums(a, acc, i, j0, half)
+            _column_sums(a_s, acc, i, s, half)
             o = i - half
             if o >= 0:
                 for t in ti.static(range(STRIP // 3)):

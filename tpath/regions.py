@@ -96,8 +96,8 @@ def smooth_theta(theta: np.ndarray, mask: np.ndarray, *, sigma_px: float, barrie
     a = np.empty((h, wp), dtype=np.float32)
     b = np.empty((h, wp), dtype=np.float32)
     out = np.empty((h, w), dtype=np.float32)
-    boxfilter.smooth_masked(t, m, np.ascontiguousarray(support, dtype=np.uint8), box_width(sigma_px) // 2, a, b, out,
-                            runtime.loop_rep())
+    boxfilter.smooth_masked(t, m, np.ascontiguousarray(support, dtype=np.uint8), box_width(sigma_px) // 2, a, b,
+                            boxfilter.strips(a), boxfilter.strips(b), out, runtime.loop_rep())
     return out
 
 

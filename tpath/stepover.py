@@ -97,6 +97,7 @@ def convex_curvature(
         2.0 * d / resolution,
         0.5 * (2 * half + 1) ** 2,
         a,
+        boxfilter.strips(a),
         b,
         out,
         runtime.loop_rep(),
