@@ -109,6 +109,29 @@ def _crease_at(z: ti.template(), mask: ti.template(), i: ti.i32, j: ti.i32, res:
     return flag
 
 
+@ti.func
+def _store(gx: ti.template(), gy: ti.template(), theta: ti.template(), curv: ti.template(), crease: ti.template(),
+           i: ti.i32, j: ti.i32, c: ti.f32, zmm: ti.f32, zm0: ti.f32, zmp: ti.f32, z0m: ti.f32, z0p: ti.f32,
+           zpm: ti.f32, zp0: ti.f32, zpp: ti.f32, res: ti.f32, cf: ti.i32, want_crease: ti.template()):
+    """Gradient, inclination, curvature (and crease flag cf) of pixel (i, j) from its 3 x 3 values, stored."""
+    sx = (zmp + 2.0 * z0p + zpp) - (zmm + 2.0 * z0m + zpm)
+    sy = (zpm + 2.0 * zp0 + zpp) - (zmm + 2.0 * zm0 + zmp)
+    dx = sx * res / 8.0
+    dy = sy * res / 8.0
+    gx[i, j] = dx
+    gy[i, j] = dy
+    theta[i, j] = _atan_pos(ti.sqrt(dx * dx + dy * dy))  # atan |grad|
+    r2 = res * res
+    zxx = (z0p - 2.0 * c + z0m) * r2
+    zyy = (zp0 - 2.0 * c + zm0) * r2
+    zxy = (zpp - zpm - zmp + zmm) * r2 / 4.0
+    g2 = 1.0 + dx * dx + dy * dy
+    num = (1.0 + dy * dy) * zxx - 2.0 * dx * dy * zxy + (1.0 + dx * dx) * zyy
+    curv[i, j] = num / (2.0 * g2 * ti.sqrt(g2))
+    if ti.static(want_crease):
+        crease[i, j] = ti.cast(cf, ti.u8)
+
+
 @ti.kernel
 def derivatives(
     z: ti.types.ndarray(dtype=ti.f32, ndim=2),
@@ -121,13 +144,25 @@ def derivatives(
     angle: ti.f32,
     crease: ti.types.ndarray(dtype=ti.u8, ndim=2),
     want_crease: ti.template(),
+    border: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    n_border: ti.types.ndarray(dtype=ti.i32, ndim=1),
 ):
     """Gradient (mm/mm), inclination (rad) and mean curvature (1/mm), NaN outside the mask; and, when
     ``want_crease``, the C0 creases (:func:`_crease_at`) for ``angle`` (rad) from the same neighbourhood
-    reads (else ``crease`` is not touched: pass any (1, 1) array)."""
+    reads (else ``crease`` is not touched: pass any (1, 1) array).
+
+    The first loop does every pixel whose 3 x 3 neighbourhood is on the
+    surface and lists the others of the mask in ``border`` ((H W,) int32
+    scratch, row-major indices; ``n_border`` (1,) int32, zero on entry,
+    counts them); the second loop does those, each neighbour by the
+    extrapolation rule. Apart, the first loop's body stays small, and the
+    rule is translated once.
+    """
     tan_a = ti.tan(angle)
-    for i in range(z.shape[0]):  # rows in parallel, columns in order (no index division)
-        for j in range(z.shape[1]):
+    h = z.shape[0]
+    w = z.shape[1]
+    for i in range(h):  # rows in parallel, columns in order (no index division)
+        for j in range(w):
             if mask[i, j] == 0:
                 gx[i, j] = ti.math.nan
                 gy[i, j] = ti.math.nan
@@ -136,25 +171,14 @@ def derivatives(
                 if ti.static(want_crease):
                     crease[i, j] = ti.u8(0)
             else:
-                cf = 0
-                c = z[i, j]
-                # n[di, dj] with di along rows (+Y), dj along columns (+X)
-                zmm = c
-                zm0 = c
-                zmp = c
-                z0m = c
-                z0p = c
-                zpm = c
-                zp0 = c
-                zpp = c
-                h = z.shape[0]
-                w = z.shape[1]
                 full = 0
                 if 0 < i < h - 1 and 0 < j < w - 1:
                     if (mask[i - 1, j - 1] & mask[i - 1, j] & mask[i - 1, j + 1] & mask[i, j - 1] & mask[i, j + 1]
                             & mask[i + 1, j - 1] & mask[i + 1, j] & mask[i + 1, j + 1]) != 0:
                         full = 1
-                if full == 1:  # fast path: the whole 3 x 3 neighbourhood is on the surface
+                if full == 1:  # the whole 3 x 3 neighbourhood is on the surface
+                    c = z[i, j]
+                    # z[di, dj] with di along rows (+Y), dj along columns (+X)
                     zmm = z[i - 1, j - 1]
                     zm0 = z[i - 1, j]
                     zmp = z[i - 1, j + 1]
@@ -163,38 +187,25 @@ def derivatives(
                     zpm = z[i + 1, j - 1]
                     zp0 = z[i + 1, j]
                     zpp = z[i + 1, j + 1]
+                    cf = 0
                     if ti.static(want_crease):  # both axes have both neighbours: _crease_at on the values read
                         cf = _jump((z0p - c) * res, (c - z0m) * res, tan_a) | _jump((zp0 - c) * res, (c - zm0) * res, tan_a)
+                    _store(gx, gy, theta, curv, crease, i, j, c, zmm, zm0, zmp, z0m, z0p, zpm, zp0, zpp, res, cf,
+                           want_crease)
                 else:
-                    if ti.static(want_crease):
-                        cf = _crease_at(z, mask, i, j, res, tan_a)  # stored last: no store between the reads
-                    # the eight neighbours in row-major order, by one (runtime) loop: one inlined copy of
-                    # the rule instead of eight keeps the kernel quick to translate in every process
-                    nb = ti.Vector([c, c, c, c, c, c, c, c], dt=ti.f32)
-                    for k in range(8):
-                        q = k + k // 4  # skip the centre (index 4 of the 3 x 3)
-                        nb[k] = _neighbour(z, mask, i, j, q // 3 - 1, q % 3 - 1)
-                    zmm = nb[0]
-                    zm0 = nb[1]
-                    zmp = nb[2]
-                    z0m = nb[3]
-                    z0p = nb[4]
-                    zpm = nb[5]
-                    zp0 = nb[6]
-                    zpp = nb[7]
-                sx = (zmp + 2.0 * z0p + zpp) - (zmm + 2.0 * z0m + zpm)
-                sy = (zpm + 2.0 * zp0 + zpp) - (zmm + 2.0 * zm0 + zmp)
-                dx = sx * res / 8.0
-                dy = sy * res / 8.0
-                gx[i, j] = dx
-                gy[i, j] = dy
-                theta[i, j] = _atan_pos(ti.sqrt(dx * dx + dy * dy))  # atan |grad|
-                r2 = res * res
-                zxx = (z0p - 2.0 * c + z0m) * r2
-                zyy = (zp0 - 2.0 * c + zm0) * r2
-                zxy = (zpp - zpm - zmp + zmm) * r2 / 4.0
-                g2 = 1.0 + dx * dx + dy * dy
-                num = (1.0 + dy * dy) * zxx - 2.0 * dx * dy * zxy + (1.0 + dx * dx) * zyy
-                curv[i, j] = num / (2.0 * g2 * ti.sqrt(g2))
-                if ti.static(want_crease):
-                    crease[i, j] = ti.cast(cf, ti.u8)
+                    border[ti.atomic_add(n_border[0], 1)] = i * w + j
+    for t in range(n_border[0]):  # the mask's border pixels (a few per thousand), in any order
+        p = border[t]
+        i = p // w
+        j = p - i * w
+        c = z[i, j]
+        cf = 0
+        if ti.static(want_crease):
+            cf = _crease_at(z, mask, i, j, res, tan_a)
+        # the eight neighbours in row-major order, by one (runtime) loop over one copy of the rule
+        nb = ti.Vector([c, c, c, c, c, c, c, c], dt=ti.f32)
+        for k in range(8):
+            q = k + k // 4  # skip the centre (index 4 of the 3 x 3)
+            nb[k] = _neighbour(z, mask, i, j, q // 3 - 1, q % 3 - 1)
+        _store(gx, gy, theta, curv, crease, i, j, c, nb[0], nb[1], nb[2], nb[3], nb[4], nb[5], nb[6], nb[7], res, cf,
+               want_crease)

@@ -57,7 +57,12 @@ def differentials(z: np.ndarray, mask: np.ndarray, *, resolution: float,
     out = [np.empty_like(z) for _ in range(4)]
     want = crease_angle_rad is not None
     crease = np.empty(z.shape if want else (1, 1), dtype=np.uint8)
-    stencil.derivatives(z, m, float(resolution), *out, float(crease_angle_rad) if want else 0.5, crease, want)
+    if z.size >= 2**31:
+        raise ValueError(f"z: {z.shape[0]} x {z.shape[1]} pixels, more than the 2^31 - 1 a pass can index")
+    border = np.empty(z.size, dtype=np.int32)  # scratch: only the border pixels' entries are written
+    n_border = np.zeros(1, dtype=np.int32)
+    stencil.derivatives(z, m, float(resolution), *out, float(crease_angle_rad) if want else 0.5, crease, want,
+                        border.reshape(-1), n_border)
     return Differentials(*out, crease=crease.view(bool) if want else None)
 
 
