@@ -47,13 +47,14 @@ def _keep_freed_memory() -> bool:
     """Let glibc reuse freed image buffers instead of returning them to the OS.
 
     A plan allocates and frees dozens of image-sized temporaries (4 MB each
-    at 1000^2). By default glibc serves each from a fresh mmap and unmaps it
-    on free, so every temporary pays a page fault per 4 KiB page on first
-    touch: 10-15 % of a paper-sized plan. Raising the mmap and trim
-    thresholds (to glibc's maximum, 32 MiB, and 1 GiB) keeps such buffers on
-    the heap for reuse; larger ones are still mapped. Peak memory is
-    unchanged; freed memory stays with the process. Linux/glibc only;
-    ``TPATH_MALLOC=0`` turns it off.
+    at 1000^2, 64 MB at 4096^2). By default glibc serves each from a fresh
+    mmap and unmaps it on free, so every temporary pays a page fault per
+    page on first touch: 10-15 % of a paper-sized plan, and about 12 ms per
+    64 MB image. Raising the mmap and trim thresholds (to glibc's maximum,
+    32 MiB, and 1 GiB) keeps such buffers on the heap for reuse, and
+    ``M_MMAP_MAX = 0`` does the same for the larger images of big parts.
+    Peak memory is unchanged; freed memory stays with the process. Linux/glibc
+    only; ``TPATH_MALLOC=0`` turns it off.
     """
     if os.environ.get("TPATH_MALLOC", "1") == "0":
         return False
@@ -61,8 +62,9 @@ def _keep_freed_memory() -> bool:
         import ctypes
 
         libc = ctypes.CDLL("libc.so.6")
-        m_trim_threshold, m_mmap_threshold = -1, -3
-        return bool(libc.mallopt(m_mmap_threshold, 32 * 2**20)) and bool(libc.mallopt(m_trim_threshold, 2**30))
+        m_trim_threshold, m_mmap_threshold, m_mmap_max = -1, -3, -4
+        return (bool(libc.mallopt(m_mmap_threshold, 32 * 2**20)) and bool(libc.mallopt(m_trim_threshold, 2**30))
+                and bool(libc.mallopt(m_mmap_max, 0)))
     except (OSError, AttributeError):  # not glibc
         return False
 
