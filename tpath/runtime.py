@@ -53,8 +53,8 @@ def _keep_freed_memory() -> bool:
     64 MB image. Raising the mmap and trim thresholds (to glibc's maximum,
     32 MiB, and 1 GiB) keeps such buffers on the heap for reuse, and
     ``M_MMAP_MAX = 0`` does the same for the larger images of big parts.
-    Peak memory is unchanged; freed memory stays with the process. Linux/glibc
-    only; ``TPATH_MALLOC=0`` turns it off.
+    Peak memory barely moves (a 4096^2 part: 995 -> 1,012 MB); freed memory
+    stays with the process. Linux/glibc only; ``TPATH_MALLOC=0`` turns it off.
     """
     if os.environ.get("TPATH_MALLOC", "1") == "0":
         return False
