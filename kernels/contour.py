@@ -332,17 +332,34 @@ def emit_segments(field: ti.types.ndarray(dtype=ti.f32, ndim=2),
 
 
 @ti.kernel
-def link_segments(seg_cell: ti.types.ndarray(dtype=ti.i32, ndim=1),
-                  seg_level: ti.types.ndarray(dtype=ti.i32, ndim=1),
-                  seg_side: ti.types.ndarray(dtype=ti.i32, ndim=1),
-                  row_offset: ti.types.ndarray(dtype=ti.i32, ndim=1),
-                  n_cols: ti.i32,
-                  nxt: ti.types.ndarray(dtype=ti.i32, ndim=1),
-                  has_prev: ti.types.ndarray(dtype=ti.i32, ndim=1)):
-    """nxt[s] = the segment that continues s (-1 if none); has_prev[t] = 1 for every successor.
+def link_and_chain(seg_cell: ti.types.ndarray(dtype=ti.i32, ndim=1),
+                   seg_level: ti.types.ndarray(dtype=ti.i32, ndim=1),
+                   seg_side: ti.types.ndarray(dtype=ti.i32, ndim=1),
+                   row_offset: ti.types.ndarray(dtype=ti.i32, ndim=1),
+                   n_cols: ti.i32,
+                   nxt: ti.types.ndarray(dtype=ti.i32, ndim=1),
+                   has_prev: ti.types.ndarray(dtype=ti.i32, ndim=1),
+                   seg_pts: ti.types.ndarray(dtype=ti.f64, ndim=2),
+                   visited: ti.types.ndarray(dtype=ti.i32, ndim=1),
+                   out_pts: ti.types.ndarray(dtype=ti.f64, ndim=2),
+                   ch_seg: ti.types.ndarray(dtype=ti.i32, ndim=1),
+                   ch_start: ti.types.ndarray(dtype=ti.i32, ndim=1),
+                   ch_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
+                   ch_closed: ti.types.ndarray(dtype=ti.i32, ndim=1),
+                   n_out: ti.types.ndarray(dtype=ti.i32, ndim=1)):
+    """Link the segments, then chain them into polylines: one kernel, so a process loads one module.
 
-    n_cols = W - 1 cells per row; has_prev must be zero on entry. Each crossing
-    point ends at most one segment and starts at most one, so no write races.
+    Link (segments in parallel): nxt[s] = the segment that continues s (-1
+    if none); has_prev[t] = 1 for every successor. n_cols = W - 1 cells per
+    row; has_prev must be zero on entry. Each crossing point ends at most one
+    segment and starts at most one, so no write races.
+
+    Chain (one thread, deterministic): open chains first, in the order of
+    their head segment, then cycles in the order of their lowest segment.
+    out_pts: (>= n + n_open, 2) float64 (2 n always suffices); a chain gets
+    the start point of each segment, plus the end point of its last segment
+    when open. visited must be zero on entry. n_out[0] = chains written,
+    n_out[1] = points written, n_out[2] = zero-length segments.
     """
     n_rows = row_offset.shape[0] - 1
     for s in range(seg_cell.shape[0]):
@@ -394,27 +411,6 @@ def link_segments(seg_cell: ti.types.ndarray(dtype=ti.i32, ndim=1),
         nxt[s] = res
         if res >= 0:
             has_prev[res] = 1
-
-
-@ti.kernel
-def chain_segments(nxt: ti.types.ndarray(dtype=ti.i32, ndim=1),
-                   has_prev: ti.types.ndarray(dtype=ti.i32, ndim=1),
-                   seg_pts: ti.types.ndarray(dtype=ti.f64, ndim=2),
-                   visited: ti.types.ndarray(dtype=ti.i32, ndim=1),
-                   out_pts: ti.types.ndarray(dtype=ti.f64, ndim=2),
-                   ch_seg: ti.types.ndarray(dtype=ti.i32, ndim=1),
-                   ch_start: ti.types.ndarray(dtype=ti.i32, ndim=1),
-                   ch_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
-                   ch_closed: ti.types.ndarray(dtype=ti.i32, ndim=1),
-                   n_out: ti.types.ndarray(dtype=ti.i32, ndim=1)):
-    """Chain segments into polylines (one thread, deterministic).
-
-    Open chains first, in the order of their head segment, then cycles in the
-    order of their lowest segment. out_pts: (n + n_open, 2) float64; a chain
-    gets the start point of each segment, plus the end point of its last
-    segment when open. visited must be zero on entry. n_out[0] = chains
-    written, n_out[1] = points written, n_out[2] = zero-length segments.
-    """
     n = nxt.shape[0]
     ti.loop_config(serialize=True)
     for _ in range(1):

@@ -210,20 +210,20 @@ def extract_levels(
 
     nxt = np.empty(n, np.int32)
     has_prev = np.zeros(n, np.int32)
-    kc.link_segments(seg_cell, seg_level, seg_side, row_offset, w - 1, nxt, has_prev)
-    n_open = n - int(np.count_nonzero(has_prev))
     visited = np.zeros(n, np.int32)
-    out_pts = np.empty((n + n_open, 2), np.float64)
+    out_pts = np.empty((2 * n, 2), np.float64)  # n + n_open points, n_open <= n
     ch_seg = np.empty(n, np.int32)
     ch_start = np.empty(n, np.int32)
     ch_count = np.empty(n, np.int32)
     ch_closed = np.empty(n, np.int32)
     n_out = np.zeros(3, np.int32)
-    kc.chain_segments(nxt, has_prev, seg_pts, visited, out_pts,
+    kc.link_and_chain(seg_cell, seg_level, seg_side, row_offset, w - 1, nxt, has_prev, seg_pts, visited, out_pts,
                       ch_seg, ch_start, ch_count, ch_closed, n_out)
+    n_open = n - int(np.count_nonzero(has_prev))
     k = int(n_out[0])
-    if int(n_out[1]) != out_pts.shape[0]:
+    if int(n_out[1]) != n + n_open:
         raise PlanningError("contour chaining wrote an unexpected number of points")
+    out_pts = out_pts[: n + n_open]
     ch_seg = ch_seg[:k]
     cell = seg_cell[ch_seg]
     rows = cell // (w - 1)
