@@ -27,6 +27,22 @@ import taichi as ti
 EMPTY = 3.0e38
 
 
+@ti.func
+def _may_lower(cz: ti.f64, q: ti.f64, m: ti.f32) -> ti.i32:
+    """0 only when cz - sqrt(q) >= m for certain (q >= 0), so the rounded height cannot be below m.
+
+    sqrt(q) < gap is tested as q < gap^2 (1 - 1e-9) with gap = cz - m -
+    1e-9 (1 + |cz|) mm: margins far above the rounding of either form, and
+    no square root (``kernels.dropcutter._may_exceed`` is the same test).
+    """
+    gap = cz - ti.cast(m, ti.f64) - 1.0e-9 * (1.0 + ti.abs(cz))
+    out = 1
+    if gap > 0.0:
+        if q < gap * gap * (1.0 - 1.0e-9):
+            out = 0
+    return out
+
+
 @ti.kernel
 def sweep_balls(
     centres: ti.types.ndarray(dtype=ti.f64, ndim=2),
@@ -35,11 +51,23 @@ def sweep_balls(
     y0: ti.f64,
     res: ti.f64,
     machined: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    xs: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    ys: ti.types.ndarray(dtype=ti.f64, ndim=1),
 ):
-    """Lower ``machined`` (H, W) float32 mm by every ball of ``centres`` (N, 3) float64 mm."""
+    """Lower ``machined`` (H, W) float32 mm by every ball of ``centres`` (N, 3) float64 mm.
+
+    xs (W,), ys (H,) float64 scratch: filled here with the pixel centres
+    (mm), so a pixel looks its centre up instead of dividing by the
+    resolution. A pixel whose height the ball surely cannot lower
+    (:func:`_may_lower`) skips the square root.
+    """
     h = machined.shape[0]
     w = machined.shape[1]
     r2 = radius * radius
+    for ix in range(w):
+        xs[ix] = x0 + (ti.cast(ix, ti.f64) + 0.5) / res
+    for iy in range(h):
+        ys[iy] = y0 + (ti.cast(iy, ti.f64) + 0.5) / res
     for b in range(centres.shape[0]):
         cx = centres[b, 0]
         cy = centres[b, 1]
@@ -50,7 +78,7 @@ def sweep_balls(
         r_lo = ti.max(0, ti.cast(flo_r, ti.i32))
         r_hi = ti.min(h - 1, ti.cast(fhi_r, ti.i32))
         for iy in range(r_lo, r_hi + 1):
-            dy = y0 + (ti.cast(iy, ti.f64) + 0.5) / res - cy
+            dy = ys[iy] - cy
             dy2 = dy * dy
             if dy2 <= r2:
                 # the chord of the disc on this row, widened by one pixel
@@ -60,9 +88,12 @@ def sweep_balls(
                 c_lo = ti.max(0, ti.cast(flo_c, ti.i32))
                 c_hi = ti.min(w - 1, ti.cast(fhi_c, ti.i32))
                 for ix in range(c_lo, c_hi + 1):
-                    dx = x0 + (ti.cast(ix, ti.f64) + 0.5) / res - cx
+                    dx = xs[ix] - cx
                     d2 = dx * dx + dy2
                     if d2 <= r2:
-                        v = ti.cast(cz - ti.sqrt(r2 - d2), ti.f32)
-                        if v < machined[iy, ix]:
-                            ti.atomic_min(machined[iy, ix], v)
+                        q = r2 - d2
+                        m = machined[iy, ix]
+                        if _may_lower(cz, q, m):
+                            v = ti.cast(cz - ti.sqrt(q), ti.f32)
+                            if v < m:
+                                ti.atomic_min(machined[iy, ix], v)

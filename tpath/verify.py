@@ -143,7 +143,8 @@ def sweep_balls(
     h, w = int(shape[0]), int(shape[1])
     out = np.full((h, w), ksweep.EMPTY, dtype=np.float32)
     if cen.shape[0] and h and w:
-        ksweep.sweep_balls(cen, float(radius_mm), float(origin_mm[0]), float(origin_mm[1]), float(resolution), out)
+        ksweep.sweep_balls(cen, float(radius_mm), float(origin_mm[0]), float(origin_mm[1]), float(resolution), out,
+                           np.empty(w), np.empty(h))
     out[out >= np.float32(ksweep.EMPTY)] = np.nan
     return out
 
