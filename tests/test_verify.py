@@ -97,6 +97,37 @@ def test_ball_centres_split_moves_evenly_and_skip_rapids():
     np.testing.assert_allclose(got[7:, 2], [5.0, 4.75, 4.5, 4.25, 4.0])
 
 
+@settings(deadline=None, max_examples=30)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 90), st.integers(1, 60), st.sampled_from([2.0, 5.0, 10.0]))
+def test_banded_and_ball_parallel_kernels_give_the_same_image(seed, h, w, res):
+    """The CPU's banded sweep (no atomics) and the GPU's thread-per-ball sweep, both run here, bit for bit."""
+    from tpath import runtime
+    from tpath.kernels import sweep as ksweep
+    from tpath.verify import _bands
+
+    runtime.ensure_init()
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 400))
+    extent = np.array([w / res, h / res])
+    xy = np.cumsum(rng.normal(scale=0.3, size=(n, 2)), axis=0) % (extent * 1.2) - 0.1 * extent  # a wandering path
+    cen = np.ascontiguousarray(np.c_[xy, rng.normal(size=n)])
+    radius = float(rng.uniform(0.1, 2.5))
+    images = []
+    for banded in (False, True):
+        out = np.full((h, w), ksweep.EMPTY, dtype=np.float32)
+        args = (cen, radius, -0.2, 0.1, res, out, np.empty(w), np.empty(h))
+        if banded:
+            start, balls = _bands(cen, radius, 0.1, res, h)
+            assert start[-1] == balls.shape[0] and np.all(np.diff(start) >= 0)
+            ksweep.sweep_bands(*args, ksweep.BAND_ROWS, start, balls, runtime.loop_rep())
+        else:
+            ksweep.sweep_balls(*args)
+        images.append(out)
+    np.testing.assert_array_equal(images[0], images[1])
+    want = ref.sweep_balls_reference(cen, radius_mm=radius, origin_mm=(-0.2, 0.1), shape=(h, w), resolution=res)
+    np.testing.assert_array_equal(np.where(images[1] >= np.float32(ksweep.EMPTY), np.float32(np.nan), images[1]), want)
+
+
 def test_sweep_balls_skips_far_and_nonfinite_balls():
     cen = np.array([[1e9, 0.0, 0.0], [np.nan, 1.0, 1.0], [0.5, 0.5, 1.0]])
     out = sweep_balls(cen, radius_mm=0.3, origin_mm=(0.0, 0.0), shape=(4, 4), resolution=4.0)

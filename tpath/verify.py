@@ -143,10 +143,39 @@ def sweep_balls(
     h, w = int(shape[0]), int(shape[1])
     out = np.full((h, w), ksweep.EMPTY, dtype=np.float32)
     if cen.shape[0] and h and w:
-        ksweep.sweep_balls(cen, float(radius_mm), float(origin_mm[0]), float(origin_mm[1]), float(resolution), out,
-                           np.empty(w), np.empty(h))
+        args = (cen, float(radius_mm), float(origin_mm[0]), float(origin_mm[1]), float(resolution), out,
+                np.empty(w), np.empty(h))
+        if runtime.is_gpu():  # a thread per ball, atomic minima
+            ksweep.sweep_balls(*args)
+        else:  # a thread per band of rows, plain minima
+            start, balls = _bands(cen, float(radius_mm), float(origin_mm[1]), float(resolution), h)
+            ksweep.sweep_bands(*args, ksweep.BAND_ROWS, start, balls, runtime.loop_rep())
     out[out >= np.float32(ksweep.EMPTY)] = np.nan
     return out
+
+
+def _bands(cen: np.ndarray, radius: float, y0: float, res: float, h: int) -> tuple[np.ndarray, np.ndarray]:
+    """The balls that may reach each band of ``kernels.sweep.BAND_ROWS`` rows: (band_start (n_bands + 1,) int64,
+    band_balls int32), band by band, each ball's rows as the kernel bounds them, one row wider each side."""
+    from .kernels import sweep as ksweep
+
+    band = ksweep.BAND_ROWS
+    n_bands = -(-h // band)
+    cy = cen[:, 1]
+    flo = np.clip(np.floor((cy - radius - y0) * res - 0.5) - 2.0, -1.0, float(h))
+    fhi = np.clip(np.ceil((cy + radius - y0) * res - 0.5) + 2.0, -1.0, float(h))
+    r_lo = np.maximum(flo.astype(np.int64), 0)
+    r_hi = np.minimum(fhi.astype(np.int64), h - 1)
+    b_lo = r_lo // band
+    count = np.where(r_hi >= r_lo, r_hi // band - b_lo + 1, 0)
+    total = int(count.sum())
+    first = np.cumsum(count) - count
+    pair_band = np.repeat(b_lo, count) + (np.arange(total, dtype=np.int64) - np.repeat(first, count))
+    pair_ball = np.repeat(np.arange(cen.shape[0], dtype=np.int32), count)
+    order = np.argsort(pair_band.astype(np.uint32 if n_bands > 65535 else np.uint16), kind="stable")  # radix sort
+    start = np.zeros(n_bands + 1, dtype=np.int64)
+    np.cumsum(np.bincount(pair_band, minlength=n_bands), out=start[1:])
+    return start, np.ascontiguousarray(pair_ball[order])
 
 
 def sweep(zm: ZMap, toolpath: Toolpath, *, radius_mm: float, spacing_px: float = 0.5) -> np.ndarray:
