@@ -10,14 +10,15 @@ there to the bottom of the ball above p:
 with ``ti.atomic_min`` (``sweep_balls``, a thread per ball: the GPU's
 kernel). On the CPU, ``sweep_bands`` runs a thread per band of
 ``BAND_ROWS`` rows over the balls the host binned to that band, and stores
-the minimum without atomics; both give the same image. The footprint's pixel range is conservative (the
-rows of the disc's bounding box, on each row the columns of the disc's chord,
-both one pixel wider on each side and clipped to the image) and the disc
-test ``d^2 <= R^2`` decides; the box bounds are clamped in float before
-the cast to int, so balls far outside the image cost nothing. A pixel is read
-before the atomic so that most ball/pixel pairs that cannot lower the value
-skip the atomic. Min is order independent: the result does not depend on
-thread order.
+the minimum without atomics; both give the same image. The footprint's
+pixel range is conservative (the rows of the disc's bounding box, on each
+row the columns of the disc's chord, both one pixel wider on each side and
+clipped to the image) and the disc test ``d^2 <= R^2`` decides; the box
+bounds are clamped in float before the cast to int, so balls far outside
+the image cost nothing. A pixel is read before it is written so that most
+ball/pixel pairs that cannot lower the value skip the store (and the
+square root, :func:`_may_lower`). Min is order independent: the result
+does not depend on thread order.
 
 Precision: geometry in float64 (pixel centre ``x0 + (ix + 0.5)/res``, the
 same expression as ``tpath.zmap.ZMap.xy_of``), the height rounded once to
