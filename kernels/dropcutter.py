@@ -19,28 +19,7 @@ maxima, ``block_max`` the blocks'). float64 arithmetic; checked on x64 (CPU).
 
 import taichi as ti
 
-
-@ti.func
-def _centre(o: ti.f64, k: ti.i32, res: ti.f64) -> ti.f64:
-    """Coordinate (mm) of pixel centre k along an axis starting at o."""
-    return o + (ti.cast(k, ti.f64) + 0.5) / res
-
-
-@ti.func
-def _may_exceed(zp: ti.f64, q: ti.f64, best: ti.f64) -> ti.i32:
-    """0 only when zp + sqrt(q) < best for certain (q >= 0), without a sqrt.
-
-    sqrt(q) < gap is tested as q < gap'^2 with gap' = gap - 1e-9 (1 + |best|)
-    mm and a relative margin of 1e-9 on the square, both far above the
-    rounding of either form, so a pixel or block that the rounded
-    ``zp + sqrt(q) >= best`` would take is never dropped here.
-    """
-    gap = best - zp - 1.0e-9 * (1.0 + ti.abs(best))
-    out = 1
-    if gap > 0.0:
-        if q < gap * gap * (1.0 - 1.0e-9):
-            out = 0
-    return out
+from .ball import fill_centres, may_exceed
 
 
 @ti.func
@@ -53,7 +32,7 @@ def _may_reach(a0: ti.i32, b0: ti.i32, n: ti.i32, zmax: ti.f32, cx: ti.f64, cy: 
     z = ti.cast(zmax, ti.f64)
     out = 0
     if d2 <= r2 and z > -1.0e30:
-        if _may_exceed(z, r2 - d2, best):  # z + sqrt(r2 - d2) > best, erring towards 1
+        if may_exceed(z, r2 - d2, best):  # z + sqrt(r2 - d2) > best, erring towards 1
             out = 1
     return out
 
@@ -77,7 +56,7 @@ def drop(
     """z_out[i] = max(xyz[i, 2], drop height); pixel_out[i] = touched (row, col) when higher, else -1.
 
     xs, ys : (bw B,), (bh B,) float64 scratch, filled here with the pixel
-    centres (mm) of every column and row of the blocks (``_centre``), so a
+    centres (mm) of every column and row of the blocks (``ball.fill_centres``), so a
     pixel test looks its centre up instead of dividing by the resolution.
     """
     h = zmap.shape[0]
@@ -87,10 +66,7 @@ def drop(
     k = ti.cast(radius * res, ti.i32) + 1
     half = block // 2
     r2 = radius * radius
-    for b in range(xs.shape[0]):
-        xs[b] = _centre(x0, b, res)
-    for a in range(ys.shape[0]):
-        ys[a] = _centre(y0, a, res)
+    fill_centres(xs, ys, x0, y0, res)
     for i in range(xyz.shape[0]):
         cx = xyz[i, 0]
         cy = xyz[i, 1]
@@ -123,7 +99,7 @@ def drop(
                                         px = xs[b]
                                         d2 = (px - cx) * (px - cx) + dy2
                                         # the sqrt only for pixels that may reach best
-                                        if d2 <= r2 and _may_exceed(zp, r2 - d2, best):
+                                        if d2 <= r2 and may_exceed(zp, r2 - d2, best):
                                             zc = zp + ti.sqrt(r2 - d2)
                                             if zc > best or (zc == best and bi >= 0 and (a < bi or (a == bi and b < bj))):
                                                 best = zc

@@ -17,7 +17,7 @@ clipped to the image) and the disc test ``d^2 <= R^2`` decides; the box
 bounds are clamped in float before the cast to int, so balls far outside
 the image cost nothing. A pixel is read before it is written so that most
 ball/pixel pairs that cannot lower the value skip the store (and the
-square root, :func:`_may_lower`). Min is order independent: the result
+square root, ``ball.may_exceed``). Min is order independent: the result
 does not depend on thread order.
 
 Precision: geometry in float64 (pixel centre ``x0 + (ix + 0.5)/res``, the
@@ -28,24 +28,10 @@ ball reaches keep it. Checked on x64 (CPU).
 
 import taichi as ti
 
+from .ball import fill_centres, may_exceed
+
 EMPTY = 3.0e38
 BAND_ROWS = 16  # rows per band of sweep_bands
-
-
-@ti.func
-def _may_lower(cz: ti.f64, q: ti.f64, m: ti.f32) -> ti.i32:
-    """0 only when cz - sqrt(q) >= m for certain (q >= 0), so the rounded height cannot be below m.
-
-    sqrt(q) < gap is tested as q < gap^2 (1 - 1e-9) with gap = cz - m -
-    1e-9 (1 + |cz|) mm: margins far above the rounding of either form, and
-    no square root (``kernels.dropcutter._may_exceed`` is the same test).
-    """
-    gap = cz - ti.cast(m, ti.f64) - 1.0e-9 * (1.0 + ti.abs(cz))
-    out = 1
-    if gap > 0.0:
-        if q < gap * gap * (1.0 - 1.0e-9):
-            out = 0
-    return out
 
 
 @ti.func
@@ -79,7 +65,7 @@ def _ball(centres: ti.template(), b: ti.i32, radius: ti.f64, r2: ti.f64, x0: ti.
                 if d2 <= r2:
                     q = r2 - d2
                     m = machined[iy, ix]
-                    if _may_lower(cz, q, m):
+                    if may_exceed(ti.cast(m, ti.f64), q, cz):  # else m + sqrt(q) < cz: the bottom is above m
                         v = ti.cast(cz - ti.sqrt(q), ti.f32)
                         if v < m:
                             if ti.static(atomic):
@@ -104,15 +90,11 @@ def sweep_balls(
     xs (W,), ys (H,) float64 scratch: filled here with the pixel centres
     (mm), so a pixel looks its centre up instead of dividing by the
     resolution. A pixel whose height the ball surely cannot lower
-    (:func:`_may_lower`) skips the square root.
+    (``ball.may_exceed``) skips the square root.
     """
     h = machined.shape[0]
-    w = machined.shape[1]
     r2 = radius * radius
-    for ix in range(w):
-        xs[ix] = x0 + (ti.cast(ix, ti.f64) + 0.5) / res
-    for iy in range(h):
-        ys[iy] = y0 + (ti.cast(iy, ti.f64) + 0.5) / res
+    fill_centres(xs, ys, x0, y0, res)
     for b in range(centres.shape[0]):
         _ball(centres, b, radius, r2, x0, y0, res, machined, xs, ys, 0, h - 1, True)
 
@@ -141,12 +123,8 @@ def sweep_bands(
     and the minimum does not depend on order, so the image is the same.
     """
     h = machined.shape[0]
-    w = machined.shape[1]
     r2 = radius * radius
-    for ix in range(w):
-        xs[ix] = x0 + (ti.cast(ix, ti.f64) + 0.5) / res
-    for iy in range(h):
-        ys[iy] = y0 + (ti.cast(iy, ti.f64) + 0.5) / res
+    fill_centres(xs, ys, x0, y0, res)
     for t in range((band_start.shape[0] - 1) * rep):
         if t % rep != 0:
             continue
