@@ -80,7 +80,11 @@ def test_tilted_plane_exact_path():
     # path length is the sum of the cutting segments
     seg = np.linalg.norm(np.diff(tp.cc, axis=0), axis=1)
     assert math.isclose(r.metrics["path_length_mm"], seg[tp.move[1:] == CUT].sum(), rel_tol=1e-12)
-    assert math.isclose(r.metrics["link_length_mm"], np.linalg.norm(np.diff(tp.tip, axis=0), axis=1)[tp.move[1:] == LINK].sum(), rel_tol=1e-12)
+    tip_seg = np.linalg.norm(np.diff(tp.tip, axis=0), axis=1)
+    assert math.isclose(r.metrics["link_length_mm"], tip_seg[tp.move[1:] == LINK].sum(), rel_tol=1e-12)
+    assert math.isclose(r.metrics["rapid_length_mm"], tip_seg[tp.move[1:] == RAPID].sum(), rel_tol=1e-12)
+    assert r.metrics["rapid_length_mm"] > 0.0
+    assert [tp.length_mm(k) for k in (CUT, LINK, RAPID)] == [r.metrics[f"{n}_length_mm"] for n in ("path", "link", "rapid")]
     # moves: starts with a rapid, ends with a retract, every curve's first point is reached by a feed move
     assert tp.move[0] == RAPID and tp.move[-1] == RAPID
     assert np.all(tp.move[tp.curves["start"]] == LINK)

@@ -165,17 +165,6 @@ def distance_field_reference(seeds: np.ndarray) -> np.ndarray:
     return ndimage.distance_transform_edt(~s).astype(np.float32)
 
 
-def nearest_seed_reference(seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """scipy's EDT with indices: (H, W) float32 px and (H, W) int32 flat index row * W + col (-1 without seeds)."""
-    from scipy import ndimage
-
-    s = np.asarray(seeds, dtype=bool)
-    if not s.any():
-        return np.full(s.shape, np.inf, dtype=np.float32), np.full(s.shape, -1, dtype=np.int32)
-    d, (ir, ic) = ndimage.distance_transform_edt(~s, return_indices=True)
-    return d.astype(np.float32), (ir * s.shape[1] + ic).astype(np.int32)
-
-
 def _jfa_step_reference(near: np.ndarray, step: int) -> np.ndarray:
     """Twin of ``tpath.kernels.jfa.jfa_step``: (H, W) int32 packed seeds (row << 16 | col, -1 none)."""
     h, w = near.shape

@@ -88,11 +88,11 @@ def path_metrics(tp: Toolpath, config: Config) -> dict[str, Any]:
         c = np.clip(np.einsum("ij,ij->i", tp.normal[cut], tp.axis[cut]), -1.0, 1.0)
         dev = float(np.arccos(c).max())
     est = estimate_time(tp, config.machine) if tp.n_points else None
-    seg_cc, seg_tip = tp.segment_lengths("cc"), tp.segment_lengths("tip")  # as Toolpath.length_mm measures them
+    lengths = tp.lengths_mm()
     return {
-        "path_length_mm": float(seg_cc[tp.move == CUT].sum()),
-        "link_length_mm": float(seg_tip[tp.move == LINK].sum()),
-        "rapid_length_mm": float(seg_tip[tp.move == RAPID].sum()),
+        "path_length_mm": lengths[CUT],
+        "link_length_mm": lengths[LINK],
+        "rapid_length_mm": lengths[RAPID],
         "n_points": tp.n_points,
         "est_time_s": float(est.total_s) if est else 0.0,
         "max_deviation_rad": dev,

@@ -127,10 +127,15 @@ class Toolpath:
         return out
 
     def length_mm(self, kind: int) -> float:
-        """Total length of the moves of one kind (CUT, LINK, RAPID), measured at the tool tip.
+        """Total length (mm) of the moves of one kind (CUT, LINK or RAPID); see :meth:`lengths_mm`."""
+        return self.lengths_mm()[kind]
 
-        The tip and the contact point travel the same distance on cutting
-        moves of a fixed tool axis; the tip is what the machine moves.
+    def lengths_mm(self) -> dict[int, float]:
+        """Total length (mm) of the moves of each kind, {CUT: ..., LINK: ..., RAPID: ...}.
+
+        Cutting moves are measured along the contact points, links and rapids
+        at the tool tip (what the machine moves there); on a cutting move of a
+        fixed tool axis the two travel the same distance.
         """
-        seg = self.segment_lengths("cc" if kind == CUT else "tip")
-        return float(seg[self.move == kind].sum())
+        seg_cc, seg_tip = self.segment_lengths("cc"), self.segment_lengths("tip")
+        return {k: float((seg_cc if k == CUT else seg_tip)[self.move == k].sum()) for k in (CUT, LINK, RAPID)}
