@@ -39,3 +39,148 @@ def knot_speeds(
         k = n - 2 - j
         reach = ti.sqrt(speed[k + 1] * speed[k + 1] + 2.0 * seg_acc[k + 1] * seg_len[k + 1])
         speed[k] = ti.min(speed[k], reach)
+
+
+@ti.kernel
+def time_model(
+    mach: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    tip: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    move: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    limits: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    seg_len: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    vlim: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    seg_acc: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    tip_len: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    knot_limit: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    speed: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    seg_t: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    unit: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    prev: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    nxt: ti.types.ndarray(dtype=ti.i32, ndim=1),
+):
+    """The whole feed model of ``tpath.kinematics.estimate_time`` in one launch, N >= 3 points.
+
+    mach : (N, 5) X Y Z mm, B C deg; tip : (N, 3) mm; move : (N,) codes
+    (2 = RAPID). limits : (16,) float64: feed and rapid (mm/s), the five axis
+    velocities (mm/s, deg/s), the five axis accelerations (mm/s^2, deg/s^2),
+    rho (mm/rad), cos(corner_stop) - 1e-12, the zero tip length (mm) and the
+    "no limit" value. Writes what ``segment_limits`` (seg_len, vlim, seg_acc,
+    tip_len), ``knot_limits`` (knot_limit), ``knot_speeds`` (speed) and
+    ``segment_times`` (seg_t) return, all (N,) float64; unit (N, 3) f64 and
+    prev, nxt (N,) int32 are scratch. Same formulas as those numpy
+    functions, to the last few bits (LLVM may fuse a multiply and an add).
+    """
+    n = speed.shape[0]
+    zero_mm = limits[14]
+    big = limits[15]
+    deg = ti.f64(3.141592653589793 / 180.0)  # typed: a bare literal would be float32
+    seg_len[0] = 0.0
+    vlim[0] = ti.f64(ti.math.inf)
+    seg_acc[0] = 0.0
+    tip_len[0] = 0.0
+    for i in range(1, n):  # segment i, from point i - 1 to point i
+        dx = tip[i, 0] - tip[i - 1, 0]
+        dy = tip[i, 1] - tip[i - 1, 1]
+        dz = tip[i, 2] - tip[i - 1, 2]
+        length = ti.sqrt(dx * dx + dy * dy + dz * dz)
+        rb = ti.abs(mach[i, 3] - mach[i - 1, 3]) * deg * limits[12]
+        rc = ti.abs(mach[i, 4] - mach[i - 1, 4]) * deg * limits[12]
+        seg = ti.sqrt(length * length + rb * rb + rc * rc)
+        v = ti.f64(ti.math.inf)
+        if length > zero_mm:
+            nominal = limits[0]
+            if move[i] == 2:
+                nominal = limits[1]
+            v = nominal * seg / length
+        a = big
+        for j in ti.static(range(5)):
+            dq = ti.abs(mach[i, j] - mach[i - 1, j])
+            if dq > 0.0:
+                ratio = seg / dq
+                v = ti.min(v, limits[2 + j] * ratio)
+                a = ti.min(a, limits[7 + j] * ratio)
+        if seg > 0.0:
+            seg_len[i] = seg
+            vlim[i] = v
+            seg_acc[i] = a
+        else:
+            seg_len[i] = 0.0
+            vlim[i] = ti.f64(ti.math.inf)
+            seg_acc[i] = 0.0
+        tip_len[i] = length
+        # unit tip direction of segment i, stored at i - 1 (zero where the tip does not move)
+        if length > zero_mm:
+            unit[i - 1, 0] = dx / length
+            unit[i - 1, 1] = dy / length
+            unit[i - 1, 2] = dz / length
+        else:
+            unit[i - 1, 0] = 0.0
+            unit[i - 1, 1] = 0.0
+            unit[i - 1, 2] = 0.0
+    # the last moving segment at or before j and the first at or after j (segment j + 1 is index j)
+    ti.loop_config(serialize=True)
+    for j in range(n - 1):
+        p = -1
+        if j > 0:
+            p = prev[j - 1]
+        if tip_len[j + 1] > zero_mm:
+            p = j
+        prev[j] = p
+    ti.loop_config(serialize=True)
+    for t in range(n - 1):
+        j = n - 2 - t
+        q = n
+        if j < n - 2:
+            q = nxt[j + 1]
+        if tip_len[j + 1] > zero_mm:
+            q = j
+        nxt[j] = q
+    knot_limit[0] = 0.0
+    knot_limit[n - 1] = 0.0
+    for k in range(1, n - 1):  # knot k joins segments k and k + 1
+        lim = ti.min(vlim[k], vlim[k + 1])
+        stop = move[k] != move[k + 1]
+        p = prev[k - 1]
+        q = nxt[k]
+        if p >= 0 and q < n - 1:
+            c = unit[p, 0] * unit[q, 0] + unit[p, 1] * unit[q, 1] + unit[p, 2] * unit[q, 2]
+            if c < limits[13]:
+                stop = True
+        if stop:
+            lim = ti.f64(0.0)
+        knot_limit[k] = ti.min(lim, big)
+    for k in range(n):
+        speed[k] = knot_limit[k]
+    ti.loop_config(serialize=True)
+    for k in range(n - 1):
+        reach = ti.sqrt(speed[k] * speed[k] + 2.0 * seg_acc[k + 1] * seg_len[k + 1])
+        speed[k + 1] = ti.min(speed[k + 1], reach)
+    ti.loop_config(serialize=True)
+    for j in range(n - 1):
+        k = n - 2 - j
+        reach = ti.sqrt(speed[k + 1] * speed[k + 1] + 2.0 * seg_acc[k + 1] * seg_len[k + 1])
+        speed[k] = ti.min(speed[k], reach)
+    seg_t[0] = 0.0
+    for i in range(1, n):  # bang-cruise-bang between the knot speeds (``segment_times``)
+        t = ti.f64(0.0)
+        s = seg_len[i]
+        if s > 0.0:
+            v = vlim[i]
+            a = seg_acc[i]
+            u0 = speed[i - 1]
+            u1 = speed[i]
+            up2 = 0.5 * (u0 * u0 + u1 * u1) + a * s
+            tri = up2 <= v * v
+            peak = v
+            d1 = (v * v - u0 * u0) / (2.0 * a)
+            if tri:
+                peak = ti.sqrt(up2)
+                d1 = 0.5 * s + (u1 * u1 - u0 * u0) / (4.0 * a)
+            d1 = ti.min(ti.max(d1, 0.0), s)
+            d2 = (v * v - u1 * u1) / (2.0 * a)
+            if tri:
+                d2 = s - d1
+            d2 = ti.min(ti.max(d2, 0.0), s - d1)
+            dc = s - d1 - d2
+            t = 2.0 * d1 / (peak + u0) + 2.0 * d2 / (peak + u1) + dc / peak
+        seg_t[i] = t

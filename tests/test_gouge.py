@@ -50,11 +50,8 @@ def test_drop_kernel_equals_numpy_twin(seed):
     assert k == reach.sum()
 
 
-@settings(deadline=None, max_examples=10)
-@given(st.integers(0, 10_000))
-def test_drop_kernel_prunes_exactly_for_tangent_balls(seed):
-    # balls tangent to a wavy surface: most are clear (pruned), some touch elsewhere
-    # (lifted); both must match the brute-force drop height over every pixel
+def _tangent_balls_case(seed):
+    """Balls tangent to a wavy surface, lifted by the kernel, against the brute-force drop height: (lifted, n)."""
     rng = np.random.default_rng(seed)
     k = rng.uniform(0.6, 1.6)
     zm, X, Y = grid_zmap(lambda X, Y: 0.8 * np.sin(k * X) * np.cos(0.7 * Y) + 0.3 * X, xlim=(0, 8), ylim=(0, 6),
@@ -76,9 +73,25 @@ def test_drop_kernel_prunes_exactly_for_tangent_balls(seed):
     centre_in = centre_in[:, 2]
     up = want > centre_in + 1e-6
     centre = out_cc + out_n
-    assert lifted == up.sum() and 0 < lifted < 200
+    assert lifted == up.sum()
     assert np.allclose(centre[up, 2], want[up], atol=1e-6)
     assert np.array_equal(out_cc[~up], cc[~up])
+    return int(lifted), 200
+
+
+@settings(deadline=None, max_examples=10)
+@given(st.integers(0, 10_000))
+def test_drop_kernel_prunes_exactly_for_tangent_balls(seed):
+    # most balls are clear (pruned), some touch elsewhere (lifted), on some surfaces none:
+    # every one must match the brute-force drop height over every pixel
+    lifted, n = _tangent_balls_case(seed)
+    assert lifted < n
+
+
+def test_tangent_balls_exercise_both_kinds():
+    # on these surfaces both kinds occur: balls left where they are and balls lifted
+    counts = [_tangent_balls_case(seed)[0] for seed in (0, 1, 2)]
+    assert all(0 < c < 200 for c in counts), counts
 
 
 def test_narrow_valley_is_lifted_not_gouged():

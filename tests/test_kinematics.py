@@ -13,10 +13,13 @@ from tpath._reference import knot_speeds_reference
 from tpath.config import MachineConfig
 from tpath.errors import PlanningError
 from tpath.kinematics import (
+    _check,
+    _time_model,
     estimate_time,
     knot_limits,
     knot_speeds,
     segment_limits,
+    segment_times,
 )
 from tpath.machine import tool_axis
 from tpath.toolpath import CUT, LINK, RAPID, Toolpath
@@ -226,3 +229,35 @@ def test_random_paths_kernel_twin_and_model_invariants(n, seed):
     assert est.total_s == pytest.approx(est.cut_s + est.link_s + est.rapid_s, rel=1e-12)
     np.testing.assert_allclose(est.b_travel_deg, np.abs(np.diff(tp.machine[:, 3])).sum(), rtol=1e-12)
     np.testing.assert_allclose(est.c_travel_deg, np.abs(np.diff(tp.machine[:, 4])).sum(), rtol=1e-12)
+
+
+@settings(deadline=None, max_examples=40)
+@given(
+    n=st.integers(min_value=3, max_value=120),
+    seed=st.integers(min_value=0, max_value=2**32 - 1),
+    corner=st.sampled_from([90.0, 30.0, 150.0]),
+)
+def test_fused_kernel_equals_the_numpy_chain(n, seed, corner):
+    """kernels.feed.time_model gives what segment_limits -> knot_limits -> knot_speeds -> segment_times give."""
+    rng = np.random.default_rng(seed)
+    tips = np.cumsum(rng.normal(0.0, 2.0, (n, 3)), axis=0)
+    tips[rng.random(n) < 0.2] = 0.0  # some repeated points (no direction) ...
+    tips[1:][np.all(tips[1:] == 0.0, axis=1)] = tips[:-1][np.all(tips[1:] == 0.0, axis=1)]  # ... as repeats
+    axis_steps = rng.random(n) < 0.3  # some pure rotations
+    b = np.clip(np.cumsum(rng.normal(0.0, 5.0, n) * axis_steps), 0.0, 110.0)
+    c = np.cumsum(rng.normal(0.0, 20.0, n) * axis_steps)
+    moves = rng.choice([CUT, LINK, RAPID], n, p=[0.7, 0.2, 0.1])
+    moves[0] = RAPID
+    tp = path(tips, moves, b_deg=b, c_deg=c)
+    s, vlim, acc, tip_len = segment_limits(tp, MACHINE, rho_mm_per_rad=2.0)
+    lim = knot_limits(tp, vlim, tip_len, corner_stop_deg=corner)
+    u = knot_speeds(s, acc, lim)
+    t = segment_times(s, vlim, acc, u)
+    got = _time_model(*_check(tp), MACHINE, rho_mm_per_rad=2.0, corner_stop_deg=corner)
+    for name, g, w in zip(("s", "vlim", "acc", "tip_len", "limit", "speed", "segment_s"), got, (s, vlim, acc, tip_len, lim, u, t)):
+        assert np.array_equal(g == 0.0, w == 0.0), name  # the same stops and standstills
+        assert np.array_equal(np.isinf(g), np.isinf(w)), name
+        fin = np.isfinite(w)
+        np.testing.assert_allclose(g[fin], w[fin], rtol=1e-12, atol=0.0, err_msg=name)
+    est = estimate_time(tp, MACHINE, rho_mm_per_rad=2.0, corner_stop_deg=corner)
+    assert est.total_s == pytest.approx(float(t.sum()), rel=1e-12)

@@ -223,3 +223,41 @@ def test_linking_equals_its_curve_by_curve_twin(monkeypatch, direction):
         assert r.ok
     # both kinds of link were exercised: feed links over the surface and retracts
     assert len(seen) == 2 and all(n_link > 0 and n_rapid > 3 for n_link, n_rapid in seen)
+
+
+def _curves(polys, closed):
+    """CCCurves from XY polylines (z = 0), one region, level = index."""
+    from tpath.curves import CCCurves
+
+    pts = np.concatenate([np.c_[np.asarray(p, float), np.zeros(len(p))] for p in polys])
+    count = np.array([len(p) for p in polys])
+    k = len(polys)
+    return CCCurves(rows=pts[:, 1], cols=pts[:, 0], xyz=pts, normal=np.tile([0.0, 0.0, 1.0], (len(pts), 1)),
+                    start=np.cumsum(count) - count, count=count, closed=np.asarray(closed, bool),
+                    level_px=np.arange(k, dtype=float), region=np.zeros(k, np.int32), extra=np.zeros(k, bool))
+
+
+def test_visiting_order_nearest_next_ties_to_the_first():
+    from tpath.linking import _visit, point_orders, signed_areas
+
+    sq = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float)  # counter-clockwise, area 1
+    # curve 0, an open segment, ends at (0, -2); curves 1 and 2 are squares mirrored about x = 0,
+    # both 2 away from it: the tie goes to curve 1, the first in the group
+    polys = [np.array([[0, -3], [0, -2]]), sq + [2, -2], (sq * [-1, 1]) + [-2, -2], np.array([[5, 5], [9, 5]])]
+    cv = _curves(polys, [False, True, True, False])
+    assert np.allclose(signed_areas(cv), [0.0, 1.0, -1.0, 0.0])
+    order = np.arange(4)
+    visit, rev, shift = _visit(cv, order, np.array([0, 1, 4]), True)
+    flat, length = point_orders(cv, visit, rev, shift)
+    assert visit.tolist()[:2] == [0, 1]
+    # curve 1 (ccw already): from its corner nearest (0, -2), i.e. (2, -2), round and back
+    o1 = flat[length[0]:length[0] + length[1]]
+    assert np.array_equal(cv.xyz[o1, :2], (sq + [2, -2])[[0, 1, 2, 3, 0]])
+    # curve 2 is clockwise as stored, so it runs reversed; 4 from (2, -2), it is nearer than
+    # curve 3 (7.6), and it starts at its corner nearest to (2, -2), (-2, -2)
+    assert visit.tolist() == [0, 1, 2, 3]
+    o2 = flat[length[:2].sum():length[:3].sum()]
+    assert bool(rev[2]) and cv.xyz[o2[0], :2].tolist() == [-2.0, -2.0] and o2[0] == o2[-1]
+    # an open curve starts at its nearer end: (5, 5) is 9.9 from (-2, -2), (9, 5) 13.0
+    o3 = flat[length[:3].sum():]
+    assert cv.xyz[o3[0], :2].tolist() == [5.0, 5.0] and not rev[3]

@@ -733,7 +733,7 @@ def link_toolpath_reference(
     """
     from .curves import bilinear_many
     from .inclination import normals
-    from .linking import _interp_angle, _signed_area, finish_path
+    from .linking import TIE_MM, _interp_angle, finish_path, signed_areas
     from .machine import tool_axis
     from .toolpath import CURVE_DTYPE, CUT, LINK, RAPID, Toolpath
 
@@ -813,25 +813,27 @@ def link_toolpath_reference(
                 pts = np.concatenate([np.arange(a, a + b) for a, b in zip(starts, counts)])
                 d = np.hypot(xyz[pts, 0] - prev_pt[0][0], xyz[pts, 1] - prev_pt[0][1])
                 best = np.minimum.reduceat(d, np.cumsum(counts) - counts)
-                yield left.pop(int(np.argmin(best)))
+                # a tie (within TIE_MM) goes to the first in order
+                yield left.pop(int(np.flatnonzero(best <= best.min() + TIE_MM)[0]))
 
+    areas = signed_areas(curves)
     for c0 in visiting():
         s, n = int(curves.start[c0]), int(curves.count[c0])
         idx = np.arange(s, s + n)
         region = int(curves.region[c0])
         beta = float(beta_of_region[region])
         if curves.closed[c0]:
-            area = _signed_area(xyz[idx, 0], xyz[idx, 1])
-            if (area < 0) == (config.planner.direction == "ccw"):
+            if (areas[c0] < 0) == (config.planner.direction == "ccw"):
                 idx = idx[::-1]
             if prev_pt is not None:
-                j = int(np.argmin(np.linalg.norm(xyz[idx, :2] - prev_pt[0][:2], axis=1)))
+                d = np.hypot(xyz[idx, 0] - prev_pt[0][0], xyz[idx, 1] - prev_pt[0][1])
+                j = int(np.flatnonzero(d <= d.min() + TIE_MM)[0])
                 idx = np.roll(idx, -j)
             idx = np.concatenate([idx, idx[:1]])
         elif prev_pt is not None:
-            d_first = np.linalg.norm(xyz[idx[0], :2] - prev_pt[0][:2])
-            d_last = np.linalg.norm(xyz[idx[-1], :2] - prev_pt[0][:2])
-            if d_last < d_first:
+            d_first = np.hypot(xyz[idx[0], 0] - prev_pt[0][0], xyz[idx[0], 1] - prev_pt[0][1])
+            d_last = np.hypot(xyz[idx[-1], 0] - prev_pt[0][0], xyz[idx[-1], 1] - prev_pt[0][1])
+            if d_last < d_first - TIE_MM:
                 idx = idx[::-1]
         first = idx[0]
         g_first = g_pts[first] if np.isfinite(g_pts[first]) else (prev_pt[1] if prev_pt is not None else 0.0)

@@ -245,6 +245,33 @@ def knot_speeds(s: np.ndarray, acc: np.ndarray, limit: np.ndarray) -> np.ndarray
     return out
 
 
+def _time_model(
+    mach: np.ndarray, tip: np.ndarray, move: np.ndarray, machine: MachineConfig, *, rho_mm_per_rad: float,
+    corner_stop_deg: float
+) -> tuple[np.ndarray, ...]:
+    """The Taichi kernel ``kernels.feed.time_model``: (s, vlim, acc, tip_len, knot limit, speed, segment time).
+
+    mach : (N, 5) float64, tip : (N, 3) float64, move : (N,) int, N >= 3,
+    as :func:`_check` returns them. Each output is (N,) float64, as
+    :func:`segment_limits`, :func:`knot_limits`, :func:`knot_speeds` and
+    :func:`segment_times` (its numpy twins) return it.
+    """
+    from .kernels import feed
+
+    n = mach.shape[0]
+    limits = np.concatenate((
+        [machine.feed_mm_min / 60.0, machine.rapid_mm_min / 60.0],
+        np.asarray(machine.max_velocity, dtype=np.float64) / 60.0,
+        np.asarray(machine.max_acceleration, dtype=np.float64),
+        [float(rho_mm_per_rad), math.cos(math.radians(corner_stop_deg)) - 1e-12, _ZERO_MM, _BIG],
+    )).astype(np.float64)
+    out = [np.empty(n) for _ in range(7)]
+    runtime.ensure_init()
+    feed.time_model(mach, tip, np.ascontiguousarray(move, dtype=np.int32), limits, *out, np.empty((n, 3)),
+                    np.empty(n, dtype=np.int32), np.empty(n, dtype=np.int32))
+    return tuple(out)
+
+
 def estimate_time(
     toolpath: Toolpath,
     machine: MachineConfig,
@@ -269,12 +296,18 @@ def estimate_time(
         raise PlanningError(f"rho_mm_per_rad: expected > 0, got {rho_mm_per_rad!r}")
     if not 0.0 <= corner_stop_deg <= 180.0:
         raise PlanningError(f"corner_stop_deg: expected 0..180, got {corner_stop_deg!r}")
-    s, vlim, acc, tip_len = segment_limits(toolpath, machine, rho_mm_per_rad=rho_mm_per_rad)
-    limit = knot_limits(toolpath, vlim, tip_len, corner_stop_deg=corner_stop_deg)
-    speed = knot_speeds(s, acc, limit)
-    seg_t = segment_times(s, vlim, acc, speed)
-    move = np.asarray(toolpath.move)
-    mach = np.asarray(toolpath.machine, dtype=np.float64)
+    if toolpath.n_points >= 3:  # the whole model in one kernel launch
+        mach, tip, move = _check(toolpath)
+        _s, _vlim, _acc, _tip_len, _limit, speed, seg_t = _time_model(
+            mach, tip, move, machine, rho_mm_per_rad=rho_mm_per_rad, corner_stop_deg=corner_stop_deg
+        )
+    else:
+        s, vlim, acc, tip_len = segment_limits(toolpath, machine, rho_mm_per_rad=rho_mm_per_rad)
+        limit = knot_limits(toolpath, vlim, tip_len, corner_stop_deg=corner_stop_deg)
+        speed = knot_speeds(s, acc, limit)
+        seg_t = segment_times(s, vlim, acc, speed)
+        move = np.asarray(toolpath.move)
+        mach = np.asarray(toolpath.machine, dtype=np.float64)
     if mach.shape[0] > 1:
         dbc = np.abs(np.diff(mach[:, 3:5], axis=0)).sum(axis=0)
     else:

@@ -5,7 +5,8 @@ moves monotonically and travels max(beta) - min(beta) in all). Inside a
 region the curves go in nesting order (ascending level of the distance
 field: outermost first); the coverage contours between two levels join the
 lower level's band, and inside a band the curve nearest to the current end
-comes next. Each closed curve starts at its point nearest to the
+comes next (``kernels/visit.py``; distances within ``TIE_MM`` are a tie,
+which goes to the first in order). Each closed curve starts at its point nearest to the
 previous end, runs in the configured direction (counter-clockwise seen from
 +Z by default) and is closed by repeating its first point. Open curves start
 at their end nearest to the previous end.
@@ -32,13 +33,26 @@ from .toolpath import CURVE_DTYPE, CUT, LINK, RAPID, Toolpath
 from .zmap import ZMap
 
 
-def _next(a: np.ndarray) -> np.ndarray:
-    """a shifted one place back, cyclically: ``np.roll(a, -1)`` for 1-D a, without its overhead."""
-    return np.concatenate((a[1:], a[:1]))
+#: horizontal distances (mm) closer than this are a tie, which goes to the first in order
+TIE_MM = 1e-9
 
 
-def _signed_area(x: np.ndarray, y: np.ndarray) -> float:
-    return 0.5 * float(np.dot(x, _next(y)) - np.dot(_next(x), y))
+def signed_areas(curves: CCCurves) -> np.ndarray:
+    """Shoelace area of every curve's XY polygon (mm^2, > 0 counter-clockwise seen from +Z), (K,) float64."""
+    n = np.asarray(curves.count, dtype=np.int64)
+    out = np.zeros(n.shape[0])
+    ok = n > 0
+    if not ok.any():
+        return out
+    n, st = n[ok], np.asarray(curves.start, dtype=np.int64)[ok]
+    cs = np.cumsum(n) - n
+    pos = np.arange(int(n.sum()))
+    idx = np.repeat(st - cs, n) + pos  # every curve's points, curve after curve
+    nxt = pos + 1
+    nxt[cs + n - 1] = cs  # cyclic within each curve
+    x, y = curves.xyz[idx, 0], curves.xyz[idx, 1]
+    out[ok] = 0.5 * np.add.reduceat(x * y[nxt] - x[nxt] * y, cs)
+    return out
 
 
 def _interp_angle(a: float, b: float, t: np.ndarray) -> np.ndarray:
@@ -46,63 +60,45 @@ def _interp_angle(a: float, b: float, t: np.ndarray) -> np.ndarray:
     return a + d * t
 
 
-def _curve_order(curves: CCCurves, c: int, prev_xy: np.ndarray | None, ccw: bool) -> np.ndarray:
-    """Point indices of curve c in cutting order; a closed curve is closed by repeating its first point.
+def _visit(curves: CCCurves, order: np.ndarray, group_start: np.ndarray, ccw: bool):
+    """Visiting order and each curve's point order (Taichi ``kernels.visit.visit_order``, one thread).
 
-    A closed curve runs in the configured direction from its point nearest
-    to the previous end; an open one starts at its end nearest to it.
+    order : (K,) curves sorted into groups, group g = order[group_start[g]:
+    group_start[g + 1]]. Returns visit (K,) int64, reverse (K,) bool and
+    shift (K,) int64 (see the kernel).
     """
-    s, n = int(curves.start[c]), int(curves.count[c])
-    idx = np.arange(s, s + n)
-    xyz = curves.xyz
-    if curves.closed[c]:
-        if (_signed_area(xyz[idx, 0], xyz[idx, 1]) < 0) == ccw:
-            idx = idx[::-1]
-        if prev_xy is not None:
-            d = xyz[idx, :2] - prev_xy
-            j = int(np.argmin(np.sqrt(np.add.reduce(d * d, axis=1))))  # np.linalg.norm(d, axis=1), bit for bit
-            idx = np.concatenate((idx[j:], idx[:j]))  # np.roll(idx, -j)
-        return np.concatenate([idx, idx[:1]])
-    if prev_xy is not None:
-        d_first = np.linalg.norm(xyz[idx[0], :2] - prev_xy)
-        d_last = np.linalg.norm(xyz[idx[-1], :2] - prev_xy)
-        if d_last < d_first:
-            idx = idx[::-1]
-    return idx
+    from . import runtime
+    from .kernels import visit as kv
+
+    runtime.ensure_init()
+    k = int(order.shape[0])
+    closed = np.asarray(curves.closed, dtype=bool)
+    flip = closed & ((signed_areas(curves) < 0) == ccw)
+    visit = np.empty(k, dtype=np.int32)
+    reverse = np.empty(k, dtype=np.uint8)
+    shift = np.empty(k, dtype=np.int32)
+    kv.visit_order(np.ascontiguousarray(curves.xyz, dtype=np.float64), np.ascontiguousarray(curves.start, dtype=np.int32),
+                   np.ascontiguousarray(curves.count, dtype=np.int32), closed.astype(np.uint8), flip.astype(np.uint8),
+                   np.ascontiguousarray(order, dtype=np.int32), np.ascontiguousarray(group_start, dtype=np.int32),
+                   TIE_MM, np.empty(k), np.empty(k, dtype=np.uint8), visit, reverse, shift)
+    return visit.astype(np.int64), reverse.view(bool), shift.astype(np.int64)
 
 
-def _visit(curves: CCCurves, groups_: list[np.ndarray], ccw: bool) -> tuple[list[int], list[np.ndarray]]:
-    """Visiting order and each curve's point order (sequential: a start depends on the previous end).
+def point_orders(curves: CCCurves, visit: np.ndarray, reverse: np.ndarray, shift: np.ndarray):
+    """Point indices of the visited curves in cutting order, flat, and each curve's length (K,) int64.
 
-    Groups go in turn; inside a group the curve with a point nearest to the
-    current end comes next (the first of the group when nothing came before).
+    Curve v runs through start + q, q = (p + shift) mod n for p = 0 .. n - 1,
+    q -> n - 1 - q where ``reverse``; a closed curve repeats its first point.
     """
-    xy = curves.xyz[:, :2]
-    visit: list[int] = []
-    orders: list[np.ndarray] = []
-    prev = None
-    for grp in groups_:
-        m = int(grp.shape[0])
-        if m > 1:
-            counts = curves.count[grp]
-            pts = np.concatenate([np.arange(a, a + b) for a, b in zip(curves.start[grp].tolist(), counts.tolist())])
-            gx, gy = xy[pts, 0], xy[pts, 1]
-            heads = np.cumsum(counts) - counts
-            left = np.ones(m, dtype=bool)
-        for n_left in range(m, 0, -1):
-            if prev is None or n_left == 1:
-                k = int(np.argmax(left)) if m > 1 else 0  # the first one left
-            else:
-                best = np.minimum.reduceat(np.hypot(gx - prev[0], gy - prev[1]), heads)
-                k = int(np.argmin(np.where(left, best, np.inf)))
-            if m > 1:
-                left[k] = False
-            c = int(grp[k])
-            idx = _curve_order(curves, c, prev, ccw)
-            visit.append(c)
-            orders.append(idx)
-            prev = xy[idx[-1]]
-    return visit, orders
+    s = np.asarray(curves.start, dtype=np.int64)[visit]
+    n = np.asarray(curves.count, dtype=np.int64)[visit]
+    length = n + np.asarray(curves.closed, dtype=bool)[visit]
+    cs = np.cumsum(length) - length
+    p = np.arange(int(length.sum())) - np.repeat(cs, length)
+    nn = np.repeat(n, length)
+    q = (p + np.repeat(shift, length)) % nn
+    q = np.where(np.repeat(reverse, length), nn - 1 - q, q)
+    return np.repeat(s, length) + q, length
 
 
 def link_toolpath(
@@ -144,16 +140,16 @@ def link_toolpath(
     band = np.floor(curves.level_px / np.maximum(step, 1e-9) - 0.5 + 1e-9).astype(np.int64)
     order = np.lexsort((curves.level_px, band, curves.region, beta_of_region[curves.region]))
     kk = np.stack([curves.region, band], 1)[order]
-    groups_ = np.split(order, np.nonzero(np.any(kk[1:] != kk[:-1], axis=1))[0] + 1)
-    visit, orders = _visit(curves, groups_, config.planner.direction == "ccw")
+    group_start = np.concatenate([[0], np.nonzero(np.any(kk[1:] != kk[:-1], axis=1))[0] + 1, [K]])
+    vc, reverse, shift = _visit(curves, order, group_start, config.planner.direction == "ccw")
+    flat, length = point_orders(curves, vc, reverse, shift)
+    flat_start = np.cumsum(length) - length
 
     xyz = curves.xyz
     cn = curves.normal
     g_pts = np.asarray(gamma, dtype=np.float64)
-    vc = np.asarray(visit, dtype=np.int64)
-    first = np.array([o[0] for o in orders], dtype=np.int64)
-    last = np.array([o[-1] for o in orders], dtype=np.int64)
-    length = np.array([o.shape[0] for o in orders], dtype=np.int64)
+    first = flat[flat_start]
+    last = flat[flat_start + length - 1]
     region = curves.region[vc].astype(np.int64)
     beta = beta_of_region[region]
     # C at each curve's ends: a free (NaN) value holds the previous one along the path
@@ -239,13 +235,15 @@ def link_toolpath(
     # ---- assemble: before curve i its synthetic piece (negative ids), then its points
     pre_start = np.concatenate([[0], off])
     pre_len = np.concatenate([[2], piece])
-    seg: list[np.ndarray] = []
-    for i in range(K):
-        a = int(pre_start[i])
-        seg.append(np.arange(-1 - a, -1 - a - int(pre_len[i]), -1))
-        seg.append(orders[i])
-    seg.append(np.array([-n_synth]))
-    idx_all = np.concatenate(seg)
+    # pieces 2i: the synthetic points -1 - pre_start[i] - t; pieces 2i + 1: curve i's points; then the last
+    lens = np.stack([pre_len, length], 1).ravel()
+    piece = np.repeat(np.arange(2 * K), lens)
+    t_in = np.arange(piece.shape[0]) - np.repeat(np.cumsum(lens) - lens, lens)
+    i_of = piece // 2
+    idx_all = np.concatenate([
+        np.where(piece % 2 == 0, -1 - pre_start[i_of] - t_in, flat[np.minimum(flat_start[i_of] + t_in, flat.shape[0] - 1)]),
+        [-n_synth],
+    ]).astype(np.int64)
     is_curve = idx_all >= 0
     n_pts = idx_all.shape[0]
     curve_start = np.cumsum(pre_len) + np.concatenate([[0], np.cumsum(length)[:-1]])  # path index of each curve's first point
