@@ -69,6 +69,9 @@ def time_model(
     ``segment_times`` (seg_t) return, all (N,) float64; unit (N, 3) f64 and
     prev, nxt (N,) int32 are scratch. Same formulas as those numpy
     functions, to the last few bits (LLVM may fuse a multiply and an add).
+    Every loop is serialised: at a few microseconds of work per thousand
+    points, waking the thread pool for a parallel loop (about 0.1 ms on the
+    CPU) would cost more than it shares.
     """
     n = speed.shape[0]
     zero_mm = limits[14]
@@ -78,6 +81,7 @@ def time_model(
     vlim[0] = ti.f64(ti.math.inf)
     seg_acc[0] = 0.0
     tip_len[0] = 0.0
+    ti.loop_config(serialize=True)
     for i in range(1, n):  # segment i, from point i - 1 to point i
         dx = tip[i, 0] - tip[i - 1, 0]
         dy = tip[i, 1] - tip[i - 1, 1]
@@ -93,7 +97,7 @@ def time_model(
                 nominal = limits[1]
             v = nominal * seg / length
         a = big
-        for j in ti.static(range(5)):
+        for j in range(5):  # a loop, not unrolled: less to translate in every process
             dq = ti.abs(mach[i, j] - mach[i - 1, j])
             if dq > 0.0:
                 ratio = seg / dq
@@ -137,6 +141,7 @@ def time_model(
         nxt[j] = q
     knot_limit[0] = 0.0
     knot_limit[n - 1] = 0.0
+    ti.loop_config(serialize=True)
     for k in range(1, n - 1):  # knot k joins segments k and k + 1
         lim = ti.min(vlim[k], vlim[k + 1])
         stop = move[k] != move[k + 1]
@@ -149,8 +154,9 @@ def time_model(
         if stop:
             lim = ti.f64(0.0)
         knot_limit[k] = ti.min(lim, big)
-    for k in range(n):
         speed[k] = knot_limit[k]
+    speed[0] = 0.0
+    speed[n - 1] = 0.0
     ti.loop_config(serialize=True)
     for k in range(n - 1):
         reach = ti.sqrt(speed[k] * speed[k] + 2.0 * seg_acc[k + 1] * seg_len[k + 1])
@@ -161,6 +167,7 @@ def time_model(
         reach = ti.sqrt(speed[k + 1] * speed[k + 1] + 2.0 * seg_acc[k + 1] * seg_len[k + 1])
         speed[k] = ti.min(speed[k], reach)
     seg_t[0] = 0.0
+    ti.loop_config(serialize=True)
     for i in range(1, n):  # bang-cruise-bang between the knot speeds (``segment_times``)
         t = ti.f64(0.0)
         s = seg_len[i]

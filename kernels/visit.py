@@ -51,13 +51,12 @@ def visit_order(
     curves return to their first point). best (K,) f64, left (K,) u8:
     scratch.
     """
-    k_all = order.shape[0]
-    for t in range(k_all):
-        left[t] = ti.u8(1)
     ti.loop_config(serialize=True)
-    for g in range(group_start.shape[0] - 1):
+    for g in range(group_start.shape[0] - 1):  # one task: no thread wakes for a few hundred curves
         g0 = group_start[g]
         g1 = group_start[g + 1]
+        for t in range(g0, g1):
+            left[t] = ti.u8(1)
         for v in range(g0, g1):
             # the previous end: the last point of the curve cut before (none for the very first)
             pe = -1
