@@ -3,6 +3,9 @@
 - ``uncovered_near``: region pixels farther from every curve vertex than
   the coverage rule allows (half a step, or step/sqrt(2) in the outer
   half-step band, plus a pixel), from the vertex pixels themselves;
+- ``still_uncovered``: the same rule for a list of pixels against a few
+  vertex pixels binned into a grid (the re-check after the coverage
+  contours: a few thousand pixels, no image-sized pass);
 - ``blob_reach``: the neighbourhood of each uncovered blob (pixels of the
   blob's region within ``reach`` of it, nearest blob first);
 - ``bilinear3``: z, gx and gy of the Z-map at fractional pixel positions,
@@ -82,6 +85,57 @@ def uncovered_near(
                     n += 1
             out[i, j] = flag
     return n
+
+
+@ti.kernel
+def still_uncovered(
+    qr: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    qc: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    labels: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    field: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    step_px: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    d2_narrow: ti.types.ndarray(dtype=ti.i64, ndim=1),
+    d2_wide: ti.types.ndarray(dtype=ti.i64, ndim=1),
+    seed_r: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    seed_c: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    cell_start: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    cell: ti.i32,
+    n_cell_cols: ti.i32,
+    out: ti.types.ndarray(dtype=ti.u8, ndim=1),
+):
+    """out[q] = 1 where pixel (qr[q], qc[q]) has no seed within the coverage rule's limit (as ``uncovered_near``).
+
+    The seeds (S,) are pixel (seed_r, seed_c), sorted by their grid cell
+    (cell x cell pixels, row-major over rows of ``n_cell_cols`` cells); the
+    seeds of cell k are cell_start[k] .. cell_start[k + 1] - 1. ``cell`` must
+    be at least the square root of the largest limit, so that the 3 x 3
+    cells around a pixel hold every seed that can cover it.
+    """
+    n_cell_rows = (cell_start.shape[0] - 1) // n_cell_cols
+    ti.loop_config(block_dim=64)
+    for q in range(qr.shape[0]):
+        i = qr[q]
+        j = qc[q]
+        lab = labels[i, j]
+        flag = 0
+        if lab >= 0:
+            lim = d2_narrow[lab]
+            if ti.cast(field[i, j], ti.f64) < 0.5 * step_px[lab]:
+                lim = d2_wide[lab]
+            ci = i // cell
+            cj = j // cell
+            ok = 0
+            for a in range(ti.max(ci - 1, 0), ti.min(ci + 2, n_cell_rows)):
+                for b in range(ti.max(cj - 1, 0), ti.min(cj + 2, n_cell_cols)):
+                    k = a * n_cell_cols + b
+                    for t in range(cell_start[k], cell_start[k + 1]):
+                        di = i - seed_r[t]
+                        dj = j - seed_c[t]
+                        if ti.cast(di * di + dj * dj, ti.i64) <= lim:
+                            ok = 1
+            if ok == 0:
+                flag = 1
+        out[q] = ti.cast(flag, ti.u8)
 
 
 @ti.kernel

@@ -423,6 +423,33 @@ def test_coverage_from_the_seeds_equals_the_rule_on_the_exact_edt(seed, h, w, de
     np.testing.assert_array_equal(got, want)
 
 
+@settings(deadline=None, max_examples=40)
+@given(st.integers(0, 10_000), st.integers(1, 90), st.integers(1, 90), st.integers(0, 60), st.floats(0.05, 0.6))
+def test_recheck_equals_the_rule_on_the_exact_edt(seed, h, w, n_vertices, uncovered_frac):
+    """The grid re-check leaves uncovered exactly the pixels the rule leaves on scipy's float64 distances."""
+    from scipy import ndimage
+
+    from tpath._reference import uncovered_reference
+    from tpath.curves import _recheck
+
+    rng = np.random.default_rng(seed)
+    labels = np.where(rng.random((h, w)) < 0.9, rng.integers(0, 3, (h, w)), -1).astype(np.int32)
+    step = rng.uniform(1.0, 30.0, 3)
+    field = rng.uniform(0.0, 20.0, (h, w)).astype(np.float32)
+    uncovered = (labels >= 0) & (rng.random((h, w)) < uncovered_frac)
+    rows = rng.uniform(-2.0, h + 1.0, n_vertices)  # some off the image: clipped to its border
+    cols = rng.uniform(-2.0, w + 1.0, n_vertices)
+    got = _recheck(uncovered, labels, field, rows, cols, step)
+    if n_vertices == 0:
+        np.testing.assert_array_equal(got, uncovered)
+        return
+    seeds = np.zeros((h, w), bool)
+    seeds[np.clip(np.rint(rows), 0, h - 1).astype(int), np.clip(np.rint(cols), 0, w - 1).astype(int)] = True
+    want = uncovered & uncovered_reference(ndimage.distance_transform_edt(~seeds), field, labels, step)
+    np.testing.assert_array_equal(got, want)
+    assert got.dtype == bool and got.shape == uncovered.shape
+
+
 @settings(deadline=None, max_examples=200)
 @given(st.floats(0.0, 3000.0), st.booleans())
 def test_squared_distance_limits_are_the_last_integer_inside(t, f32_dist):

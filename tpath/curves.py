@@ -164,33 +164,43 @@ def _recheck(uncovered, labels, field, rows, cols, step_px) -> np.ndarray:
     """Pixels still uncovered after new curve vertices (rows, cols) were added.
 
     New curves only bring the path nearer, so only the pixels that were
-    uncovered need a look. No vertex farther than the wider rule's reach
-    (s/sqrt(2) + 1 px) from every uncovered pixel can cover one, so the check
-    runs on the uncovered pixels' bounding box grown by that reach, not on
-    the whole image, with the distances in float64.
+    uncovered need a look, each against the new vertex pixels within the
+    wider rule's reach (s/sqrt(2) + 1 px), found through a grid of cells of
+    that size (Taichi ``kernels.coverage.still_uncovered``), with the
+    distances in float64. A few thousand pixels and vertices: no pass over
+    the image.
     """
+    from . import runtime
+    from .kernels import coverage
+
     if rows.size == 0:
         return uncovered
-    any_r = np.flatnonzero(uncovered.any(axis=1))
-    if any_r.size == 0:
-        return uncovered
-    any_c = np.flatnonzero(uncovered[any_r[0]:any_r[-1] + 1].any(axis=0))
     h, w = labels.shape
-    # the widest rule of any region bounds the reach (a wider box changes no answer)
-    reach = int(np.ceil(float(np.max(step_px)) / np.sqrt(2.0) + 1.0)) + 1
-    i0, i1 = max(int(any_r[0]) - reach, 0), min(int(any_r[-1]) + reach + 1, h)
-    j0, j1 = max(int(any_c[0]) - reach, 0), min(int(any_c[-1]) + reach + 1, w)
-    vr = np.clip(np.rint(rows), 0, h - 1).astype(np.int64) - i0
-    vc = np.clip(np.rint(cols), 0, w - 1).astype(np.int64) - j0
-    inside = (vr >= 0) & (vr < i1 - i0) & (vc >= 0) & (vc < j1 - j0)
-    if not inside.any():
+    q = np.flatnonzero(uncovered)  # 1-D: several times faster than a 2-D np.nonzero
+    if q.size == 0:
         return uncovered
-    seeds = np.zeros((i1 - i0, j1 - j0), dtype=bool)
-    seeds[vr[inside], vc[inside]] = True
-    crop = (slice(i0, i1), slice(j0, j1))
-    still = _uncovered_near(seeds, labels[crop], field[crop], step_px, uncovered[crop], f32_dist=False)
+    qr, qc = np.divmod(q, w)
+    step = np.ascontiguousarray(step_px, dtype=np.float64)
+    # the widest rule of any region bounds the reach (a wider cell changes no answer)
+    cell = int(np.ceil(float(np.max(step)) / np.sqrt(2.0) + 1.0)) + 1
+    vr = np.clip(np.rint(rows), 0, h - 1).astype(np.int64)
+    vc = np.clip(np.rint(cols), 0, w - 1).astype(np.int64)
+    flat = np.unique(vr * w + vc)
+    sr, sc = flat // w, flat % w
+    n_cols = -(-w // cell)
+    cid = (sr // cell) * n_cols + sc // cell
+    o = np.argsort(cid, kind="stable")
+    sr, sc, cid = sr[o], sc[o], cid[o]
+    cell_start = np.searchsorted(cid, np.arange(-(-h // cell) * n_cols + 1)).astype(np.int32)
+    still = np.empty(qr.shape[0], dtype=np.uint8)
+    runtime.ensure_init()
+    coverage.still_uncovered(qr.astype(np.int32), qc.astype(np.int32), np.ascontiguousarray(labels, dtype=np.int32),
+                             np.ascontiguousarray(field, dtype=np.float32), step,
+                             _d2_limits(0.5 * step + 1.0, f32_dist=False), _d2_limits(step / np.sqrt(2.0) + 1.0, f32_dist=False),
+                             sr.astype(np.int32), sc.astype(np.int32), cell_start, cell, n_cols, still)
     out = np.zeros_like(uncovered)
-    out[crop] = still
+    keep = still != 0
+    out[qr[keep], qc[keep]] = True
     return out
 
 
