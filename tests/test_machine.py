@@ -43,3 +43,16 @@ def test_c_is_unwrapped_and_limits_reported():
     assert np.all(np.abs(np.diff(out[:, 4])) < 180)
     v = limit_violations(np.array([[0, 0, 0, 130.0, 0.0]]), MachineConfig())
     assert v and "B axis" in v[0]
+
+
+def test_machine_axes_equal_the_table_rotation_matrices():
+    rng = np.random.default_rng(3)
+    n = 500
+    b, c = rng.uniform(0, 2.0, n), np.cumsum(rng.normal(0, 1.0, n))
+    tip = rng.normal(0, 50.0, (n, 3))
+    mc = MachineConfig(pivot_mm=(5.0, -7.0, 30.0))
+    out = machine_axes(tip, b, c, mc)
+    cu = np.unwrap(c)
+    want = np.einsum("nij,nj->ni", table_rotation(b, cu), tip - mc.pivot_mm) + mc.pivot_mm
+    np.testing.assert_allclose(out[:, :3], want, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(out[:, 4], np.degrees(cu), rtol=0, atol=0)

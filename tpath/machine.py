@@ -71,12 +71,17 @@ def machine_axes(tip: np.ndarray, b: np.ndarray, c: np.ndarray, machine: Machine
     Returns (N, 5) float64. C is unwrapped along the sequence first.
     """
     tip = np.asarray(tip, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
     c_cont = unwrap_continuous(c) if len(c) else np.asarray(c, dtype=np.float64)
-    m = table_rotation(b, c_cont)
     pivot = np.asarray(machine.pivot_mm, dtype=np.float64)
-    xyz = np.einsum("nij,nj->ni", m, tip - pivot) + pivot
+    # Ry(-b) Rz(-c) (tip - pivot) written out (``table_rotation`` builds the same matrices)
+    vx, vy, vz = tip[:, 0] - pivot[0], tip[:, 1] - pivot[1], tip[:, 2] - pivot[2]
+    cb, sb, cc, sc = np.cos(b), np.sin(b), np.cos(c_cont), np.sin(c_cont)
+    u = cc * vx + sc * vy
     out = np.empty((tip.shape[0], 5))
-    out[:, :3] = xyz
+    out[:, 0] = cb * u - sb * vz + pivot[0]
+    out[:, 1] = cc * vy - sc * vx + pivot[1]
+    out[:, 2] = sb * u + cb * vz + pivot[2]
     out[:, 3] = np.degrees(b)
     out[:, 4] = np.degrees(c_cont)
     return out
