@@ -71,3 +71,14 @@ def test_cpu_loops_are_scheduled_in_tasks_and_rep_loops_visit_every_item_once():
         out = np.zeros(n, dtype=np.int32)
         visit(out, runtime.loop_rep())
         assert np.array_equal(out, np.arange(1, n + 1))
+
+
+def test_mask_u8_views_bool_and_converts_the_rest():
+    from tpath.arrays import mask_u8
+
+    m = np.array([[True, False], [False, True]])
+    v = mask_u8(m)
+    assert v.dtype == np.uint8 and v.tolist() == [[1, 0], [0, 1]] and np.shares_memory(v, m)
+    t = mask_u8(m.T)  # not C-contiguous: a converted copy
+    assert t.flags.c_contiguous and t.tolist() == [[1, 0], [0, 1]] and not np.shares_memory(t, m)
+    assert mask_u8(np.array([0, 2, 3])).tolist() == [0, 2, 3]

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .arrays import mask_u8
 from .contours import extract_levels, thin
 from .distance import boundary_pixels, column_block, distance_field, nearest_seed
 from .inclination import Differentials, normals
@@ -137,7 +138,7 @@ def _uncovered_near(seeds, labels, field, step_px, query=None, *, f32_dist: bool
     out = np.empty((h, w), dtype=np.uint8)
     near = np.empty((h, w), dtype=np.int32)
     seeds = np.ascontiguousarray(seeds, dtype=bool).view(np.uint8)
-    q = np.ascontiguousarray(query, dtype=np.uint8) if query is not None else seeds
+    q = mask_u8(query) if query is not None else seeds
     coverage.uncovered_near(seeds, near, column_block(w), np.ascontiguousarray(labels, dtype=np.int32), q,
                             query is not None, np.ascontiguousarray(field, dtype=np.float32), step, narrow, wide,
                             runtime.loop_rep(), out)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .arrays import mask_u8
 from .zmap import ZMap
 
 
@@ -37,7 +38,7 @@ def _drop_grid(zm: ZMap) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     qmax = np.empty((2 * nbi, 2 * nbj), dtype=np.float32)
     bmax = np.empty((nbi, nbj), dtype=np.float32)
     dropcutter.drop_grid(
-        np.ascontiguousarray(zm.z, dtype=np.float32), np.ascontiguousarray(zm.mask, dtype=np.uint8),
+        np.ascontiguousarray(zm.z, dtype=np.float32), mask_u8(zm.mask),
         -3.0e38, BLOCK // 2, z, qmax, bmax,
     )
     grid = (z, bmax, qmax, BLOCK)

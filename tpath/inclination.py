@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import runtime
+from .arrays import mask_u8
 
 
 @dataclass
@@ -33,7 +34,7 @@ class Differentials:
 
 def _check(z: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     z = np.ascontiguousarray(z, dtype=np.float32)
-    m = np.ascontiguousarray(mask, dtype=np.uint8)
+    m = mask_u8(mask)
     if z.ndim != 2 or m.shape != z.shape:
         raise ValueError(f"z and mask: expected the same (H, W) shape, got {z.shape} and {m.shape}")
     return z, m

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import runtime
+from .arrays import mask_u8
 
 N_BANDS = 32  # row bands with their own partial results (see kernels/labels.py)
 
@@ -45,7 +46,7 @@ def label_stats(labels: np.ndarray, values: np.ndarray, n: int, *, exclude: np.n
     val = np.ascontiguousarray(values, dtype=np.float32)
     if lab.shape != val.shape or lab.ndim != 2:
         raise ValueError(f"labels and values: expected the same (H, W) shape, got {lab.shape} and {val.shape}")
-    ex = np.ascontiguousarray(exclude, dtype=np.uint8) if exclude is not None else np.zeros(lab.shape, np.uint8)
+    ex = mask_u8(exclude) if exclude is not None else np.zeros(lab.shape, np.uint8)
     bands = max(1, min(N_BANDS, lab.shape[0]))
     m = max(n, 1)
     count = np.zeros((bands, m), dtype=np.int64)
@@ -64,5 +65,5 @@ def bin_values(values: np.ndarray, mask: np.ndarray, *, lo: float, width: float,
     runtime.ensure_init()
     val = np.ascontiguousarray(values, dtype=np.float32)
     out = np.empty(val.shape, dtype=np.int32)
-    lk.bin_values(val, np.ascontiguousarray(mask, dtype=np.uint8), float(lo), float(width), int(k), out)
+    lk.bin_values(val, mask_u8(mask), float(lo), float(width), int(k), out)
     return out

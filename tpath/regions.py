@@ -20,6 +20,7 @@ import math
 
 import numpy as np
 
+from .arrays import mask_u8
 from .distance import nearest_seed
 from .inclination import differentials
 from .islands import islands
@@ -88,7 +89,7 @@ def smooth_theta(theta: np.ndarray, mask: np.ndarray, *, sigma_px: float, barrie
     if sigma_px <= 0:
         return theta
     runtime.ensure_init()
-    m = np.ascontiguousarray(mask, dtype=np.uint8)
+    m = mask_u8(mask)
     support = m if barrier is None else (m != 0) & ~np.asarray(barrier, dtype=bool)
     t = np.ascontiguousarray(theta, dtype=np.float32)
     h, w = t.shape
@@ -96,7 +97,7 @@ def smooth_theta(theta: np.ndarray, mask: np.ndarray, *, sigma_px: float, barrie
     a = np.empty((h, wp), dtype=np.float32)
     b = np.empty((h, wp), dtype=np.float32)
     out = np.empty((h, w), dtype=np.float32)
-    boxfilter.smooth_masked(t, m, np.ascontiguousarray(support, dtype=np.uint8), box_width(sigma_px) // 2, a, b,
+    boxfilter.smooth_masked(t, m, mask_u8(support), box_width(sigma_px) // 2, a, b,
                             boxfilter.strips(a), boxfilter.strips(b), out, runtime.loop_rep())
     return out
 

@@ -22,6 +22,7 @@ import math
 
 import numpy as np
 
+from .arrays import mask_u8
 from .label_stats import label_stats
 
 
@@ -91,7 +92,7 @@ def convex_curvature(
     boxfilter.convex_curvature(
         np.ascontiguousarray(gx, dtype=np.float32),
         np.ascontiguousarray(gy, dtype=np.float32),
-        np.ascontiguousarray(m, dtype=np.uint8),
+        mask_u8(m),
         half,
         d,
         2.0 * d / resolution,
