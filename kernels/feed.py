@@ -19,6 +19,21 @@ last bits of sqrt. Checked on x64 (CPU).
 import taichi as ti
 
 
+@ti.func
+def _passes(seg_len: ti.template(), seg_acc: ti.template(), speed: ti.template()):
+    """The forward then the backward pass over ``speed`` (N,), which holds the knot limits on entry."""
+    n = speed.shape[0]
+    ti.loop_config(serialize=True)
+    for k in range(n - 1):
+        reach = ti.sqrt(speed[k] * speed[k] + 2.0 * seg_acc[k + 1] * seg_len[k + 1])
+        speed[k + 1] = ti.min(speed[k + 1], reach)
+    ti.loop_config(serialize=True)
+    for j in range(n - 1):
+        k = n - 2 - j
+        reach = ti.sqrt(speed[k + 1] * speed[k + 1] + 2.0 * seg_acc[k + 1] * seg_len[k + 1])
+        speed[k] = ti.min(speed[k], reach)
+
+
 @ti.kernel
 def knot_speeds(
     seg_len: ti.types.ndarray(dtype=ti.f64, ndim=1),
@@ -30,15 +45,7 @@ def knot_speeds(
     n = speed.shape[0]
     for k in range(n):
         speed[k] = knot_limit[k]
-    ti.loop_config(serialize=True)
-    for k in range(n - 1):
-        reach = ti.sqrt(speed[k] * speed[k] + 2.0 * seg_acc[k + 1] * seg_len[k + 1])
-        speed[k + 1] = ti.min(speed[k + 1], reach)
-    ti.loop_config(serialize=True)
-    for j in range(n - 1):
-        k = n - 2 - j
-        reach = ti.sqrt(speed[k + 1] * speed[k + 1] + 2.0 * seg_acc[k + 1] * seg_len[k + 1])
-        speed[k] = ti.min(speed[k], reach)
+    _passes(seg_len, seg_acc, speed)
 
 
 @ti.kernel
@@ -157,15 +164,7 @@ def time_model(
         speed[k] = knot_limit[k]
     speed[0] = 0.0
     speed[n - 1] = 0.0
-    ti.loop_config(serialize=True)
-    for k in range(n - 1):
-        reach = ti.sqrt(speed[k] * speed[k] + 2.0 * seg_acc[k + 1] * seg_len[k + 1])
-        speed[k + 1] = ti.min(speed[k + 1], reach)
-    ti.loop_config(serialize=True)
-    for j in range(n - 1):
-        k = n - 2 - j
-        reach = ti.sqrt(speed[k + 1] * speed[k + 1] + 2.0 * seg_acc[k + 1] * seg_len[k + 1])
-        speed[k] = ti.min(speed[k], reach)
+    _passes(seg_len, seg_acc, speed)
     seg_t[0] = 0.0
     ti.loop_config(serialize=True)
     for i in range(1, n):  # bang-cruise-bang between the knot speeds (``segment_times``)
