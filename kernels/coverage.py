@@ -20,6 +20,16 @@ import taichi as ti
 from .edt import NONE, column_nearest
 
 
+@ti.func
+def _limit(field: ti.template(), step_px: ti.template(), d2_narrow: ti.template(), d2_wide: ti.template(),
+           lab: ti.i32, i: ti.i32, j: ti.i32) -> ti.i64:
+    """The rule's squared-distance limit at pixel (i, j) of region lab: the wide one in the outer band (field < s/2)."""
+    lim = d2_narrow[lab]
+    if ti.cast(field[i, j], ti.f64) < 0.5 * step_px[lab]:
+        lim = d2_wide[lab]
+    return lim
+
+
 @ti.kernel
 def uncovered_near(
     seeds: ti.types.ndarray(dtype=ti.u8, ndim=2),
@@ -63,9 +73,7 @@ def uncovered_near(
             if ti.static(use_query):
                 asked = asked and query[i, j] != 0
             if asked:
-                lim = d2_narrow[lab]
-                if ti.cast(field[i, j], ti.f64) < 0.5 * step_px[lab]:
-                    lim = d2_wide[lab]
+                lim = _limit(field, step_px, d2_narrow, d2_wide, lab, i, j)
                 ok = False
                 dx = 0
                 while not ok and ti.cast(dx * dx, ti.i64) <= lim:
@@ -119,9 +127,7 @@ def still_uncovered(
         lab = labels[i, j]
         flag = 0
         if lab >= 0:
-            lim = d2_narrow[lab]
-            if ti.cast(field[i, j], ti.f64) < 0.5 * step_px[lab]:
-                lim = d2_wide[lab]
+            lim = _limit(field, step_px, d2_narrow, d2_wide, lab, i, j)
             ci = i // cell
             cj = j // cell
             ok = 0
