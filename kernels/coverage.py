@@ -183,7 +183,7 @@ def bilinear3(
     """out[p] = (z, gx, gy) at (rows[p], cols[p]), bilinear; positions clipped to the image."""
     h = z.shape[0]
     w = z.shape[1]
-    ti.loop_config(block_dim=512)  # CPU tasks of 512 points, not 32: 150,000 points 3.4 -> 2.9 ms
+    ti.loop_config(block_dim=512)  # CPU tasks of 512 points, not 32 (150,000 points 3.4 -> 2.9 ms); a valid GPU block
     for p in range(rows.shape[0]):
         r = ti.min(ti.max(rows[p], 0.0), ti.cast(h - 1, ti.f64))
         c = ti.min(ti.max(cols[p], 0.0), ti.cast(w - 1, ti.f64))

@@ -261,3 +261,37 @@ def test_visiting_order_nearest_next_ties_to_the_first():
     # an open curve starts at its nearer end: (5, 5) is 9.9 from (-2, -2), (9, 5) 13.0
     o3 = flat[length[:3].sum():]
     assert cv.xyz[o3[0], :2].tolist() == [5.0, 5.0] and not rev[3]
+
+
+def test_visiting_near_ties_go_to_the_first():
+    """Distances within TIE_MM (1e-9 mm) are ties: a curve 1e-12 mm nearer does not jump the order,
+    and an open curve whose far end is 1e-12 mm nearer keeps its stored direction; 1e-6 mm is not a tie."""
+    from tpath.linking import TIE_MM, _visit, point_orders
+
+    assert TIE_MM == 1e-9
+    for eps, first_wins in ((1e-12, True), (1e-6, False)):
+        # from (0, 0): curve 1 starts 2 away, curve 2 (a segment) is eps nearer at (-2 + eps, 0)
+        polys = [np.array([[0.0, -3.0], [0.0, 0.0]]), np.array([[2.0, 0.0], [5.0, 0.0]]),
+                 np.array([[-2.0 + eps, 0.0], [-5.0, 0.0]])]
+        cv = _curves(polys, [False, False, False])
+        visit, rev, shift = _visit(cv, np.arange(3), np.array([0, 1, 3]), True)
+        assert visit.tolist() == ([0, 1, 2] if first_wins else [0, 2, 1]), eps
+        # an open curve whose two ends are 3 and 3 - eps away from (0, 0)
+        polys = [np.array([[0.0, -3.0], [0.0, 0.0]]), np.array([[3.0, 0.0], [0.0, 3.0 - eps]])]
+        cv = _curves(polys, [False, False])
+        visit, rev, shift = _visit(cv, np.arange(2), np.array([0, 1, 2]), True)
+        flat, length = point_orders(cv, visit, rev, shift)
+        assert bool(rev[1]) == (not first_wins), eps
+        assert cv.xyz[flat[length[0]], :2].tolist() == ([3.0, 0.0] if first_wins else [0.0, 3.0 - eps])
+
+
+def test_signed_areas_are_the_shoelace_of_each_curve():
+    from tpath.linking import signed_areas
+
+    rng = np.random.default_rng(5)
+    polys = [rng.normal(size=(int(n), 2)) * 10 for n in rng.integers(1, 12, 40)]
+    cv = _curves(polys, [True] * len(polys))
+    want = [0.5 * float(np.sum(p[:, 0] * np.roll(p[:, 1], -1) - np.roll(p[:, 0], -1) * p[:, 1])) for p in polys]
+    np.testing.assert_allclose(signed_areas(cv), want, rtol=1e-12, atol=1e-12)
+    sq = np.array([[0, 0], [2, 0], [2, 1], [0, 1]], float)
+    assert signed_areas(_curves([sq, sq[::-1]], [True, True])).tolist() == [2.0, -2.0]

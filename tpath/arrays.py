@@ -6,11 +6,14 @@ import numpy as np
 
 
 def mask_u8(mask) -> np.ndarray:
-    """A mask as the contiguous uint8 array (0 / nonzero) the kernels take, without a copy where it can.
+    """A mask as the contiguous uint8 array the kernels take (0 = off), without a copy where it can.
 
     A C-contiguous bool array is returned as a uint8 view of the same
-    bytes (True is 1); anything else is converted as
-    ``np.ascontiguousarray(mask, dtype=np.uint8)`` would.
+    bytes (numpy's True is 1). Anything else is converted as
+    ``np.ascontiguousarray(mask, dtype=np.uint8)`` would, so a non-bool
+    mask keeps numpy's casting (0.5 and 256 become 0): pass bool masks.
+    On a GPU Taichi copies the array to the device and back, so the view
+    saves nothing there, and the mask's bytes are written back unchanged.
     """
     a = np.asarray(mask)
     if a.dtype == np.bool_ and a.flags.c_contiguous:

@@ -237,11 +237,12 @@ def link_toolpath(
     pre_len = np.concatenate([[2], piece])
     # pieces 2i: the synthetic points -1 - pre_start[i] - t; pieces 2i + 1: curve i's points; then the last
     lens = np.stack([pre_len, length], 1).ravel()
-    piece = np.repeat(np.arange(2 * K), lens)
-    t_in = np.arange(piece.shape[0]) - np.repeat(np.cumsum(lens) - lens, lens)
-    i_of = piece // 2
+    piece_of = np.repeat(np.arange(2 * K), lens)  # the piece of every output row
+    t_in = np.arange(piece_of.shape[0]) - np.repeat(np.cumsum(lens) - lens, lens)
+    i_of = piece_of // 2
     idx_all = np.concatenate([
-        np.where(piece % 2 == 0, -1 - pre_start[i_of] - t_in, flat[np.minimum(flat_start[i_of] + t_in, flat.shape[0] - 1)]),
+        np.where(piece_of % 2 == 0, -1 - pre_start[i_of] - t_in,
+                 flat[np.minimum(flat_start[i_of] + t_in, flat.shape[0] - 1)]),
         [-n_synth],
     ]).astype(np.int64)
     is_curve = idx_all >= 0
