@@ -36,8 +36,6 @@ def uncovered_near(
     near: ti.types.ndarray(dtype=ti.i32, ndim=2),
     block: ti.i32,
     labels: ti.types.ndarray(dtype=ti.i32, ndim=2),
-    query: ti.types.ndarray(dtype=ti.u8, ndim=2),
-    use_query: ti.template(),
     field: ti.types.ndarray(dtype=ti.f32, ndim=2),
     step_px: ti.types.ndarray(dtype=ti.f64, ndim=1),
     d2_narrow: ti.types.ndarray(dtype=ti.i64, ndim=1),
@@ -58,8 +56,8 @@ def uncovered_near(
     seed within it: a covered pixel reads a few columns, a pixel that stays
     uncovered at most 2 sqrt(limit) + 1.
 
-    near : (H, W) int32 scratch; labels < 0 and, when ``use_query``,
-    pixels with query == 0 are never uncovered. Returns the count.
+    near : (H, W) int32 scratch; pixels with labels < 0 are never
+    uncovered. Returns the count.
     """
     h = labels.shape[0]
     w = labels.shape[1]
@@ -69,10 +67,7 @@ def uncovered_near(
         for j in range(w):
             flag = 0
             lab = labels[i, j]
-            asked = lab >= 0
-            if ti.static(use_query):
-                asked = asked and query[i, j] != 0
-            if asked:
+            if lab >= 0:
                 lim = _limit(field, step_px, d2_narrow, d2_wide, lab, i, j)
                 ok = False
                 dx = 0

@@ -400,8 +400,8 @@ def test_coverage_kernels_equal_numpy_twins():
 
 
 @settings(deadline=None, max_examples=40)
-@given(st.integers(0, 10_000), st.integers(1, 70), st.integers(1, 70), st.floats(0.002, 0.05), st.booleans(), st.booleans())
-def test_coverage_from_the_seeds_equals_the_rule_on_the_exact_edt(seed, h, w, density, f32_dist, with_query):
+@given(st.integers(0, 10_000), st.integers(1, 70), st.integers(1, 70), st.floats(0.002, 0.05), st.booleans())
+def test_coverage_from_the_seeds_equals_the_rule_on_the_exact_edt(seed, h, w, density, f32_dist):
     """uncovered_near decides as the rule does on scipy's exact distances (float32-rounded or float64)."""
     from scipy import ndimage
 
@@ -414,12 +414,9 @@ def test_coverage_from_the_seeds_equals_the_rule_on_the_exact_edt(seed, h, w, de
     labels = np.where(rng.random((h, w)) < 0.9, rng.integers(0, 3, (h, w)), -1).astype(np.int32)
     step = rng.uniform(1.0, 30.0, 3)
     field = rng.uniform(0.0, 20.0, (h, w)).astype(np.float32)
-    query = rng.random((h, w)) < 0.5 if with_query else None
-    got = _uncovered_near(seeds, labels, field, step, query, f32_dist=f32_dist)
+    got = _uncovered_near(seeds, labels, field, step, f32_dist=f32_dist)
     d = ndimage.distance_transform_edt(~seeds)
     want = uncovered_reference(d.astype(np.float32) if f32_dist else d, field, labels, step)
-    if query is not None:
-        want &= query
     np.testing.assert_array_equal(got, want)
 
 

@@ -121,7 +121,7 @@ def _d2_limits(t: np.ndarray, *, f32_dist: bool) -> np.ndarray:
     return np.where(t >= 0.0, c, -1).astype(np.int64)
 
 
-def _uncovered_near(seeds, labels, field, step_px, query=None, *, f32_dist: bool) -> np.ndarray:
+def _uncovered_near(seeds, labels, field, step_px, *, f32_dist: bool) -> np.ndarray:
     """Region pixels (bool (H, W)) that no seed pixel covers (Taichi ``kernels.coverage.uncovered_near``).
 
     The rule of :func:`_coverage`: within s/2 + 1 px of a seed, or within
@@ -137,11 +137,9 @@ def _uncovered_near(seeds, labels, field, step_px, query=None, *, f32_dist: bool
     h, w = labels.shape
     out = np.empty((h, w), dtype=np.uint8)
     near = np.empty((h, w), dtype=np.int32)
-    seeds = np.ascontiguousarray(seeds, dtype=bool).view(np.uint8)
-    q = mask_u8(query) if query is not None else seeds
-    coverage.uncovered_near(seeds, near, column_block(w), np.ascontiguousarray(labels, dtype=np.int32), q,
-                            query is not None, np.ascontiguousarray(field, dtype=np.float32), step, narrow, wide,
-                            runtime.loop_rep(), out)
+    coverage.uncovered_near(mask_u8(np.asarray(seeds, dtype=bool)), near, column_block(w),
+                            np.ascontiguousarray(labels, dtype=np.int32), np.ascontiguousarray(field, dtype=np.float32),
+                            step, narrow, wide, runtime.loop_rep(), out)
     return out.view(bool)
 
 
