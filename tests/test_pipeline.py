@@ -7,6 +7,8 @@ import math
 import numpy as np
 import pytest
 import trimesh
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import tpath
 from tpath.config import Config
@@ -295,3 +297,31 @@ def test_signed_areas_are_the_shoelace_of_each_curve():
     np.testing.assert_allclose(signed_areas(cv), want, rtol=1e-12, atol=1e-12)
     sq = np.array([[0, 0], [2, 0], [2, 1], [0, 1]], float)
     assert signed_areas(_curves([sq, sq[::-1]], [True, True])).tolist() == [2.0, -2.0]
+
+
+@settings(deadline=None, max_examples=60)
+@given(st.integers(0, 10_000), st.integers(1, 12), st.booleans())
+def test_visiting_kernel_equals_its_numpy_twin(seed, k, lattice):
+    """kernels.visit.visit_order (CPU) and linking._visit_numpy (the GPU path) take the same decisions,
+    ties included (lattice points make many exact and near ties)."""
+    from tpath.linking import _visit, _visit_numpy, signed_areas
+
+    rng = np.random.default_rng(seed)
+    polys = []
+    for _ in range(k):
+        n = int(rng.integers(1, 9))
+        p = rng.integers(-4, 5, (n, 2)).astype(float) if lattice else rng.normal(0, 3, (n, 2))
+        if lattice and rng.random() < 0.3:
+            p += rng.choice([0.0, 1e-12, -1e-12, 1e-6], p.shape)  # within and beyond TIE_MM
+        polys.append(p)
+    closed = rng.random(k) < 0.5
+    cv = _curves(polys, closed)
+    order = rng.permutation(k)
+    cuts = np.sort(rng.choice(np.arange(1, k), size=min(k - 1, int(rng.integers(0, 3))), replace=False)) if k > 1 else []
+    group_start = np.concatenate([[0], cuts, [k]]).astype(np.int64)
+    for ccw in (True, False):
+        got = _visit(cv, order, group_start, ccw)
+        flip = cv.closed & ((signed_areas(cv) < 0) == ccw)
+        want = _visit_numpy(cv, order, group_start, flip)
+        for g, w_ in zip(got, want):
+            assert np.array_equal(np.asarray(g), np.asarray(w_))

@@ -296,7 +296,7 @@ def estimate_time(
         raise PlanningError(f"rho_mm_per_rad: expected > 0, got {rho_mm_per_rad!r}")
     if not 0.0 <= corner_stop_deg <= 180.0:
         raise PlanningError(f"corner_stop_deg: expected 0..180, got {corner_stop_deg!r}")
-    if toolpath.n_points >= 3:  # the whole model in one kernel launch
+    if toolpath.n_points >= 3 and not runtime.is_gpu():  # the whole model in one CPU kernel launch (serial loops)
         mach, tip, move = _check(toolpath)
         _s, _vlim, _acc, _tip_len, _limit, speed, seg_t = _time_model(
             mach, tip, move, machine, rho_mm_per_rad=rho_mm_per_rad, corner_stop_deg=corner_stop_deg

@@ -61,19 +61,23 @@ def _interp_angle(a: float, b: float, t: np.ndarray) -> np.ndarray:
 
 
 def _visit(curves: CCCurves, order: np.ndarray, group_start: np.ndarray, ccw: bool):
-    """Visiting order and each curve's point order (Taichi ``kernels.visit.visit_order``, one thread).
+    """Visiting order and each curve's point order.
 
     order : (K,) curves sorted into groups, group g = order[group_start[g]:
     group_start[g + 1]]. Returns visit (K,) int64, reverse (K,) bool and
-    shift (K,) int64 (see the kernel).
+    shift (K,) int64 (see ``kernels.visit.visit_order``). On the CPU the
+    Taichi kernel walks the order in one thread; on a GPU, where one thread
+    is slow, :func:`_visit_numpy` takes the same decisions.
     """
     from . import runtime
     from .kernels import visit as kv
 
     runtime.ensure_init()
-    k = int(order.shape[0])
     closed = np.asarray(curves.closed, dtype=bool)
     flip = closed & ((signed_areas(curves) < 0) == ccw)
+    if runtime.is_gpu():
+        return _visit_numpy(curves, order, group_start, flip)
+    k = int(order.shape[0])
     visit = np.empty(k, dtype=np.int32)
     reverse = np.empty(k, dtype=np.uint8)
     shift = np.empty(k, dtype=np.int32)
@@ -82,6 +86,57 @@ def _visit(curves: CCCurves, order: np.ndarray, group_start: np.ndarray, ccw: bo
                    np.ascontiguousarray(order, dtype=np.int32), np.ascontiguousarray(group_start, dtype=np.int32),
                    TIE_MM, np.empty(k), np.empty(k, dtype=np.uint8), visit, reverse, shift)
     return visit.astype(np.int64), reverse.view(bool), shift.astype(np.int64)
+
+
+def _visit_numpy(curves: CCCurves, order: np.ndarray, group_start: np.ndarray, flip: np.ndarray):
+    """:func:`_visit` in numpy, one curve at a time, vectorised over each group's points (flip: (K,) bool)."""
+    xy = np.asarray(curves.xyz, dtype=np.float64)[:, :2]
+    start = np.asarray(curves.start, dtype=np.int64)
+    count = np.asarray(curves.count, dtype=np.int64)
+    closed = np.asarray(curves.closed, dtype=bool)
+    k_all = int(order.shape[0])
+    visit = np.empty(k_all, dtype=np.int64)
+    reverse = np.zeros(k_all, dtype=bool)
+    shift = np.zeros(k_all, dtype=np.int64)
+    pe = None  # the previous end, a point
+    v = 0
+    for g in range(group_start.shape[0] - 1):  # a loop over groups and curves: each start needs the last end
+        grp = np.asarray(order[group_start[g]:group_start[g + 1]], dtype=np.int64)
+        m = grp.shape[0]
+        if m == 0:
+            continue
+        cnt = count[grp]
+        pts = np.repeat(start[grp] - (np.cumsum(cnt) - cnt), cnt) + np.arange(int(cnt.sum()))
+        heads = np.cumsum(cnt) - cnt
+        left = np.ones(m, dtype=bool)
+        for n_left in range(m, 0, -1):
+            if pe is None or n_left == 1:
+                t = int(np.argmax(left))
+            else:
+                best = np.minimum.reduceat(np.hypot(xy[pts, 0] - pe[0], xy[pts, 1] - pe[1]), heads)
+                best = np.where(left, best, np.inf)
+                t = int(np.flatnonzero(best <= best.min() + TIE_MM)[0])
+            left[t] = False
+            c = int(grp[t])
+            s, n = int(start[c]), int(count[c])
+            j, rev = 0, False
+            if closed[c]:
+                rev = bool(flip[c])
+                if pe is not None:
+                    idx = np.arange(s, s + n)[::-1] if rev else np.arange(s, s + n)
+                    d = np.hypot(xy[idx, 0] - pe[0], xy[idx, 1] - pe[1])
+                    j = int(np.flatnonzero(d <= d.min() + TIE_MM)[0])
+                q = j
+            else:
+                if pe is not None:
+                    d_first = np.hypot(xy[s, 0] - pe[0], xy[s, 1] - pe[1])
+                    d_last = np.hypot(xy[s + n - 1, 0] - pe[0], xy[s + n - 1, 1] - pe[1])
+                    rev = bool(d_last < d_first - TIE_MM)
+                q = n - 1
+            visit[v], reverse[v], shift[v] = c, rev, j
+            pe = xy[s + (n - 1 - q if rev else q)]
+            v += 1
+    return visit, reverse, shift
 
 
 def point_orders(curves: CCCurves, visit: np.ndarray, reverse: np.ndarray, shift: np.ndarray):
