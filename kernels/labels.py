@@ -9,10 +9,7 @@ run of one label is summed in registers and added to the band's partial
 result when the label changes.
 
 ``bin_values`` puts every pixel of a mask into one of k equal-width windows
-of its value (the inclination groups of ``tpath.regions.groups``);
-``bin_stats`` does the same and gives the windows' statistics from the same
-pass, as ``label_stats`` of its output would (the same bands and runs, so
-the same bits).
+of its value (the inclination groups of ``tpath.regions.groups``).
 
 numpy twins: ``np.bincount`` and ``np.minimum.at`` / ``np.maximum.at``
 (``tests/test_regions.py``). Checked on x64 (CPU).
@@ -82,12 +79,6 @@ def label_stats(
                 _flush(count, total, lo, hi, band, cur, c_n, c_sum, c_lo, c_hi)
 
 
-@ti.func
-def _bin(v: ti.f32, lo: ti.f64, width: ti.f64, k: ti.i32) -> ti.i32:
-    g = ti.min(ti.cast(ti.floor((ti.cast(v, ti.f64) - lo) / width), ti.i32), k - 1)
-    return ti.max(g, 0)
-
-
 @ti.kernel
 def bin_values(
     values: ti.types.ndarray(dtype=ti.f32, ndim=2),
@@ -102,60 +93,7 @@ def bin_values(
         for j in range(values.shape[1]):
             g = -1
             if mask[i, j] != 0:
-                g = _bin(values[i, j], lo, width, k)
+                g = ti.min(ti.cast(ti.floor((ti.cast(values[i, j], ti.f64) - lo) / width), ti.i32), k - 1)
+                g = ti.max(g, 0)
             out[i, j] = g
 
-
-
-@ti.kernel
-def bin_stats(
-    values: ti.types.ndarray(dtype=ti.f32, ndim=2),
-    mask: ti.types.ndarray(dtype=ti.u8, ndim=2),
-    lo_v: ti.f64,
-    width: ti.f64,
-    k: ti.i32,
-    out: ti.types.ndarray(dtype=ti.i32, ndim=2),
-    count: ti.types.ndarray(dtype=ti.i64, ndim=2),
-    total: ti.types.ndarray(dtype=ti.f64, ndim=2),
-    lo: ti.types.ndarray(dtype=ti.f64, ndim=2),
-    hi: ti.types.ndarray(dtype=ti.f64, ndim=2),
-    rep: ti.i32,
-):
-    """``bin_values`` into ``out`` and, from the same pass, ``label_stats`` (n_bands, k) of values over out.
-
-    count/total must come in as 0 and lo/hi as +inf/-inf; rep : ``tpath.runtime.loop_rep()``.
-    """
-    h = values.shape[0]
-    w = values.shape[1]
-    n_bands = count.shape[0]
-    rows = (h + n_bands - 1) // n_bands
-    for t_b in range(n_bands * rep):  # bands in parallel, as label_stats
-        if t_b % rep != 0:
-            continue
-        band = t_b // rep
-        for i in range(band * rows, ti.min(h, band * rows + rows)):
-            cur = -1
-            c_n = ti.i64(0)
-            c_sum = ti.f64(0.0)
-            c_lo = ti.f64(ti.math.inf)
-            c_hi = ti.f64(-ti.math.inf)
-            for j in range(w):
-                g = -1
-                if mask[i, j] != 0:
-                    g = _bin(values[i, j], lo_v, width, k)
-                    if g != cur:
-                        if cur >= 0:
-                            _flush(count, total, lo, hi, band, cur, c_n, c_sum, c_lo, c_hi)
-                        cur = g
-                        c_n = 0
-                        c_sum = 0.0
-                        c_lo = ti.math.inf
-                        c_hi = -ti.math.inf
-                    v = ti.cast(values[i, j], ti.f64)
-                    c_n += 1
-                    c_sum += v
-                    c_lo = ti.min(c_lo, v)
-                    c_hi = ti.max(c_hi, v)
-                out[i, j] = g
-            if cur >= 0:
-                _flush(count, total, lo, hi, band, cur, c_n, c_sum, c_lo, c_hi)

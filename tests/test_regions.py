@@ -194,14 +194,6 @@ def test_label_stats_equal_numpy():
     t = values.astype(np.float64)
     want = np.where(labels >= 0, np.clip(np.floor((t + 1.0) / 0.5), 0, 2), -1)
     assert np.array_equal(g, want)
-    # the fused pass: the same windows and, bit for bit, label_stats of them
-    from tpath.label_stats import bin_values_stats
-
-    g2, st2 = bin_values_stats(values, labels >= 0, lo=-1.0, width=0.5, k=3)
-    st3 = label_stats(g, values, 3)
-    assert np.array_equal(g2, g)
-    for name in ("count", "total", "min", "max"):
-        assert np.array_equal(getattr(st2, name), getattr(st3, name)), name
 
 
 @settings(deadline=None, max_examples=40)

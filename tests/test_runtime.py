@@ -82,3 +82,11 @@ def test_mask_u8_views_bool_and_converts_the_rest():
     t = mask_u8(m.T)  # not C-contiguous: a converted copy
     assert t.flags.c_contiguous and t.tolist() == [[1, 0], [0, 1]] and not np.shares_memory(t, m)
     assert mask_u8(np.array([0, 2, 3])).tolist() == [0, 2, 3]
+
+
+def test_run_offsets_and_concat_ranges():
+    from tpath.arrays import concat_ranges, run_offsets
+
+    assert run_offsets([2, 0, 3]).tolist() == [0, 1, 0, 1, 2]
+    assert concat_ranges([5, 9, 0], [2, 0, 3]).tolist() == [5, 6, 0, 1, 2]
+    assert run_offsets([]).tolist() == [] and concat_ranges([], []).dtype == np.int64

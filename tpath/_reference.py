@@ -733,7 +733,7 @@ def link_toolpath_reference(
     """
     from .curves import bilinear_many
     from .inclination import normals
-    from .linking import TIE_MM, _interp_angle, finish_path, signed_areas
+    from .linking import _interp_angle, _visit_numpy, finish_path, signed_areas
     from .machine import tool_axis
     from .toolpath import CURVE_DTYPE, CUT, LINK, RAPID, Toolpath
 
@@ -793,48 +793,25 @@ def link_toolpath_reference(
     prev_pt = None  # (xyz, gamma, beta, region) of the last path point
     prev_pt_normal = None  # (normal,) of the last path point
     g_pts = np.asarray(gamma, dtype=np.float64)
-    # fill fully free curves with a neighbour's value later; use 0 for now where NaN
-    # visiting order: groups of (region, band) in nesting order; inside a group the
-    # curve nearest to the current end comes next (vectorised over the group's points)
+    # the visiting decisions (next curve, direction, start point) are the GPU path's numpy
+    # implementation, which tests/test_pipeline.py holds to the kernel; the point order is
+    # built here from them one curve at a time, independently of linking.point_orders
     kk = key[order]
-    cut = np.nonzero(np.any(kk[1:] != kk[:-1], axis=1))[0] + 1
-    groups_ = np.split(order, cut)
+    group_start = np.concatenate([[0], np.nonzero(np.any(kk[1:] != kk[:-1], axis=1))[0] + 1, [K]])
+    flip = np.asarray(curves.closed, dtype=bool) & ((signed_areas(curves) < 0) == (config.planner.direction == "ccw"))
+    visit, reverse, shift = _visit_numpy(curves, order, group_start, flip)
     out_curve_id = 0
 
-    def visiting():
-        for grp in groups_:
-            left = list(grp)
-            while left:
-                if prev_pt is None or len(left) == 1:
-                    yield left.pop(0)
-                    continue
-                starts = curves.start[left]
-                counts = curves.count[left]
-                pts = np.concatenate([np.arange(a, a + b) for a, b in zip(starts, counts)])
-                d = np.hypot(xyz[pts, 0] - prev_pt[0][0], xyz[pts, 1] - prev_pt[0][1])
-                best = np.minimum.reduceat(d, np.cumsum(counts) - counts)
-                # a tie (within TIE_MM) goes to the first in order
-                yield left.pop(int(np.flatnonzero(best <= best.min() + TIE_MM)[0]))
-
-    areas = signed_areas(curves)
-    for c0 in visiting():
+    for c0, rev, j in zip(visit.tolist(), reverse.tolist(), shift.tolist()):
         s, n = int(curves.start[c0]), int(curves.count[c0])
         idx = np.arange(s, s + n)
         region = int(curves.region[c0])
         beta = float(beta_of_region[region])
+        if rev:
+            idx = idx[::-1]
+        idx = np.roll(idx, -j)
         if curves.closed[c0]:
-            if (areas[c0] < 0) == (config.planner.direction == "ccw"):
-                idx = idx[::-1]
-            if prev_pt is not None:
-                d = np.hypot(xyz[idx, 0] - prev_pt[0][0], xyz[idx, 1] - prev_pt[0][1])
-                j = int(np.flatnonzero(d <= d.min() + TIE_MM)[0])
-                idx = np.roll(idx, -j)
             idx = np.concatenate([idx, idx[:1]])
-        elif prev_pt is not None:
-            d_first = np.hypot(xyz[idx[0], 0] - prev_pt[0][0], xyz[idx[0], 1] - prev_pt[0][1])
-            d_last = np.hypot(xyz[idx[-1], 0] - prev_pt[0][0], xyz[idx[-1], 1] - prev_pt[0][1])
-            if d_last < d_first - TIE_MM:
-                idx = idx[::-1]
         first = idx[0]
         g_first = g_pts[first] if np.isfinite(g_pts[first]) else (prev_pt[1] if prev_pt is not None else 0.0)
         # --- link from the previous end to this start

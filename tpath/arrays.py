@@ -19,3 +19,21 @@ def mask_u8(mask) -> np.ndarray:
     if a.dtype == np.bool_ and a.flags.c_contiguous:
         return a.view(np.uint8)
     return np.ascontiguousarray(a, dtype=np.uint8)
+
+
+def run_offsets(counts) -> np.ndarray:
+    """Position of every element within its run, runs of ``counts`` (K,) laid end to end: (sum,) int64.
+
+    ``run_offsets([2, 3])`` is ``[0, 1, 0, 1, 2]``.
+    """
+    c = np.asarray(counts, dtype=np.int64)
+    return np.arange(int(c.sum()), dtype=np.int64) - np.repeat(np.cumsum(c) - c, c)
+
+
+def concat_ranges(starts, counts) -> np.ndarray:
+    """The index ranges ``starts[k] .. starts[k] + counts[k] - 1`` one after another: (sum,) int64.
+
+    ``concat_ranges([5, 0], [2, 3])`` is ``[5, 6, 0, 1, 2]``.
+    """
+    c = np.asarray(counts, dtype=np.int64)
+    return np.repeat(np.asarray(starts, dtype=np.int64), c) + run_offsets(c)

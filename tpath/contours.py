@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import runtime
+from .arrays import concat_ranges
 from .errors import ConfigError, PlanningError
 
 log = logging.getLogger(__name__)
@@ -234,8 +235,7 @@ def extract_levels(
     old_start = ch_start[:k][order].astype(np.int64)
     start = np.zeros(k, np.int64)
     np.cumsum(count[:-1], out=start[1:])
-    gather = np.repeat(old_start - start, count) + np.arange(out_pts.shape[0], dtype=np.int64)
-    points = out_pts[gather]
+    points = out_pts[concat_ranges(old_start, count)]
     closed = ch_closed[:k][order].astype(bool)
     label = label[order].astype(np.int32)
     level_index = level_index[order].astype(np.int32)

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .arrays import mask_u8
+from .arrays import concat_ranges, mask_u8
 from .contours import extract_levels, thin
 from .distance import boundary_pixels, column_block, distance_field, nearest_seed
 from .inclination import Differentials, normals
@@ -291,7 +291,7 @@ def cc_curves(
 
     # gather points curve by curve in the new order (vectorised)
     new_count = count[order]
-    src = np.repeat(start[order], new_count) + (np.arange(new_count.sum()) - np.repeat(np.cumsum(new_count) - new_count, new_count))
+    src = concat_ranges(start[order], new_count)
     rr, cc_ = points[src, 0], points[src, 1]
     new_start = np.cumsum(new_count) - new_count
 

@@ -68,23 +68,3 @@ def bin_values(values: np.ndarray, mask: np.ndarray, *, lo: float, width: float,
     lk.bin_values(val, mask_u8(mask), float(lo), float(width), int(k), out)
     return out
 
-
-def bin_values_stats(values: np.ndarray, mask: np.ndarray, *, lo: float, width: float, k: int) -> tuple[np.ndarray, LabelStats]:
-    """:func:`bin_values` and :func:`label_stats` of ``values`` over its output (k labels), in one pass."""
-    from .kernels import labels as lk
-
-    runtime.ensure_init()
-    val = np.ascontiguousarray(values, dtype=np.float32)
-    m = mask_u8(mask)
-    if val.ndim != 2 or m.shape != val.shape:
-        raise ValueError(f"values and mask: expected the same (H, W) shape, got {val.shape} and {m.shape}")
-    k = int(k)
-    bands = max(1, min(N_BANDS, val.shape[0]))
-    n = max(k, 1)
-    count = np.zeros((bands, n), dtype=np.int64)
-    total = np.zeros((bands, n), dtype=np.float64)
-    lo_ = np.full((bands, n), np.inf)
-    hi_ = np.full((bands, n), -np.inf)
-    out = np.empty(val.shape, dtype=np.int32)
-    lk.bin_stats(val, m, float(lo), float(width), k, out, count, total, lo_, hi_, runtime.loop_rep())
-    return out, LabelStats(count.sum(axis=0)[:k], total.sum(axis=0)[:k], lo_.min(axis=0)[:k], hi_.max(axis=0)[:k])

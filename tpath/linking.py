@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .arrays import concat_ranges, run_offsets
 from .config import Config
 from .curves import CCCurves, bilinear_many
 from .gouge import lift_gouges
@@ -46,9 +47,8 @@ def signed_areas(curves: CCCurves) -> np.ndarray:
         return out
     n, st = n[ok], np.asarray(curves.start, dtype=np.int64)[ok]
     cs = np.cumsum(n) - n
-    pos = np.arange(int(n.sum()))
-    idx = np.repeat(st - cs, n) + pos  # every curve's points, curve after curve
-    nxt = pos + 1
+    idx = concat_ranges(st, n)  # every curve's points, curve after curve
+    nxt = np.arange(1, idx.shape[0] + 1)
     nxt[cs + n - 1] = cs  # cyclic within each curve
     x, y = curves.xyz[idx, 0], curves.xyz[idx, 1]
     out[ok] = 0.5 * np.add.reduceat(x * y[nxt] - x[nxt] * y, cs)
@@ -106,7 +106,7 @@ def _visit_numpy(curves: CCCurves, order: np.ndarray, group_start: np.ndarray, f
         if m == 0:
             continue
         cnt = count[grp]
-        pts = np.repeat(start[grp] - (np.cumsum(cnt) - cnt), cnt) + np.arange(int(cnt.sum()))
+        pts = concat_ranges(start[grp], cnt)
         heads = np.cumsum(cnt) - cnt
         left = np.ones(m, dtype=bool)
         for n_left in range(m, 0, -1):
@@ -148,8 +148,7 @@ def point_orders(curves: CCCurves, visit: np.ndarray, reverse: np.ndarray, shift
     s = np.asarray(curves.start, dtype=np.int64)[visit]
     n = np.asarray(curves.count, dtype=np.int64)[visit]
     length = n + np.asarray(curves.closed, dtype=bool)[visit]
-    cs = np.cumsum(length) - length
-    p = np.arange(int(length.sum())) - np.repeat(cs, length)
+    p = run_offsets(length)
     nn = np.repeat(n, length)
     q = (p + np.repeat(shift, length)) % nn
     q = np.where(np.repeat(reverse, length), nn - 1 - q, q)
@@ -223,7 +222,7 @@ def link_toolpath(
     cand = (region[:-1] == region[1:]) & (dxy <= max_link)
     n_int = np.where(cand, np.maximum(2, np.ceil(dxy * res).astype(np.int64) + 1) - 2, 0)
     s_link = np.repeat(np.arange(K - 1), n_int)  # link of each interior sample
-    s_j = np.arange(s_link.shape[0]) - np.repeat(np.cumsum(n_int) - n_int, n_int) + 1
+    s_j = run_offsets(n_int) + 1
     t = s_j * (1.0 / (n_int[s_link] + 1))  # np.linspace(0, 1, k)[1:-1], k = n_int + 2
     lx = xyz[p[s_link], 0] + dx[s_link] * t
     ly = xyz[p[s_link], 1] + dy[s_link] * t
@@ -293,7 +292,7 @@ def link_toolpath(
     # pieces 2i: the synthetic points -1 - pre_start[i] - t; pieces 2i + 1: curve i's points; then the last
     lens = np.stack([pre_len, length], 1).ravel()
     piece_of = np.repeat(np.arange(2 * K), lens)  # the piece of every output row
-    t_in = np.arange(piece_of.shape[0]) - np.repeat(np.cumsum(lens) - lens, lens)
+    t_in = run_offsets(lens)
     i_of = piece_of // 2
     idx_all = np.concatenate([
         np.where(piece_of % 2 == 0, -1 - pre_start[i_of] - t_in,

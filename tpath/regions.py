@@ -24,7 +24,7 @@ from .arrays import mask_u8
 from .distance import nearest_seed
 from .inclination import differentials
 from .islands import islands
-from .label_stats import bin_values_stats, label_stats
+from .label_stats import bin_values, label_stats
 
 REGION_DTYPE = np.dtype(
     [
@@ -63,8 +63,8 @@ def groups(theta: np.ndarray, mask: np.ndarray, *, epsilon: float) -> tuple[np.n
     hi = float(np.fmax.reduce(theta, axis=None, where=m, initial=-np.inf))
     k = group_count(lo, hi, epsilon)
     width = (hi - lo) / k if hi > lo else 1.0
-    g, st = bin_values_stats(theta, m, lo=lo, width=width, k=k)
-    return g, st.mean
+    g = bin_values(theta, m, lo=lo, width=width, k=k)
+    return g, label_stats(g, theta, k).mean
 
 
 def box_width(sigma_px: float) -> int:

@@ -41,6 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import runtime
+from .arrays import concat_ranges, run_offsets
 from .errors import ConfigError
 from .inclination import gradient
 from .toolpath import CUT, LINK, Toolpath
@@ -115,9 +116,8 @@ def ball_centres(center: np.ndarray, move: np.ndarray, *, max_step_mm: float) ->
     n = np.maximum(1, np.ceil(length / max_step_mm)).astype(np.int64)
     with_start = (~swept[seg - 1]).astype(np.int64)
     counts = n + with_start
-    starts = np.cumsum(counts) - counts
     owner = np.repeat(np.arange(seg.size), counts)
-    k = np.arange(int(counts.sum()), dtype=np.int64) - np.repeat(starts, counts) + np.repeat(1 - with_start, counts)
+    k = run_offsets(counts) + np.repeat(1 - with_start, counts)
     t = k / n[owner]
     return a[owner] + t[:, None] * d[owner]
 
@@ -168,9 +168,7 @@ def _bands(cen: np.ndarray, radius: float, y0: float, res: float, h: int) -> tup
     r_hi = np.minimum(fhi.astype(np.int64), h - 1)
     b_lo = r_lo // band
     count = np.where(r_hi >= r_lo, r_hi // band - b_lo + 1, 0)
-    total = int(count.sum())
-    first = np.cumsum(count) - count
-    pair_band = np.repeat(b_lo, count) + (np.arange(total, dtype=np.int64) - np.repeat(first, count))
+    pair_band = concat_ranges(b_lo, count)
     pair_ball = np.repeat(np.arange(cen.shape[0], dtype=np.int32), count)
     order = np.argsort(pair_band.astype(np.uint32 if n_bands > 65535 else np.uint16), kind="stable")  # radix sort
     start = np.zeros(n_bands + 1, dtype=np.int64)
