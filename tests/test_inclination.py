@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -70,3 +71,67 @@ def test_kernel_equals_numpy_twin(seed, h, w):
     for got, want in zip((d.gx, d.gy, d.theta, d.mean_curvature), ref):
         assert np.array_equal(np.isnan(got), np.isnan(want))
         assert np.allclose(got[mask], want[mask], rtol=1e-4, atol=1e-4)
+
+
+@settings(deadline=None, max_examples=25)
+@given(st.integers(0, 10_000), st.integers(1, 40), st.sampled_from([16, 32, 48, 64, 80]),
+       st.sampled_from([0.6, 0.95, 1.0]), st.booleans())
+def test_simd_lanes_give_the_bits_of_one_pixel_at_a_time(seed, h, w, keep, creases):
+    # every lane count that divides W, edge rows (h = 1, 2) and holes included, creases too
+    rng = np.random.default_rng(seed)
+    z = (rng.normal(size=(h, w)) * 3.0 + 20.0).astype(np.float32)
+    mask = rng.random((h, w)) < keep
+    angle = 0.3 if creases else None
+    one = differentials(z, mask, resolution=3.0, lanes=0, crease_angle_rad=angle)
+    for lanes in (4, 8, 16):
+        d = differentials(z, mask, resolution=3.0, lanes=lanes, crease_angle_rad=angle)
+        for got, want in zip((d.gx, d.gy, d.theta, d.mean_curvature), (one.gx, one.gy, one.theta, one.mean_curvature)):
+            assert np.array_equal(got, want, equal_nan=True), lanes
+        if creases:
+            assert np.array_equal(d.crease, one.crease)
+
+
+def test_gradient_keeps_float32_accuracy_on_high_ground():
+    # heights near 40 mm, slopes up to ~1: reassociated Sobel sums lose ~1e-5 mm/mm; differences first keep ~1e-7
+    zm, X, Y = grid_zmap(lambda X, Y: 40.0 + 0.02 * (X - 10) ** 2 - 0.03 * (X - 10) * (Y - 10) + np.sin(Y / 3.0),
+                         resolution=20.0, xlim=(0.0, 25.6), ylim=(0.0, 25.6))
+    assert zm.z.shape[1] % 16 == 0
+    q = zm.z.astype(np.float64)
+    gx = ((q[:-2, 2:] - q[:-2, :-2]) + 2 * (q[1:-1, 2:] - q[1:-1, :-2]) + (q[2:, 2:] - q[2:, :-2])) * 20.0 / 8
+    gy = ((q[2:, :-2] - q[:-2, :-2]) + 2 * (q[2:, 1:-1] - q[:-2, 1:-1]) + (q[2:, 2:] - q[:-2, 2:])) * 20.0 / 8
+    for lanes in (0, 16):
+        d = differentials(zm.z, zm.mask, resolution=20.0, lanes=lanes)
+        assert np.max(np.abs(d.gx[1:-1, 1:-1] - gx)) < 4e-7
+        assert np.max(np.abs(d.gy[1:-1, 1:-1] - gy)) < 4e-7
+        assert np.max(np.abs(d.theta[1:-1, 1:-1] - np.arctan(np.hypot(gx, gy)))) < 4e-7
+
+
+def test_lane_count_follows_the_width_and_the_buffers():
+    from tpath import runtime
+    from tpath.inclination import lane_count
+
+    runtime.ensure_init()
+    m = np.ones((8, 2048), dtype=bool)
+    z = np.zeros((8, 2048), dtype=np.float32)
+    assert lane_count(z, m) == 16
+    assert lane_count(z[:, :1016].copy(), m[:, :1016].copy()) == 8
+    assert lane_count(z[:, :1020].copy(), m[:, :1020].copy()) == 4
+    assert lane_count(z[:, :1021].copy(), m[:, :1021].copy()) == 0
+    shifted = np.zeros(8 * 64 + 1, dtype=np.float32)[1:].reshape(8, 64)  # 4 bytes past a 16-byte boundary
+    assert lane_count(shifted, np.ones((8, 64), dtype=bool)) == 0
+    d = differentials(shifted, np.ones((8, 64), dtype=bool), resolution=1.0)  # falls back, same answer
+    assert np.all(d.gx[1:-1, 1:-1] == 0)
+    with pytest.raises(ValueError, match="lanes"):
+        differentials(z[:, :1020].copy(), m[:, :1020].copy(), resolution=1.0, lanes=8)
+    with pytest.raises(ValueError, match="lanes"):
+        differentials(shifted, np.ones((8, 64), dtype=bool), resolution=1.0, lanes=4)
+
+
+@pytest.mark.parametrize("align", [16, 32, 64])
+def test_aligned_empty_starts_on_the_boundary(align):
+    from tpath.arrays import aligned_empty
+
+    for shape in [(3, 5), (1020, 7), 11]:
+        a = aligned_empty(shape, np.float32, align=align)
+        assert a.ctypes.data % align == 0 and a.flags.c_contiguous and a.dtype == np.float32
+        assert a.shape == ((shape,) if isinstance(shape, int) else shape)

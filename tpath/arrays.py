@@ -21,6 +21,21 @@ def mask_u8(mask) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.uint8)
 
 
+def aligned_empty(shape, dtype, *, align: int = 64) -> np.ndarray:
+    """An uninitialised C-contiguous array whose data start on an ``align``-byte boundary.
+
+    numpy aligns its buffers to 16 bytes; the SIMD kernels store vectors of
+    up to 64 bytes, which must start on a multiple of their size. The array
+    is a view of a buffer ``align`` bytes longer (its ``base``).
+    """
+    dt = np.dtype(dtype)
+    shape = tuple(int(s) for s in np.atleast_1d(shape)) if not isinstance(shape, int) else (int(shape),)
+    n = int(np.prod(shape, dtype=np.int64)) * dt.itemsize
+    buf = np.empty(n + align, dtype=np.uint8)
+    off = (-buf.ctypes.data) % align
+    return buf[off:off + n].view(dt).reshape(shape)
+
+
 def run_offsets(counts) -> np.ndarray:
     """Position of every element within its run, runs of ``counts`` (K,) laid end to end: (sum,) int64.
 

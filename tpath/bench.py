@@ -450,6 +450,17 @@ def bench_distance(sides: Sequence[int], *, repeats: int, kinds: Sequence[str] =
     return rows
 
 
+def _sobel64(z: np.ndarray, res: float) -> tuple[np.ndarray, np.ndarray]:
+    """(gx, gy) by the Sobel stencil in float64 on the interior (edges NaN): the reference for both answers."""
+    q = z.astype(np.float64)
+    gx = np.full(q.shape, np.nan)
+    gy = np.full(q.shape, np.nan)
+    c = slice(1, -1)
+    gx[c, c] = ((q[:-2, 2:] - q[:-2, :-2]) + 2.0 * (q[1:-1, 2:] - q[1:-1, :-2]) + (q[2:, 2:] - q[2:, :-2])) * res / 8.0
+    gy[c, c] = ((q[2:, :-2] - q[:-2, :-2]) + 2.0 * (q[2:, 1:-1] - q[:-2, 1:-1]) + (q[2:, 2:] - q[:-2, 2:])) * res / 8.0
+    return gx, gy
+
+
 def bench_inclination(sides: Sequence[int], *, repeats: int) -> list[Row]:
     """Sobel gradient and inclination (with the curvature, in one masked pass) vs OpenCV Sobel x, y, magnitude + arctan.
 
@@ -497,7 +508,13 @@ def bench_inclination(sides: Sequence[int], *, repeats: int) -> list[Row]:
             row.peer_s, row.ratio, row.error = b.median_s, _ratio(b.median_s, a.median_s), err
             row.extra.update(peer_sobel_magnitude_s=c.median_s, ratio_sobel_magnitude=_ratio(c.median_s, a.median_s),
                              theta_error_rad=err_t)
-            row.exact = (f"largest difference from OpenCV inside: gradient {err:.1e} mm/mm, theta {err_t:.1e} rad; "
+            g64 = _sobel64(z, res)  # float64 Sobel of the same heights: the error of each float32 answer
+            e_ours = float(max(np.max(np.abs(d.gx[inner] - g64[0][inner])), np.max(np.abs(d.gy[inner] - g64[1][inner]))))
+            e_cv = float(max(np.max(np.abs(b.result[0][inner] - g64[0][inner])),
+                             np.max(np.abs(b.result[1][inner] - g64[1][inner]))))
+            row.extra.update(gradient_error_tpath=e_ours, gradient_error_opencv=e_cv)
+            row.exact = (f"gradient error against float64: tpath {e_ours:.1e}, OpenCV {e_cv:.1e} mm/mm; "
+                         f"largest difference from OpenCV inside: gradient {err:.1e} mm/mm, theta {err_t:.1e} rad; "
                          f"OpenCV's Sobel + magnitude alone {_fmt_t(c.median_s)} "
                          f"({_ratio(c.median_s, a.median_s):.2f}x); tpath also gives the curvature, masked borders")
             row.met = bool(row.ratio >= 1.0)

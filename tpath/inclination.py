@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import runtime
-from .arrays import mask_u8
+from .arrays import aligned_empty, mask_u8
 
 
 @dataclass
@@ -40,14 +40,32 @@ def _check(z: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return z, m
 
 
+def lane_count(z: np.ndarray, mask: np.ndarray) -> int:
+    """Pixels per SIMD vector that :func:`differentials` uses for this image on the CPU; 0: one at a time.
+
+    The widest of ``tpath.kernels.stencil.LANES`` (16, 8, 4) that divides
+    the width W, when the Z-map and mask buffers start on 16- and 4-byte
+    boundaries (the kernel reads them as 4-vectors; numpy's own buffers
+    always do). On a GPU every pixel is a thread anyway: 0.
+    """
+    from .kernels import stencil
+
+    if runtime.is_gpu() or z.ndim != 2 or z.size == 0 or z.ctypes.data % 16 or mask.ctypes.data % 4:
+        return 0
+    return next((n for n in stencil.LANES if z.shape[1] % n == 0), 0)
+
+
 def differentials(z: np.ndarray, mask: np.ndarray, *, resolution: float,
-                  crease_angle_rad: float | None = None) -> Differentials:
+                  crease_angle_rad: float | None = None, lanes: int | None = None) -> Differentials:
     """Sobel gradient (mm/mm), inclination (rad) and mean curvature (1/mm) of a Z-map.
 
     z : (H, W) float32 mm (values outside the mask are ignored);
     mask : (H, W) bool; resolution : px/mm; crease_angle_rad : when given,
     the C0 creases for that angle come too (``Differentials.crease``), from
     the same pass (``tpath.regions.creases`` gives the same image).
+    lanes : pixels per SIMD vector for the interior (4, 8 or 16, dividing W;
+    0: one pixel at a time); default :func:`lane_count`. Every choice gives
+    the same bits.
     """
     from .kernels import stencil
 
@@ -55,15 +73,29 @@ def differentials(z: np.ndarray, mask: np.ndarray, *, resolution: float,
     z, m = _check(z, mask)
     if crease_angle_rad is not None and not 0.0 < crease_angle_rad < math.pi / 2:
         raise ValueError(f"crease_angle_rad: expected in (0, pi/2), got {crease_angle_rad}")
-    out = [np.empty_like(z) for _ in range(4)]
-    want = crease_angle_rad is not None
-    crease = np.empty(z.shape if want else (1, 1), dtype=np.uint8)
     if z.size >= 2**31:
         raise ValueError(f"z: {z.shape[0]} x {z.shape[1]} pixels, more than the 2^31 - 1 a pass can index")
+    n_lanes = lane_count(z, m) if lanes is None else int(lanes)
+    h, w = z.shape
+    if n_lanes and (n_lanes not in stencil.LANES or w % n_lanes or z.ctypes.data % 16 or m.ctypes.data % 4):
+        raise ValueError(f"lanes: {n_lanes} does not fit a {h} x {w} image at these buffers "
+                         f"(expected 0 or one of {stencil.LANES} dividing W; see lane_count)")
+    want = crease_angle_rad is not None
+    angle = float(crease_angle_rad) if want else 0.5
+    res = float(resolution)
+    out = [aligned_empty(z.shape, np.float32) for _ in range(4)]
+    crease = aligned_empty(z.shape if want else (1, 1), np.uint8)
     border = np.empty(z.size, dtype=np.int32)  # scratch: only the border pixels' entries are written
     n_border = np.zeros(1, dtype=np.int32)
-    stencil.derivatives(z, m, float(resolution), *out, float(crease_angle_rad) if want else 0.5, crease, want,
-                        border.reshape(-1), n_border)
+    if n_lanes:
+        as4 = lambda a: a.reshape(h, w // 4, 4)  # noqa: E731
+        asl = lambda a: a.reshape(h, w // n_lanes, n_lanes)  # noqa: E731
+        crease_l = asl(crease) if want else np.zeros((1, 1, n_lanes), dtype=np.uint8)
+        with runtime.kernel_settings(lanes=True):
+            stencil.derivatives_lanes(n_lanes)(as4(z), as4(m), res, *map(asl, out), angle, crease_l, want,
+                                               border, n_border)
+    with runtime.kernel_settings():
+        stencil.derivatives(z, m, res, *out, angle, crease, want, border, n_border, not n_lanes)
     return Differentials(*out, crease=crease.view(bool) if want else None)
 
 

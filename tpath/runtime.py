@@ -246,6 +246,32 @@ def loop_rep() -> int:
     return 1 if is_gpu() else FEW_ITEMS_REP
 
 
+@contextlib.contextmanager
+def kernel_settings(*, lanes: bool = False):
+    """Compile settings for the kernels that need their own (``tpath.kernels.stencil``).
+
+    Inside, fast math is off (float arithmetic in the order written) and,
+    with ``lanes``, Taichi's vectors stay LLVM vectors instead of being split
+    into scalars (``real_matrix_scalarize`` off), which makes a kernel over
+    vectors of pixels SIMD code on the CPU. These are Taichi's program-wide
+    compile settings, changed around the call and restored after it; a
+    kernel is compiled (or found in the offline cache, whose key holds
+    them) on its first call, so each such kernel must always be called
+    inside the same settings. Kernels are launched from one thread per
+    process in tpath, so no other kernel is compiled meanwhile.
+    """
+    ti = _import_taichi()
+    cfg = ti.lang.impl.current_cfg()
+    old = (cfg.fast_math, cfg.real_matrix_scalarize)
+    cfg.fast_math = False
+    if lanes:
+        cfg.real_matrix_scalarize = False
+    try:
+        yield
+    finally:
+        cfg.fast_math, cfg.real_matrix_scalarize = old
+
+
 def is_gpu() -> bool:
     """True when kernels run on CUDA or Vulkan."""
     return arch() in ("cuda", "vulkan")
