@@ -42,6 +42,7 @@ def uncovered_near(
     d2_wide: ti.types.ndarray(dtype=ti.i64, ndim=1),
     rep: ti.i32,
     out: ti.types.ndarray(dtype=ti.u8, ndim=2),
+    columns: ti.template(),
 ) -> ti.i32:
     """The coverage rule, straight from the seed image (vertices rounded to pixels).
 
@@ -57,11 +58,14 @@ def uncovered_near(
     uncovered at most 2 sqrt(limit) + 1.
 
     near : (H, W) int32 scratch; pixels with labels < 0 are never
-    uncovered. Returns the count.
+    uncovered. columns : True to run the column pass here, False when
+    ``near`` already holds it (``tpath.distance.column_pass``). Returns the
+    count.
     """
     h = labels.shape[0]
     w = labels.shape[1]
-    column_nearest(seeds, near, block, rep)
+    if ti.static(columns):
+        column_nearest(seeds, near, block, rep)
     n = 0
     for i in range(h):  # rows in parallel
         for j in range(w):

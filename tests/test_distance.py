@@ -296,3 +296,45 @@ def test_boundary_image_border_and_bool_mask():
         boundary_pixels(np.zeros((4, 4), np.float64))
     with pytest.raises(ValueError, match="labels"):
         boundary_pixels(np.zeros(4, np.int32))
+
+
+def _columns_numpy(seeds: np.ndarray) -> np.ndarray:
+    """Row of the nearest seed in each pixel's column, ties to the lower row, NONE for a column without one."""
+    from tpath.kernels.edt import NONE
+
+    h, w = seeds.shape
+    rows = np.arange(h)[:, None, None]  # pixel row
+    cand = np.where(seeds[None, :, :] != 0, np.arange(h)[None, :, None], np.iinfo(np.int32).max // 4)  # seed row
+    d = np.abs(cand - rows)  # (pixel row, seed row, column); the first minimum is the lower row
+    best = np.take_along_axis(cand, np.argmin(d, axis=1)[:, None, :], axis=1)[:, 0, :]
+    return np.where(seeds.any(axis=0)[None, :], best, NONE).astype(np.int32)
+
+
+@settings(deadline=None, max_examples=40)
+@given(st.integers(0, 10_000), st.integers(1, 24), st.integers(1, 40), st.sampled_from([0.0, 0.02, 0.2, 1.0]))
+def test_simd_column_pass_equals_the_column_rule(seed, h, w4, p):
+    # widths 4 .. 160: blocks of 8 groups with a short last block, empty and full columns
+    from tpath.arrays import aligned_empty
+    from tpath.distance import column_pass
+
+    runtime.ensure_init()
+    rng = np.random.default_rng(seed)
+    s = (rng.random((h, 4 * w4)) < p).astype(np.uint8)
+    out = aligned_empty(s.shape, np.int32)
+    assert column_pass(s, out)
+    assert np.array_equal(out, _columns_numpy(s))
+
+
+def test_simd_column_pass_declines_what_it_cannot_read():
+    from tpath.distance import column_pass
+
+    runtime.ensure_init()
+    s = np.zeros((5, 10), dtype=np.uint8)
+    assert not column_pass(s, np.empty((5, 10), dtype=np.int32))  # W not a multiple of 4
+    buf = np.zeros(5 * 8 + 1, dtype=np.int32)
+    assert not column_pass(np.zeros((5, 8), dtype=np.uint8), buf[1:].reshape(5, 8))  # 4 bytes off a 16-byte boundary
+    # and the distance field is exact either way
+    for w in (10, 12):
+        seeds = np.zeros((9, w), dtype=bool)
+        seeds[2, 3] = seeds[7, w - 1] = True
+        assert np.array_equal(distance_field(seeds, method="exact"), ref.distance_field_reference(seeds))

@@ -31,9 +31,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .arrays import concat_ranges, mask_u8
+from .arrays import aligned_empty, concat_ranges, mask_u8
 from .contours import extract_levels, thin
-from .distance import boundary_pixels, column_block, distance_field, nearest_seed
+from .distance import boundary_pixels, column_block, column_pass, distance_field, nearest_seed
 from .inclination import Differentials, normals
 from .islands import islands
 from .label_stats import label_stats
@@ -136,10 +136,12 @@ def _uncovered_near(seeds, labels, field, step_px, *, f32_dist: bool) -> np.ndar
     wide = _d2_limits(step / np.sqrt(2.0) + 1.0, f32_dist=f32_dist)
     h, w = labels.shape
     out = np.empty((h, w), dtype=np.uint8)
-    near = np.empty((h, w), dtype=np.int32)
-    coverage.uncovered_near(mask_u8(np.asarray(seeds, dtype=bool)), near, column_block(w),
+    near = aligned_empty((h, w), np.int32)
+    seeds_u8 = mask_u8(np.asarray(seeds, dtype=bool))
+    done = column_pass(seeds_u8, near)
+    coverage.uncovered_near(seeds_u8, near, column_block(w),
                             np.ascontiguousarray(labels, dtype=np.int32), np.ascontiguousarray(field, dtype=np.float32),
-                            step, narrow, wide, runtime.loop_rep(), out)
+                            step, narrow, wide, runtime.loop_rep(), out, not done)
     return out.view(bool)
 
 

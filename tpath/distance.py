@@ -30,6 +30,7 @@ import logging
 import numpy as np
 
 from . import runtime
+from .arrays import aligned_empty
 
 log = logging.getLogger(__name__)
 
@@ -136,6 +137,25 @@ def column_block(w: int) -> int:
     return max(16, min(256, -(-w // (4 * threads))))
 
 
+def column_pass(seeds_u8: np.ndarray, out: np.ndarray) -> bool:
+    """The exact EDT's column pass into ``out`` in SIMD vectors, where it fits; True when it ran.
+
+    seeds_u8 : (H, W) uint8; out : (H, W) int32, the row of the nearest seed
+    in each column (``kernels.edt.column_nearest``'s result, bit for bit).
+    It runs on the CPU when W is a multiple of 4 and the buffers start on
+    4- and 16-byte boundaries (``kernels.edt.column_nearest_lanes``); else
+    nothing is done and False tells the caller to run the scalar pass.
+    """
+    from .kernels import edt as k
+
+    h, w = seeds_u8.shape
+    if runtime.is_gpu() or w % 4 or h == 0 or seeds_u8.ctypes.data % 4 or out.ctypes.data % 16:
+        return False
+    with runtime.kernel_settings(lanes=True):
+        k.column_nearest_lanes()(seeds_u8.reshape(h, w // 4, 4), out.reshape(h, w // 4, 4), runtime.loop_rep())
+    return True
+
+
 def _exact(seeds_u8: np.ndarray, want_index: bool) -> tuple[np.ndarray, np.ndarray | None]:
     from .kernels import edt as k
 
@@ -144,13 +164,14 @@ def _exact(seeds_u8: np.ndarray, want_index: bool) -> tuple[np.ndarray, np.ndarr
     block = column_block(w)
     # >= 8 row chunks per thread for load balance on the CPU
     n_chunks = min(h, 1024) if runtime.is_gpu() else min(h, 8 * threads)
-    out = np.empty((h, w), dtype=np.int32)  # becomes the float32 result in place
+    out = aligned_empty((h, w), np.int32)  # becomes the float32 result in place
     v = np.empty((n_chunks, w + 1), dtype=np.int32)
     rv = np.empty((n_chunks, w + 1), dtype=np.int32)
     fv = np.empty((n_chunks, w + 1), dtype=np.float64)
     z = np.empty((n_chunks, w + 1), dtype=np.float64)
     index = np.empty((h, w), dtype=np.int32) if want_index else _dummy()
-    k.edt_exact(seeds_u8, out, v, rv, fv, z, block, index, want_index, runtime.loop_rep())
+    done = column_pass(seeds_u8, out)
+    k.edt_exact(seeds_u8, out, v, rv, fv, z, block, index, want_index, runtime.loop_rep(), not done)
     return out.view(np.float32), (index if want_index else None)
 
 
