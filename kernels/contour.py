@@ -43,6 +43,8 @@ Checked on: x64 CPU. Precision: float64 arithmetic on float32 inputs; points
 agree with skimage to 1e-9 px.
 """
 
+import functools
+
 import taichi as ti
 
 
@@ -149,6 +151,36 @@ def _join_above(m: ti.i32, v0: ti.f64, v1: ti.f64, v2: ti.f64, v3: ti.f64, lev: 
     return res
 
 
+@ti.func
+def _exact_count(field: ti.template(), labels: ti.template(), offset: ti.template(), step: ti.template(),
+                 inv_step: ti.template(), n_max: ti.i32, cand: ti.template(), r: ti.i32, n_c: ti.i32) -> ti.i32:
+    """Segments of cell row r: every level of each of its n_c candidate cells, two in a saddle cell."""
+    cnt = 0
+    for j in range(n_c):
+        c = cand[r, j]
+        lab = labels[r, c]
+        a = ti.cast(field[r, c], ti.f64)
+        b = ti.cast(field[r, c + 1], ti.f64)
+        e = ti.cast(field[r + 1, c + 1], ti.f64)
+        d = ti.cast(field[r + 1, c], ti.f64)
+        lo = ti.min(ti.min(a, b), ti.min(d, e))
+        hi = ti.max(ti.max(a, b), ti.max(d, e))
+        o = offset[lab]
+        st = step[lab]
+        i = _level_start(lo, o, inv_step[lab], n_max)
+        while i < n_max:
+            lev = o + ti.cast(i, ti.f64) * st
+            if lev >= hi:
+                break
+            if lev >= lo:
+                m = _above_mask(a, b, e, d, lev)
+                cnt += 1
+                if m == 5 or m == 10:
+                    cnt += 1
+            i += 1
+    return cnt
+
+
 @ti.kernel
 def count_segments(field: ti.types.ndarray(dtype=ti.f32, ndim=2),
                    labels: ti.types.ndarray(dtype=ti.i32, ndim=2),
@@ -218,31 +250,7 @@ def count_segments(field: ti.types.ndarray(dtype=ti.f32, ndim=2),
         row_cand[r] = n_c
         row_bad[r] = bad
         row_bad_label[r] = bad_lab
-        # exact count over the candidates
-        cnt = 0
-        for j in range(n_c):
-            c = cand[r, j]
-            lab = labels[r, c]
-            a = ti.cast(field[r, c], ti.f64)
-            b = ti.cast(field[r, c + 1], ti.f64)
-            e = ti.cast(field[r + 1, c + 1], ti.f64)
-            d = ti.cast(field[r + 1, c], ti.f64)
-            lo = ti.min(ti.min(a, b), ti.min(d, e))
-            hi = ti.max(ti.max(a, b), ti.max(d, e))
-            o = offset[lab]
-            st = step[lab]
-            i = _level_start(lo, o, inv_step[lab], n_max)
-            while i < n_max:
-                lev = o + ti.cast(i, ti.f64) * st
-                if lev >= hi:
-                    break
-                if lev >= lo:
-                    m = _above_mask(a, b, e, d, lev)
-                    cnt += 1
-                    if m == 5 or m == 10:
-                        cnt += 1
-                i += 1
-        row_count[r] = cnt
+        row_count[r] = _exact_count(field, labels, offset, step, inv_step, n_max, cand, r, n_c)
 
 
 @ti.kernel
@@ -451,3 +459,133 @@ def link_and_chain(seg_cell: ti.types.ndarray(dtype=ti.i32, ndim=1),
         n_out[0] = n_ch
         n_out[1] = cur
         n_out[2] = n_dup
+
+
+# --------------------------------------------------------------------------- the candidate scan in SIMD lanes (CPU)
+
+_F4 = ti.types.vector(4, ti.f32)
+_I4 = ti.types.vector(4, ti.i32)
+#: cells per step of :func:`count_segments_lanes`
+LANES = 16
+
+
+@ti.func
+def _lanes16(a: ti.template(), r: ti.i32, g0: ti.i32, last: ti.i32):
+    """Columns 4 g0 .. 4 g0 + 15 of row r of an (H, W / 4) array of 4-vectors (groups past ``last`` repeat it)."""
+    parts = [a[r, ti.min(g0 + s, last)] for s in ti.static(range(4))]
+    return ti.Vector([parts[s][k] for s in ti.static(range(4)) for k in ti.static(range(4))])
+
+
+@ti.func
+def _next(c, n):
+    """Each lane's right neighbour: [c[1], ..., c[15], n[0]]."""
+    return ti.Vector([c[k + 1] for k in ti.static(range(LANES - 1))] + [n[0]])
+
+
+@ti.func
+def _i(cond):
+    """A comparison's lanes as int32 0/1."""
+    return ti.cast(cond, ti.i32)
+
+
+@functools.cache
+def count_segments_lanes():
+    """:func:`count_segments` with its candidate scan 16 cells at a time in SIMD vectors (CPU).
+
+    Arguments as :func:`count_segments`, with the field and the labels also
+    viewed as (H, W / 4) 4-vectors in front (``field4``, ``labels4``; W a
+    multiple of 4). A cell's four corners come from the row's blocks of 16
+    pixels and the next block's first; the cheap crossing test runs on all
+    16 cells at once, in the same float64 arithmetic, and the candidates are
+    listed in column order, as by the scalar scan, so the counts and the
+    candidate lists are the same. The exact count over the candidates is
+    the scalar one (:func:`_exact_count`). Compile and call it inside
+    ``tpath.runtime.kernel_settings(lanes=True)``; then run
+    :func:`emit_segments` inside ``kernel_settings()`` too, so that both
+    passes round the levels alike.
+    """
+    IL = ti.types.vector(LANES, ti.i32)
+
+    @ti.func
+    def _f64(v):
+        return ti.Vector([ti.cast(v[k], ti.f64) for k in ti.static(range(LANES))])
+
+    @ti.kernel
+    def kernel(field4: ti.types.ndarray(dtype=_F4, ndim=2),
+               labels4: ti.types.ndarray(dtype=_I4, ndim=2),
+               field: ti.types.ndarray(dtype=ti.f32, ndim=2),
+               labels: ti.types.ndarray(dtype=ti.i32, ndim=2),
+               offset: ti.types.ndarray(dtype=ti.f64, ndim=1),
+               step: ti.types.ndarray(dtype=ti.f64, ndim=1),
+               inv_step: ti.types.ndarray(dtype=ti.f64, ndim=1),
+               n_max: ti.i32,
+               cand: ti.types.ndarray(dtype=ti.i32, ndim=2),
+               row_cand: ti.types.ndarray(dtype=ti.i32, ndim=1),
+               row_count: ti.types.ndarray(dtype=ti.i32, ndim=1),
+               row_bad: ti.types.ndarray(dtype=ti.i32, ndim=1),
+               row_bad_label: ti.types.ndarray(dtype=ti.i32, ndim=1)):
+        h = field.shape[0]
+        w = field.shape[1]
+        n_lab = offset.shape[0]
+        last = field4.shape[1] - 1
+        n_blocks = (w + LANES - 1) // LANES  # every pixel column (its label is checked), cells to W - 2
+        for r in range(h - 1):
+            lane = ti.Vector([k for k in ti.static(range(LANES))])
+            n_c = 0
+            bad = 0
+            bad_lab = 0
+            fa = _lanes16(field4, r, 0, last)  # corners (r, c) = a, (r + 1, c) = d; b, e one column right
+            fd = _lanes16(field4, r + 1, 0, last)
+            la = _lanes16(labels4, r, 0, last)
+            ld = _lanes16(labels4, r + 1, 0, last)
+            for jb in range(n_blocks):
+                c0 = jb * LANES
+                g_next = 4 * (jb + 1)
+                na = _lanes16(field4, r, g_next, last)
+                nd = _lanes16(field4, r + 1, g_next, last)
+                nla = _lanes16(labels4, r, g_next, last)
+                nld = _lanes16(labels4, r + 1, g_next, last)
+                fb = _next(fa, na)
+                fe = _next(fd, nd)
+                lb = _next(la, nla)
+                lc = _next(ld, nld)
+                # comparisons as int32 0/1 lanes before they are combined or read lane by lane (Taichi 1.7's
+                # vector comparisons only feed a select as they come)
+                col = lane + c0
+                pix = _i(col < w)
+                bl = _i(la < -1) | _i(la >= n_lab)
+                bl += _i(ld < -1) | _i(ld >= n_lab)
+                bad_lab += (pix * bl).sum()
+                cell = (_i(col < w - 1) & _i(la >= 0) & _i(la < n_lab) & _i(lb == la) & _i(lc == la)
+                        & _i(ld == la))
+                # finite: v - v == 0, false for NaN and inf (ordered comparisons, no fast math here)
+                nf = 4 - (_i(fa - fa == 0.0) + _i(fb - fb == 0.0) + _i(fd - fd == 0.0) + _i(fe - fe == 0.0))
+                bad += (cell * nf).sum()
+                use = cell & _i(nf == 0)
+                if use.sum() != 0:
+                    lo = _f64(ti.min(ti.min(fa, fb), ti.min(fd, fe)))
+                    hi = _f64(ti.max(ti.max(fa, fb), ti.max(fd, fe)))
+                    lab = la * use  # a valid label in every lane
+                    off = ti.Vector([offset[lab[k]] for k in ti.static(range(LANES))])
+                    st = ti.Vector([step[lab[k]] for k in ti.static(range(LANES))])
+                    inv = ti.Vector([inv_step[lab[k]] for k in ti.static(range(LANES))])
+                    # _maybe_crossing, lane by lane where Taichi cannot convert a whole vector
+                    xc = ti.min(ti.max((lo - off) * inv, -2.0), 2147483644.0) + 2.0
+                    i0 = ti.max(ti.Vector([ti.cast(xc[k], ti.i32) for k in ti.static(range(LANES))]) - 2, 0)
+                    fi = ti.Vector([ti.cast(i0[k], ti.f64) for k in ti.static(range(LANES))])
+                    lev0 = off + fi * st
+                    lev1 = off + (fi + 1.0) * st  # the float64 of i0 + 1, exactly
+                    below = _i(lev0 < lo)
+                    lev = ti.select(below != 0, lev1, lev0)
+                    hit = use & _i(i0 + below < n_max) & _i(lev < hi)
+                    for k in ti.static(range(LANES)):
+                        if hit[k] != 0:
+                            cand[r, n_c] = c0 + k
+                            n_c += 1
+                fa, fd, la, ld = na, nd, nla, nld
+            row_cand[r] = n_c
+            row_bad[r] = bad
+            row_bad_label[r] = bad_lab
+            row_count[r] = _exact_count(field, labels, offset, step, inv_step, n_max, cand, r, n_c)
+
+    return kernel

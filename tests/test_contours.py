@@ -459,3 +459,41 @@ def test_squared_distance_limits_are_the_last_integer_inside(t, f32_dist):
         return np.float64(np.float32(d)) if f32_dist else d
 
     assert lim >= 0 and dist(lim) <= t < dist(lim + 1)
+
+
+@settings(deadline=None, max_examples=30)
+@given(st.integers(0, 10_000), st.integers(2, 12), st.integers(1, 12), st.integers(1, 4), st.sampled_from([3, 2**31 - 1]),
+       st.booleans())
+def test_simd_candidate_scan_equals_the_scalar_scan(seed, h, w4, n_lab, n_max, holes):
+    # every output of the count pass: candidate lists, counts, non-finite and bad-label tallies
+    from tpath import runtime
+    from tpath.kernels import contour as kc
+
+    runtime.ensure_init()
+    rng = np.random.default_rng(seed)
+    w = 4 * w4
+    field = (rng.random((h, w)) * 6.0).astype(np.float32)
+    labels = rng.integers(-1, n_lab, (h, w)).astype(np.int32)
+    labels[:, : w // 2] = 0  # wide runs of one label, as in a region image
+    if holes:
+        field[rng.random((h, w)) < 0.05] = np.nan
+        field[rng.random((h, w)) < 0.02] = np.inf
+        labels[rng.random((h, w)) < 0.02] = n_lab + 3  # out of range
+        labels[rng.random((h, w)) < 0.02] = -7
+    step = rng.uniform(0.3, 2.0, n_lab)
+    step[-1] = 1e12 if n_lab > 1 else step[-1]  # one level per label, as for the uncovered blobs
+    off = rng.uniform(0.0, 1.0, n_lab)
+
+    def bufs():
+        return (np.zeros((h - 1, w - 1), np.int32),) + tuple(np.zeros(h - 1, np.int32) for _ in range(4))
+
+    one, lanes = bufs(), bufs()
+    with runtime.kernel_settings():
+        kc.count_segments(field, labels, off, step, 1.0 / step, n_max, *one)
+    with runtime.kernel_settings(lanes=True):
+        kc.count_segments_lanes()(field.reshape(h, w4, 4), labels.reshape(h, w4, 4), field, labels, off, step,
+                                  1.0 / step, n_max, *lanes)
+    for a, b in zip(one[1:], lanes[1:]):
+        assert np.array_equal(a, b)
+    for r in range(h - 1):
+        assert np.array_equal(one[0][r, : one[1][r]], lanes[0][r, : lanes[1][r]])

@@ -132,6 +132,12 @@ def _raise_bad_labels(labels: np.ndarray, n_labels: int):
     )
 
 
+def _lanes_fit(field: np.ndarray, labels: np.ndarray) -> bool:
+    """True when the candidate scan can run in SIMD lanes: the CPU, W a multiple of 4, 16-byte aligned buffers."""
+    return (not runtime.is_gpu() and field.shape[1] % 4 == 0 and field.ctypes.data % 16 == 0
+            and labels.ctypes.data % 16 == 0)
+
+
 def extract_levels(
     field,
     labels,
@@ -183,8 +189,13 @@ def extract_levels(
     row_count = np.empty(h - 1, np.int32)
     row_bad = np.empty(h - 1, np.int32)
     row_bad_label = np.empty(h - 1, np.int32)
-    kc.count_segments(field, labels, offset_px, step_px, inv_step, n_max,
-                      cand, row_cand, row_count, row_bad, row_bad_label)
+    args = (offset_px, step_px, inv_step, n_max, cand, row_cand, row_count, row_bad, row_bad_label)
+    if _lanes_fit(field, labels):
+        with runtime.kernel_settings(lanes=True):
+            kc.count_segments_lanes()(field.reshape(h, w // 4, 4), labels.reshape(h, w // 4, 4), field, labels, *args)
+    else:
+        with runtime.kernel_settings():  # as the lanes: no fast math, so both passes round the levels alike
+            kc.count_segments(field, labels, *args)
     if row_bad_label.any():
         _raise_bad_labels(labels, step_px.shape[0])
     if row_bad.any():
@@ -202,10 +213,11 @@ def extract_levels(
     seg_side = np.empty(n, np.int32)
     seg_pts = np.empty((n, 4), np.float64)
     row_written = np.empty(h - 1, np.int32)
-    kc.emit_segments(
-        field, labels, offset_px, step_px, inv_step, n_max, SADDLE_RULES[saddle],
-        cand, row_cand, row_offset, row_written, seg_cell, seg_level, seg_side, seg_pts,
-    )
+    with runtime.kernel_settings():
+        kc.emit_segments(
+            field, labels, offset_px, step_px, inv_step, n_max, SADDLE_RULES[saddle],
+            cand, row_cand, row_offset, row_written, seg_cell, seg_level, seg_side, seg_pts,
+        )
     if not np.array_equal(row_written, row_count):
         raise PlanningError("contour kernels disagree on the segment count (count vs emit pass)")
 
