@@ -504,7 +504,6 @@ def count_segments_lanes():
     :func:`emit_segments` inside ``kernel_settings()`` too, so that both
     passes round the levels alike.
     """
-    IL = ti.types.vector(LANES, ti.i32)
 
     @ti.func
     def _f64(v):
