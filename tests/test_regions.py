@@ -196,6 +196,27 @@ def test_label_stats_equal_numpy():
     assert np.array_equal(g, want)
 
 
+@settings(deadline=None, max_examples=30)
+@given(st.integers(0, 10_000), st.integers(1, 9), st.integers(1, 20), st.integers(1, 9),
+       st.sampled_from([1e-9, 0.07, 0.5, 3.0]))
+def test_simd_bins_equal_the_floor_rule(seed, h, w4, k, width):
+    # widths that are multiples of 4 take the SIMD kernel (short last blocks included); values below lo, far
+    # above the last bin and on bin edges
+    from tpath.label_stats import bin_values
+
+    rng = np.random.default_rng(seed)
+    w = 4 * w4
+    values = (rng.normal(size=(h, w)) * 2.0).astype(np.float32)
+    values.ravel()[rng.integers(0, h * w, 3)] = np.float32(-0.5 + width * rng.integers(0, k))  # on an edge
+    values.ravel()[0] = 3e9  # 2^31 bins above lo: clamped before the cast to int32
+    mask = rng.random((h, w)) < 0.8
+    got = bin_values(values, mask, lo=-0.5, width=width, k=k)
+    t = values.astype(np.float64)
+    with np.errstate(invalid="ignore"):
+        want = np.where(mask, np.clip(np.floor((t + 0.5) / width), 0, k - 1), -1)
+    assert np.array_equal(got, want)
+
+
 @settings(deadline=None, max_examples=40)
 @given(st.integers(0, 10_000), st.integers(1, 60), st.integers(1, 60), st.integers(1, 5), st.booleans())
 def test_island_kernels_equal_one_scipy_label_per_value(seed, h, w, k, smooth):
