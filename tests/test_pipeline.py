@@ -325,3 +325,36 @@ def test_visiting_kernel_equals_its_numpy_twin(seed, k, lattice):
         want = _visit_numpy(cv, order, group_start, flip)
         for g, w_ in zip(got, want):
             assert np.array_equal(np.asarray(g), np.asarray(w_))
+
+
+def _same_part(a, b) -> None:
+    """Every array of the two results' tool paths, images and region tables, and every metric, bit for bit."""
+    for name, v in vars(a.toolpath).items():
+        if isinstance(v, np.ndarray):
+            w = getattr(b.toolpath, name)
+            assert np.array_equal(v, w, equal_nan=v.dtype.kind == "f"), name
+    for name in ("zmap", "mask", "inclination", "mean_curvature", "labels"):
+        x, y = getattr(a.image, name), getattr(b.image, name)
+        assert x.shape == y.shape and np.array_equal(x, y, equal_nan=x.dtype.kind == "f"), name
+    assert np.array_equal(a.regions, b.regions)
+    assert (a.scallop is None) == (b.scallop is None)
+    if a.scallop is not None:
+        assert np.array_equal(a.scallop, b.scallop, equal_nan=True)
+    for name, v in a.metrics.items():
+        if not name.endswith("_s"):
+            assert v == b.metrics[name] or (v != v and b.metrics[name] != b.metrics[name]), name
+
+
+@pytest.mark.parametrize("res", [4.33, 5.0])  # W = 174 (one pixel at a time unwidened) and 200 (blocks of 8)
+def test_widened_image_plans_the_same_part(monkeypatch, res):
+    # a C0 ridge with a slope: creases, several regions, coverage contours; benchmarks and checks on
+    import tpath.pipeline as pipeline
+
+    f = lambda x, y: 12.0 - 0.7 * np.abs(x) + 0.05 * y + 0.02 * y * y  # noqa: E731
+    s = Surface.from_function(f, (-19, 19), (-12, 12), 77)
+    c = Config().replace(**{"image.resolution_px_per_mm": res, "evaluation.sweep_spacing_px": 2.0})
+    wide = tpath.plan(s, c)
+    assert wide.image.zmap.shape[1] % 16 != 0  # the results keep the SPEC width
+    monkeypatch.setattr(pipeline, "widened", lambda zm, multiple=16: zm)
+    plain = tpath.plan(s, c)
+    _same_part(wide, plain)

@@ -98,3 +98,18 @@ def test_max_pixels_is_refused():
 
     with pytest.raises(ConfigError, match="max_pixels"):
         image_geometry((0, 0, 1000, 1000), 100.0, 1.0, max_pixels=1000)
+
+
+def test_widened_adds_background_columns_only():
+    from tpath.zmap import ZMap, widened
+
+    z = np.arange(3 * 21, dtype=np.float32).reshape(3, 21)
+    mask = z % 3 != 0
+    zm = ZMap(z=np.where(mask, z, np.nan).astype(np.float32), mask=mask, origin_mm=(1.5, -2.0), resolution=4.0,
+              margin_mm=0.5)
+    wz = widened(zm)
+    assert wz.shape == (3, 32) and wz.origin_mm == zm.origin_mm and wz.resolution == 4.0 and wz.margin_mm == 0.5
+    assert np.array_equal(wz.z[:, :21], zm.z, equal_nan=True) and np.array_equal(wz.mask[:, :21], mask)
+    assert np.all(np.isnan(wz.z[:, 21:])) and not wz.mask[:, 21:].any()
+    assert widened(wz) is wz and widened(zm, 7) is zm  # already whole blocks
+    assert widened(zm, 4).shape == (3, 24)

@@ -39,7 +39,7 @@ from .stepover import convex_curvature, region_steps
 from .result import Benchmark, ImageResult, PartResult
 from .surface import Surface, load, orient_open_surface
 from .toolpath import CUT, LINK, RAPID, Toolpath
-from .zmap import ZMap, zmap
+from .zmap import ZMap, widened, zmap
 
 log = logging.getLogger(__name__)
 
@@ -160,6 +160,8 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
         "overhang_area_fraction": float(pj.overhang_area_fraction),
     }
     with stages("inclination"):  # the creases come from the same pass over the neighbourhoods
+        # the region path works on whole SIMD blocks per row (tpath.zmap.widened); results are cut back to W
+        zm_spec, zm = zm, widened(zm)
         diffs = differentials(zm.z, zm.mask, resolution=zm.resolution, crease_angle_rad=config.planner.crease_angle_rad)
     with stages("regions"):
         crease = diffs.crease
@@ -232,16 +234,21 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
         warnings.extend(limit_violations(tp.machine, config.machine))
     benchmarks: dict[str, Benchmark] = {}
     scallop = None
+    w_spec = zm_spec.shape[1]
+    if (config.evaluation.verify and tp.n_points) or config.evaluation.benchmarks:
+        # the checks and the iso-planar benchmarks run on the SPEC-sized image
+        diffs_spec = diffs if zm is zm_spec else Differentials(
+            *(np.ascontiguousarray(a[:, :w_spec]) for a in (diffs.gx, diffs.gy, diffs.theta, diffs.mean_curvature)))
     if config.evaluation.verify and tp.n_points:
         with stages("verify"):
-            vm, scallop = _verify(zm, diffs, tp, config)
+            vm, scallop = _verify(zm_spec, diffs_spec, tp, config)
             metrics.update(vm)
     if config.evaluation.benchmarks:
         from .isoplanar import isoplanar
 
         for direction in ("x", "y"):
             with stages(f"isoplanar_{direction}"):
-                btp = isoplanar(zm, diffs, config, direction=direction, step_mm=step_all)
+                btp = isoplanar(zm_spec, diffs_spec, config, direction=direction, step_mm=step_all)
                 bm = path_metrics(btp, config)
                 bm["n_curves"] = int(len(np.unique(btp.curve_id[btp.curve_id >= 0])))
                 bm["n_regions"] = 1
@@ -249,18 +256,18 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
                 bm["max_scallop_mm"] = math.nan
                 bm["max_gouge_mm"] = math.nan
                 if config.evaluation.verify and btp.n_points:
-                    bm.update(_verify(zm, diffs, btp, config)[0])
+                    bm.update(_verify(zm_spec, diffs_spec, btp, config)[0])
                 benchmarks[f"isoplanar_{direction}"] = Benchmark(btp, bm)
     for w in warnings:
         log.warning("%s: %s", label, w)
     elapsed = time.perf_counter() - t_start
     provenance = _provenance(config, arch=arch, started=started, elapsed_s=elapsed, stages=stages.seconds)
     image = ImageResult(
-        zmap=zm.z,
-        mask=zm.mask,
-        inclination=diffs.theta,
-        mean_curvature=diffs.mean_curvature,
-        labels=labels,
+        zmap=zm_spec.z,
+        mask=zm_spec.mask,
+        inclination=diffs.theta[:, :w_spec],
+        mean_curvature=diffs.mean_curvature[:, :w_spec],
+        labels=labels[:, :w_spec],
         resolution_px_per_mm=zm.resolution,
         margin_mm=zm.margin_mm,
         origin_mm=zm.origin_mm,

@@ -174,6 +174,32 @@ def rasterise(
     return z, mask
 
 
+#: the planner's working images are widened to a multiple of this many columns (see :func:`widened`)
+LANE_COLUMNS = 16
+
+
+def widened(zm: ZMap, multiple: int = LANE_COLUMNS) -> ZMap:
+    """The same Z-map with background columns added on the right up to a width that is a multiple of ``multiple``.
+
+    The planner works on this image so that every row is a whole number of
+    SIMD blocks and starts on a 16-byte boundary (``tpath.inclination.lane_count``
+    and the other ``*_lanes`` kernels). The added columns are off the
+    surface (NaN, mask False) and lie beyond the margin, where every stage
+    already treats the image's edge as background, so the region path on
+    them is the same as on the SPEC-sized image; results are cut back to
+    W columns. Returns ``zm`` itself when W is a multiple already.
+    """
+    h, w = zm.shape
+    wp = -(-w // multiple) * multiple
+    if wp == w:
+        return zm
+    z = np.full((h, wp), np.nan, dtype=np.float32)
+    z[:, :w] = zm.z
+    mask = np.zeros((h, wp), dtype=bool)
+    mask[:, :w] = zm.mask
+    return ZMap(z=z, mask=mask, origin_mm=zm.origin_mm, resolution=zm.resolution, margin_mm=zm.margin_mm)
+
+
 def zmap(surface, resolution: float = 10.0, margin: float = 1.0, *, max_pixels: int | None = None) -> ZMap:
     """Rasterise a :class:`tpath.Surface` into a :class:`ZMap` (Taichi kernel).
 
