@@ -151,22 +151,26 @@ def blob_reach(
     labels: ti.types.ndarray(dtype=ti.i32, ndim=2),
     blob_region: ti.types.ndarray(dtype=ti.i32, ndim=1),
     reach: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    far: ti.f64,
     out: ti.types.ndarray(dtype=ti.i32, ndim=2),
 ):
     """out = b (0-based) where the nearest blob pixel (flat index ``nearest``) is blob b,
     dist <= reach[b] and the pixel lies in blob b's region; -1 elsewhere.
 
-    blobs : (H, W) int32, 0-based blob ids (-1: none), as from ``tpath.islands.islands``.
+    blobs : (H, W) int32, 0-based blob ids (-1: none), as from ``tpath.islands.islands``;
+    far : the largest reach (a pixel farther than it from every blob is -1 without looking its blob up).
     """
     w = labels.shape[1]
     for i in range(labels.shape[0]):  # rows in parallel
         for j in range(w):
             v = -1
-            f = nearest[i, j]
-            if f >= 0:
-                b = blobs[f // w, f % w]
-                if b >= 0 and ti.cast(dist[i, j], ti.f64) <= reach[b] and labels[i, j] == blob_region[b]:
-                    v = b
+            d = ti.cast(dist[i, j], ti.f64)
+            if d <= far:
+                f = nearest[i, j]
+                if f >= 0:
+                    b = blobs[f // w, f % w]
+                    if b >= 0 and d <= reach[b] and labels[i, j] == blob_region[b]:
+                        v = b
             out[i, j] = v
 
 

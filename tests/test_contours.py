@@ -383,9 +383,13 @@ def test_coverage_kernels_equal_numpy_twins():
     region = rng.integers(0, 2, nb).astype(np.int32)
     reach = rng.uniform(2, 10, nb)
     ext = np.empty((h, w), np.int32)
-    coverage.blob_reach(d, flat, blobs, labels, region, reach, ext)
-    assert np.array_equal(ext, blob_reach_reference(d, flat, blobs, labels, region, reach))
+    coverage.blob_reach(d, flat, blobs, labels, region, reach, float(reach.max()), ext)
+    want = blob_reach_reference(d, flat, blobs, labels, region, reach)
+    assert np.array_equal(ext, want)
     assert (ext >= 0).sum() > 0
+    # "far" only skips pixels beyond every reach: any bound at or above the largest gives the same image
+    coverage.blob_reach(d, flat, blobs, labels, region, reach, 1e9, ext)
+    assert np.array_equal(ext, want)
 
     imgs = [rng.normal(size=(h, w)).astype(np.float32) for _ in range(3)]
     imgs[0][5, 7] = np.nan  # a neighbour of zero weight is never read

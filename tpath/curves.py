@@ -225,8 +225,9 @@ def _extra_levels(labels, field, uncovered, step_px):
     # neighbourhood of each blob (nearest blob within one step), inside its region
     dist, flat = nearest_seed(on)
     ext = np.empty(labels.shape, dtype=np.int32)
+    reach = np.ascontiguousarray(s + 2.0)
     coverage.blob_reach(dist, flat, blobs, np.ascontiguousarray(labels, dtype=np.int32),
-                        blob_region.astype(np.int32), np.ascontiguousarray(s + 2.0), ext)
+                        blob_region.astype(np.int32), reach, float(reach.max()), ext)
     return ext, e.astype(np.float64), np.full(n, 1e12), blob_region.astype(np.int32)
 
 
