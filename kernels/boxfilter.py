@@ -72,6 +72,7 @@ def smooth_masked(
     b_s: ti.types.ndarray(dtype=STRIP_F32, ndim=2),
     out: ti.types.ndarray(dtype=ti.f32, ndim=2),
     rep: ti.i32,
+    w_img: ti.i32,
 ):
     """out = box2(theta * support) / box2(support) on support, theta elsewhere in the mask, NaN outside.
 
@@ -83,7 +84,13 @@ def smooth_masked(
     have read it, fed straight into the second box's running sum, which
     takes back the value 2 half + 1 places behind from ``a`` (still in the
     cache). The rows go theta -> a -> b, the columns b -> a -> ``out``.
-    rep : ``tpath.runtime.loop_rep()`` (the strips are few).
+    rep : ``tpath.runtime.loop_rep()`` (the strips are few). w_img : the
+    image's own width (<= W): the first box is 0 from column w_img on, as
+    past the edge of an image of that width, so an image widened with
+    background columns (``tpath.zmap.widened``) smooths as the original.
+    (The curvature needs no such width: a box mean is kept only where more
+    than half the box is on the surface, which no box centred past the
+    image's edge is.)
     """
     h = theta.shape[0]
     w = theta.shape[1]
@@ -107,7 +114,7 @@ def smooth_masked(
             if 0 <= o < w2:
                 v0 = ti.f32(0.0)
                 v1 = ti.f32(0.0)
-                if o < w:
+                if o < w_img:
                     v0 = ti.cast(acc0, ti.f32)
                     v1 = ti.cast(acc1, ti.f32)
                 a[i, 2 * o] = v0

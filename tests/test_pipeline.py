@@ -345,14 +345,18 @@ def _same_part(a, b) -> None:
             assert v == b.metrics[name] or (v != v and b.metrics[name] != b.metrics[name]), name
 
 
-@pytest.mark.parametrize("res", [4.33, 5.0])  # W = 174 (one pixel at a time unwidened) and 200 (blocks of 8)
-def test_widened_image_plans_the_same_part(monkeypatch, res):
+@pytest.mark.parametrize("res, extra", [
+    (4.33, {}),  # W = 174: one pixel at a time unwidened
+    (5.0, {}),  # W = 200: blocks of 8
+    (4.9, {"planner.smooth_theta_mm": 1.5, "image.margin_mm": 0.0}),  # the boxes reach past the image's edge
+])
+def test_widened_image_plans_the_same_part(monkeypatch, res, extra):
     # a C0 ridge with a slope: creases, several regions, coverage contours; benchmarks and checks on
     import tpath.pipeline as pipeline
 
     f = lambda x, y: 12.0 - 0.7 * np.abs(x) + 0.05 * y + 0.02 * y * y  # noqa: E731
     s = Surface.from_function(f, (-19, 19), (-12, 12), 77)
-    c = Config().replace(**{"image.resolution_px_per_mm": res, "evaluation.sweep_spacing_px": 2.0})
+    c = Config().replace(**{"image.resolution_px_per_mm": res, "evaluation.sweep_spacing_px": 2.0, **extra})
     wide = tpath.plan(s, c)
     assert wide.image.zmap.shape[1] % 16 != 0  # the results keep the SPEC width
     monkeypatch.setattr(pipeline, "widened", lambda zm, multiple=16: zm)

@@ -275,3 +275,20 @@ def test_crease_angle_outside_its_range_is_a_config_error(angle):
 
     with pytest.raises(ConfigError, match="planner.crease_angle_rad"):
         Config().replace(**{"planner.crease_angle_rad": angle})
+
+
+def test_smoothing_of_a_widened_image_stops_at_the_image_edge():
+    from tpath.regions import smooth_theta
+
+    rng = np.random.default_rng(4)
+    h, w = 40, 37
+    theta = rng.random((h, w)).astype(np.float32)
+    mask = rng.random((h, w)) < 0.95
+    want = smooth_theta(theta, mask, sigma_px=4.0)
+    pad = lambda a, v: np.concatenate([a, np.full((h, 11), v, dtype=a.dtype)], axis=1)  # noqa: E731
+    got = smooth_theta(pad(theta, np.nan), pad(mask, False), sigma_px=4.0, image_width=w)
+    assert np.array_equal(got[:, :w], want, equal_nan=True)
+    plain = smooth_theta(pad(theta, np.nan), pad(mask, False), sigma_px=4.0)
+    assert not np.array_equal(plain[:, :w], want, equal_nan=True)
+    with pytest.raises(ValueError, match="image_width"):
+        smooth_theta(theta, mask, sigma_px=4.0, image_width=w + 1)

@@ -66,3 +66,19 @@ def test_curvature_kernel_equals_numpy_twin(seed):
     want = convex_curvature_reference(gx, gy, mask, resolution=10.0, scale_mm=scale)
     assert np.array_equal(got > 0, want > 0)  # the same pixels defined and convex
     assert np.max(np.abs(got - want)) <= 1e-5 * max(1.0, float(want.max()))
+
+
+@pytest.mark.parametrize("res, scale", [(10.0, 2.0), (25.0, 2.0)])  # 25 px/mm: the block-averaged branch
+def test_curvature_of_a_widened_image_is_the_same(res, scale):
+    # a surface up to the right edge, then background columns added (tpath.zmap.widened): no box centred past the
+    # edge has more than half its pixels on the surface, so no value near the edge changes
+    rng = np.random.default_rng(3)
+    h, w = 90, 61
+    y, x = np.mgrid[0:h, 0:w] / res
+    gx = (0.2 * x + 0.05 * np.sin(3 * y)).astype(np.float32)
+    gy = (-0.1 * y + 0.03 * x * x).astype(np.float32)
+    mask = rng.random((h, w)) < 0.97
+    want = convex_curvature(gx, gy, mask, resolution=res, scale_mm=scale)
+    pad = lambda a, v: np.concatenate([a, np.full((h, 19), v, dtype=a.dtype)], axis=1)  # noqa: E731
+    got = convex_curvature(pad(gx, np.nan), pad(gy, np.nan), pad(mask, False), resolution=res, scale_mm=scale)
+    assert np.array_equal(got[:, :w], want) and np.any(want > 0)

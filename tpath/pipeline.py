@@ -166,7 +166,8 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
     with stages("regions"):
         crease = diffs.crease
         theta_w = smooth_theta(
-            diffs.theta, zm.mask, sigma_px=config.planner.smooth_theta_mm * zm.resolution, barrier=crease
+            diffs.theta, zm.mask, sigma_px=config.planner.smooth_theta_mm * zm.resolution, barrier=crease,
+            image_width=zm_spec.shape[1],
         )
         labels, regions = partition(
             theta_w,

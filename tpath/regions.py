@@ -72,7 +72,17 @@ def box_width(sigma_px: float) -> int:
     return max(3, 2 * int(round(np.sqrt(6.0 * sigma_px**2 + 1.0) / 2.0)) + 1)
 
 
-def smooth_theta(theta: np.ndarray, mask: np.ndarray, *, sigma_px: float, barrier: np.ndarray | None = None) -> np.ndarray:
+def _image_width(image_width: int | None, w: int) -> int:
+    """The image's own width for the kernels' edge rules: W unless a narrower one (>= 1) is given."""
+    if image_width is None:
+        return w
+    if not 1 <= int(image_width) <= w:
+        raise ValueError(f"image_width: expected 1 .. {w}, got {image_width}")
+    return int(image_width)
+
+
+def smooth_theta(theta: np.ndarray, mask: np.ndarray, *, sigma_px: float, barrier: np.ndarray | None = None,
+                 image_width: int | None = None) -> np.ndarray:
     """Smoothed inclination over the mask (normalised convolution), (H, W) float32 rad, NaN outside.
 
     The kernel is two passes of a box filter with the variance of a Gaussian
@@ -81,7 +91,10 @@ def smooth_theta(theta: np.ndarray, mask: np.ndarray, *, sigma_px: float, barrie
     ``tpath._reference``.
 
     Pixels of ``barrier`` (creases) neither give to nor take from the
-    average, so smoothing never reaches across a C0 ridge.
+    average, so smoothing never reaches across a C0 ridge. ``image_width``:
+    the image's own width when the arrays carry background columns on the
+    right (``tpath.zmap.widened``); the boxes stop at its edge as they would
+    in an image of that width (default: W).
     """
     from . import runtime
     from .kernels import boxfilter
@@ -98,7 +111,8 @@ def smooth_theta(theta: np.ndarray, mask: np.ndarray, *, sigma_px: float, barrie
     b = np.empty((h, wp), dtype=np.float32)
     out = np.empty((h, w), dtype=np.float32)
     boxfilter.smooth_masked(t, m, mask_u8(support), box_width(sigma_px) // 2, a, b,
-                            boxfilter.strips(a), boxfilter.strips(b), out, runtime.loop_rep())
+                            boxfilter.strips(a), boxfilter.strips(b), out, runtime.loop_rep(),
+                            _image_width(image_width, w))
     return out
 
 
