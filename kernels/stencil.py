@@ -33,9 +33,9 @@ vectors alike):
   16 pixels along a row (``lanes`` must divide W), the border pixels then
   by :func:`derivatives` (``interior=False``). Taichi's CPU code is scalar
   unless its vectors stay LLVM vectors, so this kernel must be compiled
-  with ``real_matrix_scalarize`` off (``tpath.runtime.lane_kernels``).
+  with ``real_matrix_scalarize`` off (``tpath.runtime.kernel_settings(lanes=True)``).
 
-Both are compiled without fast math (``lane_kernels`` too): each difference
+Both are compiled without fast math (``kernel_settings``): each difference
 is taken before it is scaled, in the order written, so the two kernels give
 the same bits and the derivatives keep float32's accuracy (a Sobel sum of
 heights of 20 mm loses about 1e-5 mm/mm when reassociated).
@@ -297,7 +297,7 @@ def derivatives_lanes(lanes: int):
     neighbourhood is all inside the mask gets its values, a background
     pixel NaN, and any other mask pixel is listed in ``border`` for
     :func:`derivatives` to do (its values here are NaN until then).
-    Compile and call it inside ``tpath.runtime.lane_kernels()``.
+    Compile and call it inside ``tpath.runtime.kernel_settings(lanes=True)``.
     """
     if lanes not in LANES:
         raise ValueError(f"lanes: expected one of {LANES}, got {lanes}")

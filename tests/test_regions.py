@@ -292,3 +292,12 @@ def test_smoothing_of_a_widened_image_stops_at_the_image_edge():
     assert not np.array_equal(plain[:, :w], want, equal_nan=True)
     with pytest.raises(ValueError, match="image_width"):
         smooth_theta(theta, mask, sigma_px=4.0, image_width=w + 1)
+
+
+def test_bins_want_matching_2d_images():
+    from tpath.label_stats import bin_values
+
+    with pytest.raises(ValueError, match="shape"):
+        bin_values(np.zeros((5, 20), np.float32), np.ones((20, 5), bool), lo=0.0, width=1.0, k=3)
+    with pytest.raises(ValueError, match="shape"):
+        bin_values(np.zeros(20, np.float32), np.ones(20, bool), lo=0.0, width=1.0, k=3)

@@ -64,8 +64,8 @@ def differentials(z: np.ndarray, mask: np.ndarray, *, resolution: float,
     the C0 creases for that angle come too (``Differentials.crease``), from
     the same pass (``tpath.regions.creases`` gives the same image).
     lanes : pixels per SIMD vector for the interior (4, 8 or 16, dividing W;
-    0: one pixel at a time); default :func:`lane_count`. Every choice gives
-    the same bits.
+    0: one pixel at a time; the CPU only); default :func:`lane_count`. Every
+    choice gives the same bits for finite heights inside the mask.
     """
     from .kernels import stencil
 
@@ -77,9 +77,10 @@ def differentials(z: np.ndarray, mask: np.ndarray, *, resolution: float,
         raise ValueError(f"z: {z.shape[0]} x {z.shape[1]} pixels, more than the 2^31 - 1 a pass can index")
     n_lanes = lane_count(z, m) if lanes is None else int(lanes)
     h, w = z.shape
-    if n_lanes and (n_lanes not in stencil.LANES or w % n_lanes or z.ctypes.data % 16 or m.ctypes.data % 4):
+    if n_lanes and (n_lanes not in stencil.LANES or w % n_lanes or z.ctypes.data % 16 or m.ctypes.data % 4
+                    or runtime.is_gpu()):
         raise ValueError(f"lanes: {n_lanes} does not fit a {h} x {w} image at these buffers "
-                         f"(expected 0 or one of {stencil.LANES} dividing W; see lane_count)")
+                         f"(expected 0 or one of {stencil.LANES} dividing W, on the CPU; see lane_count)")
     want = crease_angle_rad is not None
     angle = float(crease_angle_rad) if want else 0.5
     res = float(resolution)

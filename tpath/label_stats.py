@@ -65,6 +65,8 @@ def bin_values(values: np.ndarray, mask: np.ndarray, *, lo: float, width: float,
     runtime.ensure_init()
     val = np.ascontiguousarray(values, dtype=np.float32)
     m = mask_u8(mask)
+    if val.ndim != 2 or m.shape != val.shape:
+        raise ValueError(f"values and mask: expected the same (H, W) shape, got {val.shape} and {m.shape}")
     out = aligned_empty(val.shape, np.int32)
     h, w = val.shape
     if (not runtime.is_gpu() and val.ndim == 2 and w % 4 == 0 and val.size and val.ctypes.data % 16 == 0
