@@ -27,6 +27,8 @@ diagonal pair that contains it) has another label (-1, outside, included),
 or when it lies on the border of the image.
 """
 
+import functools
+
 import taichi as ti
 
 NO_SEED = -1
@@ -282,3 +284,62 @@ def roberts_boundary(labels: ti.types.ndarray(dtype=ti.i32, ndim=2), out: ti.typ
                 ):
                     b = 1
             out[i, j] = ti.cast(b, ti.u8)
+
+
+_I4 = ti.types.vector(4, ti.i32)
+_U4 = ti.types.vector(4, ti.u8)
+
+
+@functools.cache
+def roberts_boundary_lanes():
+    """:func:`roberts_boundary` 16 pixels at a time in SIMD vectors (CPU): the same image.
+
+    labels (H, W / 4) 4-vectors of int32, out (H, W / 4) 4-vectors of uint8
+    (W a multiple of 4). A row is swept by blocks of 16 with the blocks
+    before and after for the diagonal neighbours; the last block of a row
+    reads the last group again where it runs past the image, and writes only
+    the groups inside. Compile and call it inside
+    ``tpath.runtime.kernel_settings(lanes=True)``.
+    """
+
+    @ti.func
+    def _block(a: ti.template(), i: ti.i32, g0: ti.i32, last: ti.i32):
+        parts = [a[i, ti.max(ti.min(g0 + s, last), 0)] for s in ti.static(range(4))]
+        return ti.Vector([parts[s][k] for s in ti.static(range(4)) for k in ti.static(range(4))])
+
+    @ti.kernel
+    def kernel(labels: ti.types.ndarray(dtype=_I4, ndim=2), out: ti.types.ndarray(dtype=_U4, ndim=2)):
+        h = labels.shape[0]
+        n4 = labels.shape[1]
+        w = 4 * n4
+        last = n4 - 1
+        for i in range(h):  # rows in parallel, blocks in order
+            lane = ti.Vector([k for k in ti.static(range(16))])
+            up = ti.min(i + 1, h - 1)
+            dn = ti.max(i - 1, 0)
+            edge_row = ti.select(i == 0 or i == h - 1, 1, 0)
+            for jb in range((n4 + 3) // 4):
+                g0 = 4 * jb
+                c = _block(labels, i, g0, last)
+                # the rows above and below, one column left and right (their own values at the image's edge,
+                # where the edge rule decides anyway)
+                am = _block(labels, dn, g0 - 4, last)
+                a0 = _block(labels, dn, g0, last)
+                ap = _block(labels, dn, g0 + 4, last)
+                bm = _block(labels, up, g0 - 4, last)
+                b0 = _block(labels, up, g0, last)
+                bp = _block(labels, up, g0 + 4, last)
+                dl = ti.Vector([am[15]] + [a0[k] for k in ti.static(range(15))])  # (i - 1, j - 1)
+                dr = ti.Vector([a0[k + 1] for k in ti.static(range(15))] + [ap[0]])  # (i - 1, j + 1)
+                ul = ti.Vector([bm[15]] + [b0[k] for k in ti.static(range(15))])  # (i + 1, j - 1)
+                ur = ti.Vector([b0[k + 1] for k in ti.static(range(15))] + [bp[0]])  # (i + 1, j + 1)
+                col = lane + g0 * 4
+                edge = ti.cast(col == 0, ti.i32) | ti.cast(col == w - 1, ti.i32) | edge_row
+                differ = (ti.cast(dl != c, ti.i32) | ti.cast(dr != c, ti.i32) | ti.cast(ul != c, ti.i32)
+                          | ti.cast(ur != c, ti.i32))
+                b = ti.cast(c >= 0, ti.i32) & (edge | differ)
+                for s in ti.static(range(4)):
+                    if g0 + s <= last:  # the repeated groups past the image carry other column numbers
+                        out[i, g0 + s] = ti.Vector([ti.cast(b[4 * s + k], ti.u8) for k in ti.static(range(4))])
+
+    return kernel

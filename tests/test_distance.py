@@ -338,3 +338,18 @@ def test_simd_column_pass_declines_what_it_cannot_read():
         seeds = np.zeros((9, w), dtype=bool)
         seeds[2, 3] = seeds[7, w - 1] = True
         assert np.array_equal(distance_field(seeds, method="exact"), ref.distance_field_reference(seeds))
+
+
+@settings(deadline=None, max_examples=40)
+@given(st.integers(0, 10_000), st.integers(1, 12), st.integers(1, 12), st.sampled_from([0.0, 0.6, 1.0]))
+def test_simd_boundary_equals_the_numpy_twin(seed, h, w4, p):
+    # widths that are multiples of 4 take the SIMD kernel: image edges, short last blocks, all-labelled images
+    rng = np.random.default_rng(seed)
+    w = 4 * w4
+    lab = np.where(rng.random((h, w)) < p, rng.integers(0, 3, (h, w)), -1).astype(np.int32)
+    lab[:, : w // 2] = np.where(rng.random((h, w // 2)) < 0.9, 1, lab[:, : w // 2])
+    assert np.array_equal(boundary_pixels(lab), ref.roberts_boundary_reference(lab))
+    one = np.ones((h, w), dtype=np.int32)  # one region over the whole image: its boundary is the image's frame
+    frame = np.ones((h, w), dtype=bool)
+    frame[1:-1, 1:-1] = False
+    assert np.array_equal(boundary_pixels(one), frame)

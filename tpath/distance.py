@@ -296,5 +296,11 @@ def boundary_pixels(labels) -> np.ndarray:
         from .kernels import jfa as k
 
         runtime.ensure_init()
-        k.roberts_boundary(a, out)
+        h, w = a.shape
+        if not runtime.is_gpu() and w % 4 == 0 and a.ctypes.data % 16 == 0:
+            q = lambda x: x.reshape(h, w // 4, 4)  # noqa: E731
+            with runtime.kernel_settings(lanes=True):
+                k.roberts_boundary_lanes()(q(a), q(out))
+        else:
+            k.roberts_boundary(a, out)
     return out.view(np.bool_)
