@@ -47,6 +47,8 @@ import functools
 
 import taichi as ti
 
+from . import lanes as ln
+
 
 @ti.func
 def _floor_clamped(x: ti.f64) -> ti.i32:
@@ -463,29 +465,8 @@ def link_and_chain(seg_cell: ti.types.ndarray(dtype=ti.i32, ndim=1),
 
 # --------------------------------------------------------------------------- the candidate scan in SIMD lanes (CPU)
 
-_F4 = ti.types.vector(4, ti.f32)
-_I4 = ti.types.vector(4, ti.i32)
 #: cells per step of :func:`count_segments_lanes`
 LANES = 16
-
-
-@ti.func
-def _lanes16(a: ti.template(), r: ti.i32, g0: ti.i32, last: ti.i32):
-    """Columns 4 g0 .. 4 g0 + 15 of row r of an (H, W / 4) array of 4-vectors (groups past ``last`` repeat it)."""
-    parts = [a[r, ti.min(g0 + s, last)] for s in ti.static(range(4))]
-    return ti.Vector([parts[s][k] for s in ti.static(range(4)) for k in ti.static(range(4))])
-
-
-@ti.func
-def _next(c, n):
-    """Each lane's right neighbour: [c[1], ..., c[15], n[0]]."""
-    return ti.Vector([c[k + 1] for k in ti.static(range(LANES - 1))] + [n[0]])
-
-
-@ti.func
-def _i(cond):
-    """A comparison's lanes as int32 0/1."""
-    return ti.cast(cond, ti.i32)
 
 
 @functools.cache
@@ -505,13 +486,9 @@ def count_segments_lanes():
     passes round the levels alike.
     """
 
-    @ti.func
-    def _f64(v):
-        return ti.Vector([ti.cast(v[k], ti.f64) for k in ti.static(range(LANES))])
-
     @ti.kernel
-    def kernel(field4: ti.types.ndarray(dtype=_F4, ndim=2),
-               labels4: ti.types.ndarray(dtype=_I4, ndim=2),
+    def kernel(field4: ti.types.ndarray(dtype=ln.F4, ndim=2),
+               labels4: ti.types.ndarray(dtype=ln.I4, ndim=2),
                field: ti.types.ndarray(dtype=ti.f32, ndim=2),
                labels: ti.types.ndarray(dtype=ti.i32, ndim=2),
                offset: ti.types.ndarray(dtype=ti.f64, ndim=1),
@@ -526,44 +503,44 @@ def count_segments_lanes():
         h = field.shape[0]
         w = field.shape[1]
         n_lab = offset.shape[0]
-        last = field4.shape[1] - 1
         n_blocks = (w + LANES - 1) // LANES  # every pixel column (its label is checked), cells to W - 2
         for r in range(h - 1):
             lane = ti.Vector([k for k in ti.static(range(LANES))])
             n_c = 0
             bad = 0
             bad_lab = 0
-            fa = _lanes16(field4, r, 0, last)  # corners (r, c) = a, (r + 1, c) = d; b, e one column right
-            fd = _lanes16(field4, r + 1, 0, last)
-            la = _lanes16(labels4, r, 0, last)
-            ld = _lanes16(labels4, r + 1, 0, last)
+            fa = ln.load(field4, r, 0, 4)  # corners (r, c) = a, (r + 1, c) = d; b, e one column right
+            fd = ln.load(field4, r + 1, 0, 4)
+            la = ln.load(labels4, r, 0, 4)
+            ld = ln.load(labels4, r + 1, 0, 4)
             for jb in range(n_blocks):
                 c0 = jb * LANES
                 g_next = 4 * (jb + 1)
-                na = _lanes16(field4, r, g_next, last)
-                nd = _lanes16(field4, r + 1, g_next, last)
-                nla = _lanes16(labels4, r, g_next, last)
-                nld = _lanes16(labels4, r + 1, g_next, last)
-                fb = _next(fa, na)
-                fe = _next(fd, nd)
-                lb = _next(la, nla)
-                lc = _next(ld, nld)
+                na = ln.load(field4, r, g_next, 4)
+                nd = ln.load(field4, r + 1, g_next, 4)
+                nla = ln.load(labels4, r, g_next, 4)
+                nld = ln.load(labels4, r + 1, g_next, 4)
+                fb = ln.right(fa, na, LANES)
+                fe = ln.right(fd, nd, LANES)
+                lb = ln.right(la, nla, LANES)
+                lc = ln.right(ld, nld, LANES)
                 # comparisons as int32 0/1 lanes before they are combined or read lane by lane (Taichi 1.7's
                 # vector comparisons only feed a select as they come)
                 col = lane + c0
-                pix = _i(col < w)
-                bl = _i(la < -1) | _i(la >= n_lab)
-                bl += _i(ld < -1) | _i(ld >= n_lab)
+                pix = ln.i32(col < w)
+                bl = ln.i32(la < -1) | ln.i32(la >= n_lab)
+                bl += ln.i32(ld < -1) | ln.i32(ld >= n_lab)
                 bad_lab += (pix * bl).sum()
-                cell = (_i(col < w - 1) & _i(la >= 0) & _i(la < n_lab) & _i(lb == la) & _i(lc == la)
-                        & _i(ld == la))
+                cell = (ln.i32(col < w - 1) & ln.i32(la >= 0) & ln.i32(la < n_lab) & ln.i32(lb == la)
+                        & ln.i32(lc == la) & ln.i32(ld == la))
                 # finite: v - v == 0, false for NaN and inf (ordered comparisons, no fast math here)
-                nf = 4 - (_i(fa - fa == 0.0) + _i(fb - fb == 0.0) + _i(fd - fd == 0.0) + _i(fe - fe == 0.0))
+                nf = 4 - (ln.i32(fa - fa == 0.0) + ln.i32(fb - fb == 0.0) + ln.i32(fd - fd == 0.0)
+                          + ln.i32(fe - fe == 0.0))
                 bad += (cell * nf).sum()
-                use = cell & _i(nf == 0)
+                use = cell & ln.i32(nf == 0)
                 if use.sum() != 0:
-                    lo = _f64(ti.min(ti.min(fa, fb), ti.min(fd, fe)))
-                    hi = _f64(ti.max(ti.max(fa, fb), ti.max(fd, fe)))
+                    lo = ln.f64(ti.min(ti.min(fa, fb), ti.min(fd, fe)), LANES)
+                    hi = ln.f64(ti.max(ti.max(fa, fb), ti.max(fd, fe)), LANES)
                     lab = la * use  # a valid label in every lane
                     off = ti.Vector([offset[lab[k]] for k in ti.static(range(LANES))])
                     st = ti.Vector([step[lab[k]] for k in ti.static(range(LANES))])
@@ -574,9 +551,9 @@ def count_segments_lanes():
                     fi = ti.Vector([ti.cast(i0[k], ti.f64) for k in ti.static(range(LANES))])
                     lev0 = off + fi * st
                     lev1 = off + (fi + 1.0) * st  # the float64 of i0 + 1, exactly
-                    below = _i(lev0 < lo)
+                    below = ln.i32(lev0 < lo)
                     lev = ti.select(below != 0, lev1, lev0)
-                    hit = use & _i(i0 + below < n_max) & _i(lev < hi)
+                    hit = use & ln.i32(i0 + below < n_max) & ln.i32(lev < hi)
                     for k in ti.static(range(LANES)):
                         if hit[k] != 0:
                             cand[r, n_c] = c0 + k

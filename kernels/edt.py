@@ -34,6 +34,8 @@ import functools
 
 import taichi as ti
 
+from . import lanes as ln
+
 NONE = -(1 << 30)  # column pass value of a column without a seed
 
 
@@ -165,10 +167,6 @@ def edt_exact(
 #: 4-column groups one task of :func:`column_nearest_lanes` sweeps together (32 int32 columns, 128 bytes)
 LANE_GROUPS = 8
 
-_U4 = ti.types.vector(4, ti.u8)
-_I4 = ti.types.vector(4, ti.i32)
-
-
 @functools.cache
 def column_nearest_lanes(groups: int = LANE_GROUPS):
     """The kernel that does :func:`column_nearest` in SIMD vectors of 4 ``groups`` columns (CPU).
@@ -177,27 +175,17 @@ def column_nearest_lanes(groups: int = LANE_GROUPS):
     4-vectors of int32 (the (H, W) images viewed as such; W a multiple of
     4), rep as in :func:`edt_exact`. A task sweeps ``groups`` adjacent
     4-column groups as one vector down the rows and back up, with the
-    previous row's values in registers; the last block of a row takes the
-    last groups again where it runs past the image (the same values, written
-    by the same task). The same integer rules as :func:`column_nearest`, so
+    previous row's values in registers; the last block of a row reads the
+    last group again where it runs past the image and writes only the groups
+    inside. The same integer rules as :func:`column_nearest`, so
     the same result. Compile and call it inside
     ``tpath.runtime.kernel_settings(lanes=True)``.
     """
     lanes = 4 * groups
     IL = ti.types.vector(lanes, ti.i32)
 
-    @ti.func
-    def _load(a: ti.template(), i: ti.i32, g0: ti.i32, last: ti.i32):
-        parts = [a[i, ti.min(g0 + s, last)] for s in ti.static(range(groups))]
-        return ti.Vector([ti.cast(parts[s][k], ti.i32) for s in ti.static(range(groups)) for k in ti.static(range(4))])
-
-    @ti.func
-    def _store(a: ti.template(), i: ti.i32, g0: ti.i32, last: ti.i32, v):
-        for s in ti.static(range(groups)):
-            a[i, ti.min(g0 + s, last)] = ti.Vector([v[4 * s + k] for k in ti.static(range(4))])
-
     @ti.kernel
-    def kernel(seeds: ti.types.ndarray(dtype=_U4, ndim=2), out: ti.types.ndarray(dtype=_I4, ndim=2), rep: ti.i32):
+    def kernel(seeds: ti.types.ndarray(dtype=ln.U4, ndim=2), out: ti.types.ndarray(dtype=ln.I4, ndim=2), rep: ti.i32):
         h = seeds.shape[0]
         n4 = seeds.shape[1]
         n_blocks = (n4 + groups - 1) // groups
@@ -205,18 +193,17 @@ def column_nearest_lanes(groups: int = LANE_GROUPS):
             if t_b % rep != 0:
                 continue
             g0 = (t_b // rep) * groups
-            last = n4 - 1
             none = IL(NONE)
-            r = ti.select(_load(seeds, 0, g0, last) != 0, 0, none)
-            _store(out, 0, g0, last, r)
+            r = ti.select(ti.cast(ln.load(seeds, 0, g0, groups), ti.i32) != 0, 0, none)
+            ln.store(out, 0, g0, r, groups)
             for i in range(1, h):  # down: the row of the nearest seed at or above
-                r = ti.select(_load(seeds, i, g0, last) != 0, i, r)
-                _store(out, i, g0, last, r)
+                r = ti.select(ti.cast(ln.load(seeds, i, g0, groups), ti.i32) != 0, i, r)
+                ln.store(out, i, g0, r, groups)
             below = r
             for t in range(h - 1):  # up: the nearer of that and the one below (ties to the lower row)
                 i = h - 2 - t
-                above = _load(out, i, g0, last)
+                above = ln.load(out, i, g0, groups)
                 below = ti.select(below - i < i - above, below, above)
-                _store(out, i, g0, last, below)
+                ln.store(out, i, g0, below, groups)
 
     return kernel

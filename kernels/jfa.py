@@ -31,6 +31,8 @@ import functools
 
 import taichi as ti
 
+from . import lanes as ln
+
 NO_SEED = -1
 BIG = 2147483647
 
@@ -286,8 +288,6 @@ def roberts_boundary(labels: ti.types.ndarray(dtype=ti.i32, ndim=2), out: ti.typ
             out[i, j] = ti.cast(b, ti.u8)
 
 
-_I4 = ti.types.vector(4, ti.i32)
-_U4 = ti.types.vector(4, ti.u8)
 
 
 @functools.cache
@@ -302,17 +302,11 @@ def roberts_boundary_lanes():
     ``tpath.runtime.kernel_settings(lanes=True)``.
     """
 
-    @ti.func
-    def _block(a: ti.template(), i: ti.i32, g0: ti.i32, last: ti.i32):
-        parts = [a[i, ti.max(ti.min(g0 + s, last), 0)] for s in ti.static(range(4))]
-        return ti.Vector([parts[s][k] for s in ti.static(range(4)) for k in ti.static(range(4))])
-
     @ti.kernel
-    def kernel(labels: ti.types.ndarray(dtype=_I4, ndim=2), out: ti.types.ndarray(dtype=_U4, ndim=2)):
+    def kernel(labels: ti.types.ndarray(dtype=ln.I4, ndim=2), out: ti.types.ndarray(dtype=ln.U4, ndim=2)):
         h = labels.shape[0]
         n4 = labels.shape[1]
         w = 4 * n4
-        last = n4 - 1
         for i in range(h):  # rows in parallel, blocks in order
             lane = ti.Vector([k for k in ti.static(range(16))])
             up = ti.min(i + 1, h - 1)
@@ -320,26 +314,23 @@ def roberts_boundary_lanes():
             edge_row = ti.select(i == 0 or i == h - 1, 1, 0)
             for jb in range((n4 + 3) // 4):
                 g0 = 4 * jb
-                c = _block(labels, i, g0, last)
+                c = ln.load(labels, i, g0, 4)
                 # the rows above and below, one column left and right (their own values at the image's edge,
                 # where the edge rule decides anyway)
-                am = _block(labels, dn, g0 - 4, last)
-                a0 = _block(labels, dn, g0, last)
-                ap = _block(labels, dn, g0 + 4, last)
-                bm = _block(labels, up, g0 - 4, last)
-                b0 = _block(labels, up, g0, last)
-                bp = _block(labels, up, g0 + 4, last)
-                dl = ti.Vector([am[15]] + [a0[k] for k in ti.static(range(15))])  # (i - 1, j - 1)
-                dr = ti.Vector([a0[k + 1] for k in ti.static(range(15))] + [ap[0]])  # (i - 1, j + 1)
-                ul = ti.Vector([bm[15]] + [b0[k] for k in ti.static(range(15))])  # (i + 1, j - 1)
-                ur = ti.Vector([b0[k + 1] for k in ti.static(range(15))] + [bp[0]])  # (i + 1, j + 1)
+                am = ln.load(labels, dn, g0 - 4, 4)
+                a0 = ln.load(labels, dn, g0, 4)
+                ap = ln.load(labels, dn, g0 + 4, 4)
+                bm = ln.load(labels, up, g0 - 4, 4)
+                b0 = ln.load(labels, up, g0, 4)
+                bp = ln.load(labels, up, g0 + 4, 4)
+                dl = ln.left(am, a0, 16)  # (i - 1, j - 1)
+                dr = ln.right(a0, ap, 16)  # (i - 1, j + 1)
+                ul = ln.left(bm, b0, 16)  # (i + 1, j - 1)
+                ur = ln.right(b0, bp, 16)  # (i + 1, j + 1)
                 col = lane + g0 * 4
-                edge = ti.cast(col == 0, ti.i32) | ti.cast(col == w - 1, ti.i32) | edge_row
-                differ = (ti.cast(dl != c, ti.i32) | ti.cast(dr != c, ti.i32) | ti.cast(ul != c, ti.i32)
-                          | ti.cast(ur != c, ti.i32))
-                b = ti.cast(c >= 0, ti.i32) & (edge | differ)
-                for s in ti.static(range(4)):
-                    if g0 + s <= last:  # the repeated groups past the image carry other column numbers
-                        out[i, g0 + s] = ti.Vector([ti.cast(b[4 * s + k], ti.u8) for k in ti.static(range(4))])
+                edge = ln.i32(col == 0) | ln.i32(col == w - 1) | edge_row
+                differ = ln.i32(dl != c) | ln.i32(dr != c) | ln.i32(ul != c) | ln.i32(ur != c)
+                b = ln.i32(c >= 0) & (edge | differ)
+                ln.store(out, i, g0, ti.cast(b, ti.u8), 4)  # the groups inside only: a repeated one has other columns
 
     return kernel

@@ -19,6 +19,8 @@ import functools
 
 import taichi as ti
 
+from . import lanes as ln
+
 
 @ti.func
 def _flush(count: ti.template(), total: ti.template(), lo: ti.template(), hi: ti.template(),
@@ -101,11 +103,6 @@ def bin_values(
 
 
 
-_F4 = ti.types.vector(4, ti.f32)
-_U4 = ti.types.vector(4, ti.u8)
-_I4 = ti.types.vector(4, ti.i32)
-
-
 @functools.cache
 def bin_values_lanes():
     """:func:`bin_values` 16 pixels at a time in SIMD vectors (CPU): the same bins.
@@ -114,28 +111,23 @@ def bin_values_lanes():
     uint8, lo, width, k, out (H, W / 4) 4-vectors of int32 (W a multiple of
     4). floor((v - lo) / width), clamped to [-1, k] first, is taken as
     the float64 to int32 truncation lane by lane: the same as floor where
-    it is >= 0, and any negative index is clipped to 0 either way. The last block of a row
-    takes the last groups again where it runs past the image (the same
-    values). Compile and call it inside
+    it is >= 0, and any negative index is clipped to 0 either way. The last
+    block of a row writes only its groups inside the image. Compile and call it inside
     ``tpath.runtime.kernel_settings(lanes=True)``.
     """
 
     @ti.kernel
-    def kernel(values: ti.types.ndarray(dtype=_F4, ndim=2), mask: ti.types.ndarray(dtype=_U4, ndim=2), lo: ti.f64,
-               width: ti.f64, k: ti.i32, out: ti.types.ndarray(dtype=_I4, ndim=2)):
+    def kernel(values: ti.types.ndarray(dtype=ln.F4, ndim=2), mask: ti.types.ndarray(dtype=ln.U4, ndim=2), lo: ti.f64,
+               width: ti.f64, k: ti.i32, out: ti.types.ndarray(dtype=ln.I4, ndim=2)):
         n4 = values.shape[1]
         for i in range(values.shape[0]):  # rows in parallel
             for jb in range((n4 + 3) // 4):
-                g = [ti.min(4 * jb + s, n4 - 1) for s in ti.static(range(4))]
-                vp = [values[i, g[s]] for s in ti.static(range(4))]
-                mp = [mask[i, g[s]] for s in ti.static(range(4))]
-                x = ti.Vector([(ti.cast(vp[s][t], ti.f64) - lo) for s in ti.static(range(4)) for t in ti.static(range(4))])
+                g0 = 4 * jb
+                x = ln.f64(ln.load(values, i, g0, 4), 16) - lo
                 q = ti.min(ti.max(x / width, -1.0), ti.cast(k, ti.f64))  # clamped first: no int32 overflow
                 b = ti.Vector([ti.cast(q[t], ti.i32) for t in ti.static(range(16))])
                 b = ti.max(ti.min(b, k - 1), 0)
-                on = ti.Vector([ti.cast(mp[s][t], ti.i32) for s in ti.static(range(4)) for t in ti.static(range(4))])
-                r = ti.select(on != 0, b, -1)
-                for s in ti.static(range(4)):
-                    out[i, g[s]] = ti.Vector([r[4 * s + t] for t in ti.static(range(4))])
+                on = ti.cast(ln.load(mask, i, g0, 4), ti.i32)
+                ln.store(out, i, g0, ti.select(on != 0, b, -1), 4)
 
     return kernel

@@ -45,6 +45,8 @@ import functools
 
 import taichi as ti
 
+from . import lanes as ln
+
 
 @ti.func
 def _atan_pos(x):
@@ -251,34 +253,6 @@ def derivatives(
 #: lane counts that :func:`derivatives_lanes` is built for (AVX-512, AVX2 and SSE widths of float32)
 LANES = (16, 8, 4)
 
-_F4 = ti.types.vector(4, ti.f32)
-_U4 = ti.types.vector(4, ti.u8)
-
-
-@ti.func
-def _lanes(a: ti.template(), r: ti.i32, jb: ti.i32, lanes: ti.template()):
-    """Lanes jb * lanes .. + lanes - 1 of row r of an (H, W / 4) array of 4-vectors, as one vector.
-
-    The inputs are read as 4-vectors, which need 16-byte alignment only (any
-    numpy allocation has it); the vector is their concatenation.
-    """
-    q = ti.static(lanes // 4)
-    parts = [a[r, jb * q + s] for s in ti.static(range(q))]
-    return ti.Vector([parts[s][k] for s in ti.static(range(q)) for k in ti.static(range(4))])
-
-
-@ti.func
-def _left(p, c, lanes: ti.template()):
-    """Each lane's left neighbour: [p[-1], c[0], ..., c[-2]] for the blocks before (p) and at (c)."""
-    return ti.Vector([p[lanes - 1]] + [c[k] for k in ti.static(range(lanes - 1))])
-
-
-@ti.func
-def _right(c, n, lanes: ti.template()):
-    """Each lane's right neighbour: [c[1], ..., c[-1], n[0]] for the blocks at (c) and after (n)."""
-    return ti.Vector([c[k + 1] for k in ti.static(range(lanes - 1))] + [n[0]])
-
-
 @functools.cache
 def derivatives_lanes(lanes: int):
     """The kernel that does :func:`derivatives`' first loop ``lanes`` pixels at a time (4, 8 or 16).
@@ -301,14 +275,15 @@ def derivatives_lanes(lanes: int):
     """
     if lanes not in LANES:
         raise ValueError(f"lanes: expected one of {LANES}, got {lanes}")
+    groups = lanes // 4  # 4-vectors per block
     FL = ti.types.vector(lanes, ti.f32)
     UL = ti.types.vector(lanes, ti.u8)
     IL = ti.types.vector(lanes, ti.i32)
 
     @ti.kernel
     def kernel(
-        z: ti.types.ndarray(dtype=_F4, ndim=2),
-        mask: ti.types.ndarray(dtype=_U4, ndim=2),
+        z: ti.types.ndarray(dtype=ln.F4, ndim=2),
+        mask: ti.types.ndarray(dtype=ln.U4, ndim=2),
         res: ti.f32,
         gx: ti.types.ndarray(dtype=FL, ndim=2),
         gy: ti.types.ndarray(dtype=FL, ndim=2),
@@ -331,30 +306,31 @@ def derivatives_lanes(lanes: int):
             row_ok = ti.select(0 < i < h - 1, 1, 0)
             # blocks jb - 1 (p), jb (c), jb + 1 (n) of rows i - 1 (m), i (0), i + 1 (p); m*: the column's three
             # mask bytes all on (zero left of the image and right of it); s*: the pixel's own mask byte
-            pm = _lanes(z, dn, 0, lanes)
-            p0 = _lanes(z, i, 0, lanes)
-            pp = _lanes(z, up, 0, lanes)
+            pm = ln.load(z, dn, 0, groups)
+            p0 = ln.load(z, i, 0, groups)
+            pp = ln.load(z, up, 0, groups)
             cm = pm
             c0 = p0
             cp = pp
             mp = IL(0)
-            sc = ti.cast(_lanes(mask, i, 0, lanes), ti.i32)
-            mc = ti.cast(_lanes(mask, dn, 0, lanes), ti.i32) * sc * ti.cast(_lanes(mask, up, 0, lanes), ti.i32) * row_ok
+            sc = ti.cast(ln.load(mask, i, 0, groups), ti.i32)
+            mc = (ti.cast(ln.load(mask, dn, 0, groups), ti.i32) * sc * ti.cast(ln.load(mask, up, 0, groups), ti.i32)
+                  * row_ok)
             for jb in range(nb):
                 jn = ti.min(jb + 1, nb - 1)
-                nm = _lanes(z, dn, jn, lanes)
-                n0 = _lanes(z, i, jn, lanes)
-                np_ = _lanes(z, up, jn, lanes)
-                sn = ti.cast(_lanes(mask, i, jn, lanes), ti.i32)
-                mn = (ti.cast(_lanes(mask, dn, jn, lanes), ti.i32) * sn * ti.cast(_lanes(mask, up, jn, lanes), ti.i32)
+                nm = ln.load(z, dn, jn * groups, groups)
+                n0 = ln.load(z, i, jn * groups, groups)
+                np_ = ln.load(z, up, jn * groups, groups)
+                sn = ti.cast(ln.load(mask, i, jn * groups, groups), ti.i32)
+                mn = (ti.cast(ln.load(mask, dn, jn * groups, groups), ti.i32) * sn * ti.cast(ln.load(mask, up, jn * groups, groups), ti.i32)
                       * row_ok * ti.select(jb + 1 < nb, 1, 0))
-                full = _left(mp, mc, lanes) * mc * _right(mc, mn, lanes)
-                zmm = _left(pm, cm, lanes)
-                zmp = _right(cm, nm, lanes)
-                z0m = _left(p0, c0, lanes)
-                z0p = _right(c0, n0, lanes)
-                zpm = _left(pp, cp, lanes)
-                zpp = _right(cp, np_, lanes)
+                full = ln.left(mp, mc, lanes) * mc * ln.right(mc, mn, lanes)
+                zmm = ln.left(pm, cm, lanes)
+                zmp = ln.right(cm, nm, lanes)
+                z0m = ln.left(p0, c0, lanes)
+                z0p = ln.right(c0, n0, lanes)
+                zpm = ln.left(pp, cp, lanes)
+                zpp = ln.right(cp, np_, lanes)
                 dx, dy, th, cv = _values(c0, zmm, cm, zmp, z0m, z0p, zpm, cp, zpp, res)
                 keep = full != 0
                 gx[i, jb] = ti.select(keep, dx, nan)

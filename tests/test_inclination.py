@@ -135,3 +135,20 @@ def test_aligned_empty_starts_on_the_boundary(align):
         a = aligned_empty(shape, np.float32, align=align)
         assert a.ctypes.data % align == 0 and a.flags.c_contiguous and a.dtype == np.float32
         assert a.shape == ((shape,) if isinstance(shape, int) else shape)
+
+
+def test_lanes_fit_wants_one_width_a_multiple_of_4_and_aligned_buffers():
+    from tpath import runtime
+    from tpath.arrays import lanes_fit
+
+    runtime.ensure_init()
+    f = np.zeros((3, 8), np.float32)
+    u = np.zeros((3, 8), np.uint8)
+    assert lanes_fit(f, u) and lanes_fit(u)
+    assert not lanes_fit(np.zeros((3, 6), np.float32))  # width
+    assert not lanes_fit(f, np.zeros((3, 12), np.uint8))  # two widths
+    assert not lanes_fit(np.zeros((0, 8), np.float32)) and not lanes_fit(np.zeros(8, np.float32)) and not lanes_fit()
+    off = np.zeros(3 * 8 + 1, np.float32)[1:].reshape(3, 8)  # 4 bytes past a 16-byte boundary
+    assert not lanes_fit(off)
+    assert lanes_fit(np.zeros(3 * 8 + 4, np.uint8)[4:].reshape(3, 8))  # uint8: 4-byte groups need 4 bytes
+    assert not lanes_fit(np.asfortranarray(np.zeros((4, 8), np.float32)))  # not C-contiguous

@@ -36,6 +36,23 @@ def aligned_empty(shape, dtype, *, align: int = 64) -> np.ndarray:
     return buf[off:off + n].view(dt).reshape(shape)
 
 
+def lanes_fit(*arrays: np.ndarray) -> bool:
+    """True when the SIMD lane kernels (``tpath.kernels.lanes``) can take these (H, W) images.
+
+    The CPU (on a GPU every pixel is a thread anyway), 2-D non-empty images
+    of one width that is a multiple of 4, each buffer starting on a multiple
+    of a 4-vector of its dtype (16 bytes for 32-bit values; any numpy
+    allocation has it). Otherwise the callers run their one-pixel kernels.
+    """
+    from . import runtime
+
+    if runtime.is_gpu() or not arrays:
+        return False
+    w = arrays[0].shape[-1] if arrays[0].ndim else 0
+    return all(a.ndim == 2 and a.size and a.shape[1] == w and w % 4 == 0 and a.flags.c_contiguous
+               and a.ctypes.data % (4 * a.dtype.itemsize) == 0 for a in arrays)
+
+
 def run_offsets(counts) -> np.ndarray:
     """Position of every element within its run, runs of ``counts`` (K,) laid end to end: (sum,) int64.
 

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import runtime
-from .arrays import concat_ranges
+from .arrays import concat_ranges, lanes_fit
 from .errors import ConfigError, PlanningError
 
 log = logging.getLogger(__name__)
@@ -132,12 +132,6 @@ def _raise_bad_labels(labels: np.ndarray, n_labels: int):
     )
 
 
-def _lanes_fit(field: np.ndarray, labels: np.ndarray) -> bool:
-    """True when the candidate scan can run in SIMD lanes: the CPU, W a multiple of 4, 16-byte aligned buffers."""
-    return (not runtime.is_gpu() and field.shape[1] % 4 == 0 and field.ctypes.data % 16 == 0
-            and labels.ctypes.data % 16 == 0)
-
-
 def extract_levels(
     field,
     labels,
@@ -190,7 +184,7 @@ def extract_levels(
     row_bad = np.empty(h - 1, np.int32)
     row_bad_label = np.empty(h - 1, np.int32)
     args = (offset_px, step_px, inv_step, n_max, cand, row_cand, row_count, row_bad, row_bad_label)
-    if _lanes_fit(field, labels):
+    if lanes_fit(field, labels):
         with runtime.kernel_settings(lanes=True):
             kc.count_segments_lanes()(field.reshape(h, w // 4, 4), labels.reshape(h, w // 4, 4), field, labels, *args)
     else:

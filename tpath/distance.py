@@ -30,7 +30,7 @@ import logging
 import numpy as np
 
 from . import runtime
-from .arrays import aligned_empty
+from .arrays import aligned_empty, lanes_fit
 
 log = logging.getLogger(__name__)
 
@@ -142,14 +142,14 @@ def column_pass(seeds_u8: np.ndarray, out: np.ndarray) -> bool:
 
     seeds_u8 : (H, W) uint8; out : (H, W) int32, the row of the nearest seed
     in each column (``kernels.edt.column_nearest``'s result, bit for bit).
-    It runs on the CPU when W is a multiple of 4 and the buffers start on
-    4- and 16-byte boundaries (``kernels.edt.column_nearest_lanes``); else
-    nothing is done and False tells the caller to run the scalar pass.
+    It runs where the lane kernels can take the images
+    (:func:`tpath.arrays.lanes_fit`; ``kernels.edt.column_nearest_lanes``);
+    else nothing is done and False tells the caller to run the scalar pass.
     """
     from .kernels import edt as k
 
     h, w = seeds_u8.shape
-    if runtime.is_gpu() or w % 4 or h == 0 or seeds_u8.ctypes.data % 4 or out.ctypes.data % 16:
+    if not lanes_fit(seeds_u8, out):
         return False
     with runtime.kernel_settings(lanes=True):
         k.column_nearest_lanes()(seeds_u8.reshape(h, w // 4, 4), out.reshape(h, w // 4, 4), runtime.loop_rep())
@@ -297,7 +297,7 @@ def boundary_pixels(labels) -> np.ndarray:
 
         runtime.ensure_init()
         h, w = a.shape
-        if not runtime.is_gpu() and w % 4 == 0 and a.ctypes.data % 16 == 0:
+        if lanes_fit(a, out):
             q = lambda x: x.reshape(h, w // 4, 4)  # noqa: E731
             with runtime.kernel_settings(lanes=True):
                 k.roberts_boundary_lanes()(q(a), q(out))

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import runtime
-from .arrays import aligned_empty, mask_u8
+from .arrays import aligned_empty, lanes_fit, mask_u8
 
 
 @dataclass
@@ -44,13 +44,12 @@ def lane_count(z: np.ndarray, mask: np.ndarray) -> int:
     """Pixels per SIMD vector that :func:`differentials` uses for this image on the CPU; 0: one at a time.
 
     The widest of ``tpath.kernels.stencil.LANES`` (16, 8, 4) that divides
-    the width W, when the Z-map and mask buffers start on 16- and 4-byte
-    boundaries (the kernel reads them as 4-vectors; numpy's own buffers
-    always do). On a GPU every pixel is a thread anyway: 0.
+    the width W, where the lane kernels can take the images at all
+    (:func:`tpath.arrays.lanes_fit`: the CPU, aligned buffers).
     """
     from .kernels import stencil
 
-    if runtime.is_gpu() or z.ndim != 2 or z.size == 0 or z.ctypes.data % 16 or mask.ctypes.data % 4:
+    if not lanes_fit(z, mask):
         return 0
     return next((n for n in stencil.LANES if z.shape[1] % n == 0), 0)
 
@@ -77,8 +76,7 @@ def differentials(z: np.ndarray, mask: np.ndarray, *, resolution: float,
         raise ValueError(f"z: {z.shape[0]} x {z.shape[1]} pixels, more than the 2^31 - 1 a pass can index")
     n_lanes = lane_count(z, m) if lanes is None else int(lanes)
     h, w = z.shape
-    if n_lanes and (n_lanes not in stencil.LANES or w % n_lanes or z.ctypes.data % 16 or m.ctypes.data % 4
-                    or runtime.is_gpu()):
+    if n_lanes and (n_lanes not in stencil.LANES or w % n_lanes or not lanes_fit(z, m)):
         raise ValueError(f"lanes: {n_lanes} does not fit a {h} x {w} image at these buffers "
                          f"(expected 0 or one of {stencil.LANES} dividing W, on the CPU; see lane_count)")
     want = crease_angle_rad is not None

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import runtime
-from .arrays import aligned_empty, mask_u8
+from .arrays import aligned_empty, lanes_fit, mask_u8
 
 N_BANDS = 32  # row bands with their own partial results (see kernels/labels.py)
 
@@ -69,8 +69,7 @@ def bin_values(values: np.ndarray, mask: np.ndarray, *, lo: float, width: float,
         raise ValueError(f"values and mask: expected the same (H, W) shape, got {val.shape} and {m.shape}")
     out = aligned_empty(val.shape, np.int32)
     h, w = val.shape
-    if (not runtime.is_gpu() and val.ndim == 2 and w % 4 == 0 and val.size and val.ctypes.data % 16 == 0
-            and m.ctypes.data % 4 == 0):
+    if lanes_fit(val, m, out):
         q = lambda a: a.reshape(h, w // 4, 4)  # noqa: E731
         with runtime.kernel_settings(lanes=True):
             lk.bin_values_lanes()(q(val), q(m), float(lo), float(width), int(k), q(out))
