@@ -154,6 +154,16 @@ def _join_above(m: ti.i32, v0: ti.f64, v1: ti.f64, v2: ti.f64, v3: ti.f64, lev: 
 
 
 @ti.func
+def _corners(field: ti.template(), r: ti.i32, c: ti.i32):
+    """Cell (r, c)'s corners in float64, counter-clockwise from (r, c): a, b, e, d, and their min and max."""
+    a = ti.cast(field[r, c], ti.f64)
+    b = ti.cast(field[r, c + 1], ti.f64)
+    e = ti.cast(field[r + 1, c + 1], ti.f64)
+    d = ti.cast(field[r + 1, c], ti.f64)
+    return a, b, e, d, ti.min(ti.min(a, b), ti.min(d, e)), ti.max(ti.max(a, b), ti.max(d, e))
+
+
+@ti.func
 def _exact_count(field: ti.template(), labels: ti.template(), offset: ti.template(), step: ti.template(),
                  inv_step: ti.template(), n_max: ti.i32, cand: ti.template(), r: ti.i32, n_c: ti.i32) -> ti.i32:
     """Segments of cell row r: every level of each of its n_c candidate cells, two in a saddle cell."""
@@ -161,12 +171,7 @@ def _exact_count(field: ti.template(), labels: ti.template(), offset: ti.templat
     for j in range(n_c):
         c = cand[r, j]
         lab = labels[r, c]
-        a = ti.cast(field[r, c], ti.f64)
-        b = ti.cast(field[r, c + 1], ti.f64)
-        e = ti.cast(field[r + 1, c + 1], ti.f64)
-        d = ti.cast(field[r + 1, c], ti.f64)
-        lo = ti.min(ti.min(a, b), ti.min(d, e))
-        hi = ti.max(ti.max(a, b), ti.max(d, e))
+        a, b, e, d, lo, hi = _corners(field, r, c)
         o = offset[lab]
         st = step[lab]
         i = _level_start(lo, o, inv_step[lab], n_max)
@@ -286,13 +291,7 @@ def emit_segments(field: ti.types.ndarray(dtype=ti.f32, ndim=2),
         for j in range(row_cand[r]):
             c = cand[r, j]
             lab = labels[r, c]
-            # corners ccw: 0 (r,c)=a, 1 (r,c+1)=b, 2 (r+1,c+1)=e, 3 (r+1,c)=d
-            a = ti.cast(field[r, c], ti.f64)
-            b = ti.cast(field[r, c + 1], ti.f64)
-            e = ti.cast(field[r + 1, c + 1], ti.f64)
-            d = ti.cast(field[r + 1, c], ti.f64)
-            lo = ti.min(ti.min(a, b), ti.min(d, e))
-            hi = ti.max(ti.max(a, b), ti.max(d, e))
+            a, b, e, d, lo, hi = _corners(field, r, c)  # ccw: 0 (r,c)=a, 1 (r,c+1)=b, 2 (r+1,c+1)=e, 3 (r+1,c)=d
             o = offset[lab]
             st = step[lab]
             cell = r * (w - 1) + c
