@@ -19,6 +19,7 @@ maxima, ``block_max`` the blocks'). float64 arithmetic; checked on x64 (CPU).
 
 import taichi as ti
 
+from . import lanes as ln
 from .ball import fill_centres, may_exceed
 
 
@@ -37,28 +38,51 @@ def _may_reach(a0: ti.i32, b0: ti.i32, n: ti.i32, zmax: ti.f32, cx: ti.f64, cy: 
     return out
 
 
-@ti.kernel
-def drop(
-    xyz: ti.types.ndarray(dtype=ti.f64, ndim=2),
-    zmap: ti.types.ndarray(dtype=ti.f32, ndim=2),
-    block_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
-    quarter_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
-    block: ti.i32,
-    x0: ti.f64,
-    y0: ti.f64,
-    res: ti.f64,
-    radius: ti.f64,
-    z_out: ti.types.ndarray(dtype=ti.f64, ndim=1),
-    pixel_out: ti.types.ndarray(dtype=ti.i32, ndim=2),
-    xs: ti.types.ndarray(dtype=ti.f64, ndim=1),
-    ys: ti.types.ndarray(dtype=ti.f64, ndim=1),
-):
-    """z_out[i] = max(xyz[i, 2], drop height); pixel_out[i] = touched (row, col) when higher, else -1.
+@ti.func
+def _pixel(zmap: ti.template(), xs: ti.template(), a: ti.i32, b: ti.i32, cx: ti.f64, cy: ti.f64, dy2: ti.f64,
+           r2: ti.f64, best: ti.template(), bi: ti.template(), bj: ti.template()):
+    """Pixel (a, b) against the ball at (cx, cy): raise best to its height and take it as (bi, bj) when higher
+    (or as high and first in row-major order). dy2 : (ys[a] - cy)^2."""
+    zp = ti.cast(zmap[a, b], ti.f64)
+    if zp > -1.0e30:
+        px = xs[b]
+        d2 = (px - cx) * (px - cx) + dy2
+        # the sqrt only for pixels that may reach best
+        if d2 <= r2 and may_exceed(zp, r2 - d2, best):
+            zc = zp + ti.sqrt(r2 - d2)
+            if zc > best or (zc == best and bi >= 0 and (a < bi or (a == bi and b < bj))):
+                best = zc
+                bi = a
+                bj = b
 
-    xs, ys : (bw B,), (bh B,) float64 scratch, filled here with the pixel
-    centres (mm) of every column and row of the blocks (``ball.fill_centres``), so a
-    pixel test looks its centre up instead of dividing by the resolution.
+
+@ti.func
+def _row_may_reach(zmap4: ti.template(), xs: ti.template(), a: ti.i32, g: ti.i32, cx: ti.f64, dy2: ti.f64,
+                   r2: ti.f64, best: ti.f64) -> ti.i32:
+    """1 when a pixel of 4-vector group g of row a may pass ``_pixel``'s test: the 4 pixels in SIMD lanes.
+
+    A looser test than ``_pixel``'s (twice its margin on the gap, a 1e-12
+    relative slack on the reach), so a row it drops has no pixel that
+    ``_pixel`` would take, at this best or any higher one.
     """
+    z = ln.f64(zmap4[a, g], 4)
+    b0 = g * 4
+    px = ti.Vector([xs[b0 + k] for k in ti.static(range(4))])
+    dx = px - cx
+    d2 = dx * dx + dy2
+    q = r2 - d2
+    gap = best - z - 2.0e-9 * (1.0 + ti.abs(best))
+    clear = ln.i32(gap > 0.0) * ln.i32(q < gap * gap * (1.0 - 2.0e-9))
+    cand = ln.i32(z > -1.0e30) * ln.i32(d2 <= r2 * (1.0 + 1.0e-12)) * (1 - clear)
+    return cand[0] | cand[1] | cand[2] | cand[3]
+
+
+@ti.func
+def _drop(xyz: ti.template(), zmap: ti.template(), zmap4: ti.template(), block_max: ti.template(),
+          quarter_max: ti.template(), block: ti.i32, x0: ti.f64, y0: ti.f64, res: ti.f64, radius: ti.f64,
+          z_out: ti.template(), pixel_out: ti.template(), xs: ti.template(), ys: ti.template(), lanes: ti.template()):
+    """The body of ``drop`` and ``drop_lanes``: with ``lanes``, each quarter row is one 4-vector group
+    of ``zmap4`` (block 8, W a multiple of 4), tested in lanes before its pixels are."""
     h = zmap.shape[0]
     w = zmap.shape[1]
     bh = block_max.shape[0]
@@ -93,21 +117,67 @@ def drop(
                             for a in range(a0_, ti.min(h, a0_ + half)):
                                 py = ys[a]
                                 dy2 = (py - cy) * (py - cy)
-                                for b in range(b0_, ti.min(w, b0_ + half)):
-                                    zp = ti.cast(zmap[a, b], ti.f64)
-                                    if zp > -1.0e30:
-                                        px = xs[b]
-                                        d2 = (px - cx) * (px - cx) + dy2
-                                        # the sqrt only for pixels that may reach best
-                                        if d2 <= r2 and may_exceed(zp, r2 - d2, best):
-                                            zc = zp + ti.sqrt(r2 - d2)
-                                            if zc > best or (zc == best and bi >= 0 and (a < bi or (a == bi and b < bj))):
-                                                best = zc
-                                                bi = a
-                                                bj = b
+                                go = 1
+                                if ti.static(lanes):
+                                    go = _row_may_reach(zmap4, xs, a, qb, cx, dy2, r2, best)
+                                if go != 0:
+                                    for b in range(b0_, ti.min(w, b0_ + half)):
+                                        _pixel(zmap, xs, a, b, cx, cy, dy2, r2, best, bi, bj)
         z_out[i] = best
         pixel_out[i, 0] = bi
         pixel_out[i, 1] = bj
+
+
+@ti.kernel
+def drop(
+    xyz: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    zmap: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    block_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    quarter_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    block: ti.i32,
+    x0: ti.f64,
+    y0: ti.f64,
+    res: ti.f64,
+    radius: ti.f64,
+    z_out: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    pixel_out: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    xs: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    ys: ti.types.ndarray(dtype=ti.f64, ndim=1),
+):
+    """z_out[i] = max(xyz[i, 2], drop height); pixel_out[i] = touched (row, col) when higher, else -1.
+
+    xs, ys : (bw B,), (bh B,) float64 scratch, filled here with the pixel
+    centres (mm) of every column and row of the blocks (``ball.fill_centres``), so a
+    pixel test looks its centre up instead of dividing by the resolution.
+    Called inside ``tpath.runtime.kernel_settings()``, as ``drop_lanes``.
+    """
+    _drop(xyz, zmap, zmap, block_max, quarter_max, block, x0, y0, res, radius, z_out, pixel_out, xs, ys, False)
+
+
+@ti.kernel
+def drop_lanes(
+    xyz: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    zmap: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    zmap4: ti.types.ndarray(dtype=ln.F4, ndim=2),
+    block_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    quarter_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    block: ti.i32,
+    x0: ti.f64,
+    y0: ti.f64,
+    res: ti.f64,
+    radius: ti.f64,
+    z_out: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    pixel_out: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    xs: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    ys: ti.types.ndarray(dtype=ti.f64, ndim=1),
+):
+    """``drop`` with each quarter row's 4 pixels tested in SIMD lanes first; the same results, bit for bit.
+
+    zmap4 : zmap's buffer as (H, W / 4) 4-vectors (W a multiple of 4);
+    block 8 (quarters of 4 x 4). Called inside
+    ``tpath.runtime.kernel_settings(lanes=True)``.
+    """
+    _drop(xyz, zmap, zmap4, block_max, quarter_max, block, x0, y0, res, radius, z_out, pixel_out, xs, ys, True)
 
 
 @ti.kernel

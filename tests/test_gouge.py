@@ -105,3 +105,44 @@ def test_narrow_valley_is_lifted_not_gouged():
     assert r.metrics["max_gouge_mm"] < 0.02  # the residue between lifted points, against mm without lifting
     tp = r.toolpath
     assert np.allclose(tp.center, tp.cc + 2.0 * tp.normal)
+
+
+@settings(deadline=None, max_examples=8)
+@given(st.integers(0, 10_000))
+def test_drop_lanes_kernel_equals_one_pixel_kernel(seed):
+    # the lanes kernel only skips quarter rows that the pixel test would skip: the same heights and pixels, bit for bit
+    from tpath import runtime
+    from tpath.curves import bilinear_many
+    from tpath.inclination import differentials, normals
+    from tpath.kernels import dropcutter
+
+    rng = np.random.default_rng(seed)
+    k = rng.uniform(0.6, 1.6)
+    zm, X, Y = grid_zmap(lambda X, Y: 0.8 * np.sin(k * X) * np.cos(0.7 * Y) + 0.3 * X, xlim=(0, 8), ylim=(0, 6),
+                         resolution=10.0, mask_fn=lambda X, Y: (X - 4) ** 2 + (Y - 3) ** 2 < 9 + 3 * np.sin(5 * X))
+    w = zm.z.shape[1] // 4 * 4  # a width of whole 4-vectors
+    zm = ZMap(z=np.ascontiguousarray(zm.z[:, :w]), mask=np.ascontiguousarray(zm.mask[:, :w]), origin_mm=zm.origin_mm,
+              resolution=zm.resolution)
+    d = differentials(zm.z, zm.mask, resolution=zm.resolution)
+    rows, cols = rng.uniform(0, zm.z.shape[0], 300), rng.uniform(0, w, 300)
+    z, gx, gy = bilinear_many((zm.z, d.gx, d.gy), rows, cols)
+    ok = np.isfinite(z) & np.isfinite(gx) & np.isfinite(gy)
+    x, y = zm.xy_of(rows[ok], cols[ok])
+    centre = np.c_[x, y, z[ok]] + normals(gx[ok], gy[ok])
+    centre[::3, 2] -= rng.uniform(0, 2, centre[::3].shape[0])  # some balls well inside the surface
+    zg, bmax, qmax, block = _drop_grid(zm)
+    assert block == 8 and zg.shape[1] % 4 == 0
+    out = []
+    for lanes in (False, True):
+        zc, pix = np.empty(centre.shape[0]), np.empty((centre.shape[0], 2), np.int32)
+        xs, ys = np.empty(bmax.shape[1] * block), np.empty(bmax.shape[0] * block)
+        args = (bmax, qmax, block, zm.origin_mm[0], zm.origin_mm[1], zm.resolution, 1.0, zc, pix, xs, ys)
+        with runtime.kernel_settings(lanes=lanes):
+            if lanes:
+                dropcutter.drop_lanes(np.ascontiguousarray(centre), zg, zg.reshape(zg.shape[0], -1, 4), *args)
+            else:
+                dropcutter.drop(np.ascontiguousarray(centre), zg, *args)
+        out.append((zc, pix))
+    assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])
+    lifted = out[0][1][:, 0] >= 0
+    assert 0 < lifted.sum() < lifted.size  # both kinds: balls left where they are and balls lifted

@@ -82,3 +82,52 @@ def test_curvature_of_a_widened_image_is_the_same(res, scale):
     pad = lambda a, v: np.concatenate([a, np.full((h, 19), v, dtype=a.dtype)], axis=1)  # noqa: E731
     got = convex_curvature(pad(gx, np.nan), pad(gy, np.nan), pad(mask, False), resolution=res, scale_mm=scale)
     assert np.array_equal(got[:, :w], want) and np.any(want > 0)
+
+
+@pytest.mark.parametrize("f, shape", [(2, (61, 90)), (3, (64, 77)), (5, (23, 41))])
+def test_block_means_equal_numpy_twin(f, shape):
+    from tpath import runtime
+    from tpath._reference import block_means_reference
+    from tpath.kernels import blocks
+
+    runtime.ensure_init()
+    rng = np.random.default_rng(f)
+    h, w = shape
+    gx = rng.normal(size=shape).astype(np.float32)
+    gy = rng.normal(size=shape).astype(np.float32)
+    mask = rng.random(shape) < 0.6
+    mask[: 2 * f, : 2 * f] = False  # whole blocks off the surface: NaN means
+    gx[~mask] = np.nan
+    gy[~mask] = np.nan
+    hs, ws = -(-h // f), -(-w // f)
+    got = [np.empty((hs, ws), np.float32), np.empty((hs, ws), np.float32), np.empty((hs, ws), np.uint8)]
+    blocks.block_means(gx, gy, mask.astype(np.uint8), f, *got)
+    want = block_means_reference(gx, gy, mask, f)
+    for g, wnt in zip(got[:2], want[:2]):
+        assert np.array_equal(np.isnan(g), np.isnan(wnt)) and np.isnan(g[0, 0])
+        ok = ~np.isnan(wnt)
+        np.testing.assert_allclose(g[ok], wnt[ok], rtol=1e-6, atol=0)
+    assert np.array_equal(got[2].view(bool), want[2]) and want[2].any() and not want[2].all()
+    small = rng.normal(size=(hs, ws)).astype(np.float32)
+    out = np.empty(shape, np.float32)
+    blocks.spread_blocks(small, mask.astype(np.uint8), f, out)
+    yy, xx = np.mgrid[0:h, 0:w]
+    assert np.array_equal(out, np.where(mask, small[yy // f, xx // f], 0).astype(np.float32))
+
+
+@pytest.mark.parametrize("res", [10.0, 40.0])
+def test_decimated_curvature_is_the_twin_on_block_means(res):
+    # the decimated path is exactly: block means, the full-resolution kernel on them, each block's value to its pixels
+    from tpath._reference import block_means_reference
+
+    zm, X, Y = grid_zmap(lambda X, Y: 5.0 - 0.02 * (X - 3) ** 2 - 0.01 * (Y + 2) ** 2 + 0.3 * np.sin(0.2 * X), resolution=res)
+    d = differentials(zm.z, zm.mask, resolution=zm.resolution)
+    f = int(2.0 * res // 10)
+    assert f >= 2
+    got = convex_curvature(d.gx, d.gy, zm.mask, resolution=res, scale_mm=2.0)
+    gxs, gys, on = block_means_reference(d.gx, d.gy, zm.mask, f)
+    small = convex_curvature(gxs, gys, on, resolution=res / f, scale_mm=2.0)
+    h, w = zm.mask.shape
+    yy, xx = np.mgrid[0:h, 0:w]
+    want = np.where(zm.mask, small[yy // f, xx // f], 0)
+    assert np.max(np.abs(got - want)) <= 1e-6 * float(want.max()) and want.max() > 0

@@ -484,6 +484,24 @@ def smooth_theta_reference(theta, mask, *, sigma_px, barrier=None):
 
 
 # --------------------------------------------------------------------------- boxfilter.convex_curvature
+def block_means_reference(gx, gy, mask, f):
+    """Numpy twin of kernels/blocks.py::block_means: f x f block means of gx, gy over the mask, and count >= f^2 / 2."""
+    m = np.asarray(mask, dtype=bool)
+    h0, w0 = m.shape
+    hp, wp = -(-h0 // f) * f, -(-w0 // f) * f
+
+    def pool(a):
+        p_ = np.zeros((hp, wp), dtype=np.float64)
+        p_[:h0, :w0] = np.where(m, a, 0.0)
+        return p_.reshape(hp // f, f, wp // f, f).sum(axis=(1, 3))
+
+    cnt = pool(np.ones(m.shape))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        gxs = (pool(gx) / cnt).astype(np.float32)
+        gys = (pool(gy) / cnt).astype(np.float32)
+    return gxs, gys, cnt >= 0.5 * f * f
+
+
 def convex_curvature_reference(gx, gy, mask, *, resolution, scale_mm):
     """Numpy twin of kernels/boxfilter.py::convex_curvature (the undecimated case)."""
     from scipy import ndimage

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .arrays import mask_u8
+from .arrays import lanes_fit, mask_u8
 from .zmap import ZMap
 
 
@@ -69,8 +69,13 @@ def lift_gouges(zm: ZMap, cc: np.ndarray, normal: np.ndarray, sel: np.ndarray, *
     start = np.ascontiguousarray(centre.copy())
     start[:, 2] += tol_mm  # only heights above the ball's own centre (plus tol) matter
     xs, ys = np.empty(bmax.shape[1] * block), np.empty(bmax.shape[0] * block)  # pixel centres, filled by the kernel
-    dropcutter.drop(start, z, bmax, qmax, block, zm.origin_mm[0], zm.origin_mm[1], zm.resolution, float(radius_mm), zc, pix,
-                    xs, ys)
+    args = (bmax, qmax, block, zm.origin_mm[0], zm.origin_mm[1], zm.resolution, float(radius_mm), zc, pix, xs, ys)
+    if block == 8 and lanes_fit(z):  # a quarter row is one 4-vector
+        with runtime.kernel_settings(lanes=True):
+            dropcutter.drop_lanes(start, z, z.reshape(z.shape[0], -1, 4), *args)
+    else:
+        with runtime.kernel_settings():  # as the lanes kernel: no fast math
+            dropcutter.drop(start, z, *args)
     lift = pix[:, 0] >= 0
     if not lift.any():
         return cc, normal, 0

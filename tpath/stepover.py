@@ -53,30 +53,31 @@ def convex_curvature(
     averaged over a window of ``scale_mm`` and differenced over the same
     distance; the Hessian's most negative eigenvalue, divided by
     sqrt(1 + |grad z|^2), is the convex curvature (conservative on slopes).
-    Images finer than 20 px across the scale are block-averaged down first.
+    Images finer than 10 px across the scale are averaged over f x f blocks
+    first (``tpath.kernels.blocks``) and each block's curvature given back to its pixels.
     Taichi kernel ``tpath.kernels.boxfilter.convex_curvature``; numpy twin in
     ``tpath._reference``.
     """
     m = np.asarray(mask, dtype=bool)
-    # the ball's scale needs no more than ~20 px across it: decimate finer images
-    f = max(1, int(scale_mm * resolution // 20))
+    # the ball's scale needs no more than ~10 px across it: decimate finer images
+    f = max(1, int(scale_mm * resolution // 10))
     if f > 1:
+        from . import runtime
+        from .kernels import blocks
+
+        runtime.ensure_init()
         h0, w0 = m.shape
-        hp, wp = -(-h0 // f) * f, -(-w0 // f) * f
-
-        def pool(a):
-            p_ = np.zeros((hp, wp), dtype=np.float64)
-            p_[:h0, :w0] = np.where(m, a, 0.0)
-            return p_.reshape(hp // f, f, wp // f, f).sum(axis=(1, 3))
-
-        mp = np.zeros((hp, wp), dtype=np.float64)
-        mp[:h0, :w0] = m
-        cnt = mp.reshape(hp // f, f, wp // f, f).sum(axis=(1, 3))
-        with np.errstate(invalid="ignore", divide="ignore"):
-            gxs = (pool(gx) / cnt).astype(np.float32)
-            gys = (pool(gy) / cnt).astype(np.float32)
-        small = convex_curvature(gxs, gys, cnt >= 0.5 * f * f, resolution=resolution / f, scale_mm=scale_mm)
-        return np.where(m, np.repeat(np.repeat(small, f, axis=0), f, axis=1)[:h0, :w0], 0.0).astype(np.float32)
+        hs, ws = -(-h0 // f), -(-w0 // f)
+        gxs = np.empty((hs, ws), dtype=np.float32)
+        gys = np.empty((hs, ws), dtype=np.float32)
+        on = np.empty((hs, ws), dtype=np.uint8)
+        mu = mask_u8(m)
+        blocks.block_means(np.ascontiguousarray(gx, dtype=np.float32), np.ascontiguousarray(gy, dtype=np.float32),
+                           mu, f, gxs, gys, on)
+        small = convex_curvature(gxs, gys, on.view(bool), resolution=resolution / f, scale_mm=scale_mm)
+        out = np.empty((h0, w0), dtype=np.float32)
+        blocks.spread_blocks(small, mu, f, out)
+        return out
     from . import runtime
     from .kernels import boxfilter
 
