@@ -5,9 +5,9 @@ T(gamma) = (sin b cos g, sin b sin g, cos b); the kernel finds the gamma in
 (-pi, pi] that minimises the angle between T and the unit normal n, i.e.
 maximises f(g) = sin b (nx cos g + ny sin g) + cos b nz. It scans 16
 evenly spaced angles (their cosines and sines by rotation), so the best one
-lies within 11.25 degrees of the optimum, then refines it by 6 Newton steps
+lies within 11.25 degrees of the optimum, then refines it by N_NEWTON = 4 Newton steps
 on f'(g) = 0 (f is a sinusoid: an error e becomes about e^3 / 3 per step,
-0.2 -> 3e-3 -> 8e-9 -> 0). The result
+0.2 -> 3e-3 -> 8e-9 -> 0, so the fourth step is a margin). The result
 agrees with the closed form atan2(ny, nx) to ~1e-12 rad in float64.
 
 Points whose normal has no horizontal component (|n_xy| <= pole_tol), or
@@ -18,6 +18,7 @@ host holds the previous value. Checked on x64 (CPU).
 import taichi as ti
 
 N_SCAN = 16  # sample angles before the Newton refinement
+N_NEWTON = 4  # Newton steps after it
 
 
 @ti.kernel
@@ -54,7 +55,7 @@ def search(
                     best_f = f
                     best_g = g0 + ti.cast(k, ti.f64) * (2.0 * pi / N_SCAN)
                 cs, sn = cs * cd - sn * sd, sn * cd + cs * sd
-            for _ in range(6):
+            for _ in ti.static(range(N_NEWTON)):
                 d1 = sb * (-nx * ti.sin(best_g) + ny * ti.cos(best_g))
                 d2 = -sb * (nx * ti.cos(best_g) + ny * ti.sin(best_g))
                 if d2 < 0.0:

@@ -21,7 +21,7 @@ def test_search_equals_closed_form(seed):
     g, dev, free = tilt_search(n, b)
     gr, devr = tilt_reference(n, b)
     assert not free.any()
-    assert np.max(np.abs((g - gr + np.pi) % (2 * np.pi) - np.pi)) < 1e-6
+    assert np.max(np.abs((g - gr + np.pi) % (2 * np.pi) - np.pi)) < 1e-12  # N_NEWTON steps converge to float64
     assert np.max(np.abs(dev - devr)) < 1e-6
 
 
