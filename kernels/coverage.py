@@ -183,7 +183,10 @@ def bilinear3(
     cols: ti.types.ndarray(dtype=ti.f64, ndim=1),
     out: ti.types.ndarray(dtype=ti.f64, ndim=2),
 ):
-    """out[p] = (z, gx, gy) at (rows[p], cols[p]), bilinear; positions clipped to the image."""
+    """out[:, p] = (z, gx, gy) at (rows[p], cols[p]), bilinear; positions clipped to the image.
+
+    out : (3, N) float64, one row per image, so each is a contiguous array.
+    """
     h = z.shape[0]
     w = z.shape[1]
     ti.loop_config(block_dim=512)  # CPU tasks of 512 points, not 32 (150,000 points 3.4 -> 2.9 ms); a valid GPU block
@@ -205,6 +208,6 @@ def bilinear3(
             wt = wr * wc
             if wt > 0.0:
                 acc += wt * ti.Vector([ti.cast(z[rr, cc], ti.f64), ti.cast(gx[rr, cc], ti.f64), ti.cast(gy[rr, cc], ti.f64)])
-        out[p, 0] = acc[0]
-        out[p, 1] = acc[1]
-        out[p, 2] = acc[2]
+        out[0, p] = acc[0]
+        out[1, p] = acc[1]
+        out[2, p] = acc[2]

@@ -146,3 +146,15 @@ def test_drop_lanes_kernel_equals_one_pixel_kernel(seed):
     assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])
     lifted = out[0][1][:, 0] >= 0
     assert 0 < lifted.sum() < lifted.size  # both kinds: balls left where they are and balls lifted
+
+
+def test_surface_top_is_the_highest_masked_height():
+    from tpath.gouge import surface_top
+
+    rng = np.random.default_rng(5)
+    z = rng.normal(size=(37, 45)).astype(np.float32)
+    mask = rng.random((37, 45)) < 0.5
+    z[~mask] += 100.0  # heights off the mask never count
+    zm = ZMap(z=z, mask=mask, origin_mm=(0.0, 0.0), resolution=1.0)
+    assert surface_top(zm) == float(z[mask].max())
+    assert surface_top(ZMap(z=z, mask=np.zeros_like(mask), origin_mm=(0.0, 0.0), resolution=1.0)) == 0.0

@@ -758,7 +758,7 @@ def link_toolpath_reference(
     R = config.tool.radius_mm
     ds = config.tool.step_mm
     max_link = 2.0 * ds if config.planner.max_link_mm is None else config.planner.max_link_mm
-    zmax = float(np.nanmax(zm.z)) if np.isfinite(zm.z).any() else 0.0
+    zmax = float(np.max(zm.z[zm.mask])) if zm.mask.any() else 0.0  # the highest surface point
     z_clear = zmax + config.planner.clearance_mm
     res = zm.resolution
 

@@ -81,12 +81,12 @@ def bilinear_many(imgs, rows: np.ndarray, cols: np.ndarray) -> list[np.ndarray]:
     runtime.ensure_init()
     r = np.ascontiguousarray(rows, dtype=np.float64).reshape(-1)
     c = np.ascontiguousarray(cols, dtype=np.float64).reshape(-1)
-    out = np.empty((r.shape[0], 3))
+    out = np.empty((3, r.shape[0]))
     if r.shape[0]:
         im = [np.ascontiguousarray(a, dtype=np.float32) for a in imgs]
         im += [im[0]] * (3 - len(im))
         coverage.bilinear3(im[0], im[1], im[2], r, c, out)
-    return [out[:, k].copy() for k in range(len(imgs))]
+    return list(out[: len(imgs)])  # contiguous rows of one buffer, no copies
 
 
 def region_field(labels: np.ndarray) -> np.ndarray:

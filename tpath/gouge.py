@@ -46,6 +46,17 @@ def _drop_grid(zm: ZMap) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     return grid
 
 
+def surface_top(zm: ZMap) -> float:
+    """The highest Z-map height on the mask (mm; 0 with no mask pixel), from the drop-cutter's block maxima.
+
+    The same value as ``z[mask].max()``; the grid is made once per Z-map and
+    the drop-cutter reuses it.
+    """
+    if not zm.mask.any():
+        return 0.0
+    return float(_drop_grid(zm)[1].max())
+
+
 def lift_gouges(zm: ZMap, cc: np.ndarray, normal: np.ndarray, sel: np.ndarray, *, radius_mm: float, tol_mm: float = 1e-6):
     """Local gouge avoidance: lift each ball (centre cc + R n) to the drop-cutter height of the Z-map.
 

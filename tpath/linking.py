@@ -27,7 +27,7 @@ import numpy as np
 from .arrays import concat_ranges, run_offsets
 from .config import Config
 from .curves import CCCurves, bilinear_many
-from .gouge import lift_gouges
+from .gouge import lift_gouges, surface_top
 from .inclination import Differentials, normals
 from .machine import tool_axis
 from .toolpath import CURVE_DTYPE, CUT, LINK, RAPID, Toolpath
@@ -179,7 +179,7 @@ def link_toolpath(
     R = config.tool.radius_mm
     ds = config.tool.step_mm
     max_link = 2.0 * ds if config.planner.max_link_mm is None else config.planner.max_link_mm
-    zmax = float(np.nanmax(zm.z)) if np.isfinite(zm.z).any() else 0.0
+    zmax = surface_top(zm)  # the highest surface point
     z_clear = zmax + config.planner.clearance_mm
     res = zm.resolution
     approach_mm = config.planner.approach_mm
