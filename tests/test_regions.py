@@ -101,6 +101,11 @@ def test_merge_small_equals_its_whole_image_twin(seed, h, w, min_px):
     for got in (merge_small(lab, grp, min_pixels=min_px), merge_small(lab, grp, min_pixels=min_px, areas=area)):
         np.testing.assert_array_equal(got[0], want[0])
         np.testing.assert_array_equal(got[1], want[1])
+    # with_map: each island's new label, the one its pixels now carry
+    new, _g, island_region = merge_small(lab, grp, min_pixels=min_px, areas=area, with_map=True)
+    np.testing.assert_array_equal(new, want[0])
+    on = lab >= 0
+    np.testing.assert_array_equal(island_region[lab[on]], new[on])
 
 
 def test_crease_kernel_equals_numpy_twin():
@@ -301,3 +306,29 @@ def test_bins_want_matching_2d_images():
         bin_values(np.zeros((5, 20), np.float32), np.ones((20, 5), bool), lo=0.0, width=1.0, k=3)
     with pytest.raises(ValueError, match="shape"):
         bin_values(np.zeros(20, np.float32), np.ones(20, bool), lo=0.0, width=1.0, k=3)
+
+
+@pytest.mark.parametrize("by_island", [True, False])
+@pytest.mark.parametrize("with_crease", [False, True])
+def test_partition_statistics_equal_direct_per_region_statistics(by_island, with_crease, monkeypatch):
+    # the table comes from one pass over the islands (or, with very many islands, two passes): the same counts,
+    # ranges and means as taken region by region over the labels, and beta the mean of each region's group
+    import tpath.regions as regions_mod
+
+    if not by_island:
+        monkeypatch.setattr(regions_mod, "ISLAND_STATS_MAX", 0)
+    zm, X, Y = grid_zmap(lambda X, Y: 5.0 - 0.8 * np.abs(X - 10.0) + 0.02 * Y + 0.4 * np.sin(1.1 * Y) * np.cos(0.9 * X),
+                         xlim=(0, 20), ylim=(0, 20))
+    d = differentials(zm.z, zm.mask, resolution=zm.resolution)
+    cr = creases(zm.z, zm.mask, resolution=zm.resolution, angle_rad=0.26) if with_crease else None
+    labels, tab = partition(d.theta, zm.mask, epsilon=0.15, resolution=zm.resolution, min_region_area_mm2=0.5,
+                            step_mm=1.9, crease=cr)
+    assert len(tab) >= 3
+    g, means = regions_mod.groups(d.theta, zm.mask, epsilon=0.15)
+    th = d.theta.astype(np.float64)
+    for r in tab:
+        sel = labels == r["region_id"]
+        assert r["pixel_count"] == sel.sum() > 0
+        assert r["theta_min_rad"] == th[sel].min() and r["theta_max_rad"] == th[sel].max()
+        assert abs(r["theta_mean_rad"] - th[sel].mean()) < 1e-12
+        assert abs(r["beta_rad"] - means[r["group_id"]]) < 1e-12

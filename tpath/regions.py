@@ -43,6 +43,9 @@ REGION_DTYPE = np.dtype(
 )
 
 
+ISLAND_STATS_MAX = 16384  # islands up to which partition takes its statistics per island (one pass)
+
+
 def group_count(theta_min: float, theta_max: float, epsilon: float) -> int:
     """k of Eq. 5: max(1, ceil((theta_max - theta_min)/epsilon))."""
     span = max(0.0, float(theta_max) - float(theta_min))
@@ -50,21 +53,29 @@ def group_count(theta_min: float, theta_max: float, epsilon: float) -> int:
     return max(1, int(math.ceil(span / epsilon - 1e-9)))
 
 
-def groups(theta: np.ndarray, mask: np.ndarray, *, epsilon: float) -> tuple[np.ndarray, np.ndarray]:
-    """Group index per pixel (-1 outside) and the group means (k,) in rad.
+def group_bins(theta: np.ndarray, mask: np.ndarray, *, epsilon: float) -> tuple[np.ndarray, int]:
+    """Group index per pixel ((H, W) int32, -1 outside) and the number of groups k (Eq. 5).
 
     theta : (H, W) float32 rad; mask : (H, W) bool.
     """
     m = np.asarray(mask, dtype=bool)
     if not m.any():
-        return np.full(theta.shape, -1, dtype=np.int32), np.zeros(0)
+        return np.full(theta.shape, -1, dtype=np.int32), 0
     # the range over the mask, NaN skipped (numpy: a kernel here costs a fresh process more than it saves)
     lo = float(np.fmin.reduce(theta, axis=None, where=m, initial=np.inf))
     hi = float(np.fmax.reduce(theta, axis=None, where=m, initial=-np.inf))
     k = group_count(lo, hi, epsilon)
     width = (hi - lo) / k if hi > lo else 1.0
-    g = bin_values(theta, m, lo=lo, width=width, k=k)
-    return g, label_stats(g, theta, k).mean
+    return bin_values(theta, m, lo=lo, width=width, k=k), k
+
+
+def groups(theta: np.ndarray, mask: np.ndarray, *, epsilon: float) -> tuple[np.ndarray, np.ndarray]:
+    """Group index per pixel (-1 outside) and the group means (k,) in rad.
+
+    theta : (H, W) float32 rad; mask : (H, W) bool.
+    """
+    g, k = group_bins(theta, mask, epsilon=epsilon)
+    return g, (label_stats(g, theta, k).mean if k else np.zeros(0))
 
 
 def box_width(sigma_px: float) -> int:
@@ -182,7 +193,7 @@ def _border_counts(labels: np.ndarray, n: int, small: np.ndarray) -> tuple[np.nd
 
 
 def merge_small(labels: np.ndarray, island_group: np.ndarray, *, min_pixels: float,
-                areas: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                areas: np.ndarray | None = None, with_map: bool = False):
     """Merge islands smaller than min_pixels into the neighbour they share most border with.
 
     The shared borders are counted once over the image (8-neighbour pixel
@@ -193,7 +204,8 @@ def merge_small(labels: np.ndarray, island_group: np.ndarray, *, min_pixels: flo
     comes up again in its turn. Islands with no neighbour stay. Returns the
     labels renumbered 0..n-1 (in order of the old ids) and each new label's
     group. ``areas`` : (n,) pixel count of each island when known (else
-    counted here).
+    counted here). ``with_map``: also return each old island's new label
+    ((n,) int32, -1 for an island without pixels).
     """
     import heapq
 
@@ -201,13 +213,13 @@ def merge_small(labels: np.ndarray, island_group: np.ndarray, *, min_pixels: flo
     n = int(island_group.shape[0])
     group = island_group.copy()
     if n == 0:
-        return labels.copy(), group
+        return (labels.copy(), group, np.zeros(0, np.int32)) if with_map else (labels.copy(), group)
     if areas is None:
         areas = np.bincount(labels.reshape(-1) + 1, minlength=n + 1)[1:].astype(np.int64)  # (-1 -> bin 0)
     areas = np.asarray(areas, dtype=np.int64)
     small = (areas < min_pixels) & (areas > 0)
-    if not small.any():
-        return labels.copy(), group
+    if not small.any():  # nothing to merge: the islands are the regions
+        return (labels.copy(), group, np.arange(n, dtype=np.int32)) if with_map else (labels.copy(), group)
     a, b, cnt = _border_counts(labels, n, small)
     adj: dict[int, dict[int, int]] = {}
     for x, y, c in zip(a.tolist(), b.tolist(), cnt.tolist()):  # one entry per adjacent island pair
@@ -244,11 +256,27 @@ def merge_small(labels: np.ndarray, island_group: np.ndarray, *, min_pixels: flo
         if np.array_equal(nxt, target):
             break
         target = nxt
+    return _renumber(labels, group, areas, target, with_map)
+
+
+def _renumber(labels, group, areas, target, with_map: bool):
+    """Labels renumbered 0..n-1 from each island's merge target (old id -> new id, in order of the old ids)."""
+    n = target.shape[0]
     present = np.unique(target[areas > 0])
     remap = np.full(n, -1, dtype=np.int32)
     remap[present] = np.arange(present.shape[0], dtype=np.int32)
+    island_region = np.where(areas > 0, remap[target], -1).astype(np.int32)
     lut = np.append(remap[target], np.int32(-1)).astype(np.int32)  # old id -> new id; index -1 -> -1
+    if with_map:
+        return lut[labels], group[present], island_region
     return lut[labels], group[present]
+
+
+def _fold_mean(to: np.ndarray, count: np.ndarray, total: np.ndarray, n: int) -> np.ndarray:
+    """(n,) mean per target of parts with these pixel counts and sums (NaN for a target with no pixel)."""
+    c = np.bincount(to, weights=count, minlength=n)[:n]
+    t = np.bincount(to, weights=total, minlength=n)[:n]
+    return np.divide(t, c, out=np.full(n, np.nan), where=c > 0)
 
 
 def projected_step_px(step_mm, theta_max_rad, resolution: float):
@@ -280,16 +308,35 @@ def partition(
     ``step_px = resolution * step_mm * cos(theta_max of the region)`` (Eq. 8).
     """
     mask = np.asarray(mask, dtype=bool)
-    g, means = groups(theta, mask, epsilon=epsilon)
+    g, k = group_bins(theta, mask, epsilon=epsilon)
     islands, island_group, areas = _islands(g, crease)
+    # one pass over the islands gives the statistics of the groups and of the regions, which are unions of
+    # them; with very many islands (a noisy part) the per-island tables would outgrow two passes
+    by_island = island_group.shape[0] <= ISLAND_STATS_MAX
+    ist = label_stats(islands, theta, island_group.shape[0]) if by_island else None
+    if ist is None or areas is None:  # (crease pixels joined the island of their nearest pixel, maybe of another group)
+        means = label_stats(g, theta, k).mean if k else np.zeros(0)
+    else:
+        means = _fold_mean(island_group, ist.count, ist.total, k)
     min_px = float(min_region_area_mm2) * resolution**2
-    labels, region_group = merge_small(islands, island_group, min_pixels=min_px, areas=areas)
+    labels, region_group, island_region = merge_small(islands, island_group, min_pixels=min_px, areas=areas,
+                                                      with_map=True)
     n = int(region_group.shape[0])
     table = np.zeros(n, dtype=REGION_DTYPE)
     if n == 0:
         return labels, table
-    st = label_stats(labels, theta, n)
-    cnt, tmin, tmax, tmean = st.count, st.min, st.max, st.mean
+    if ist is None:
+        st = label_stats(labels, theta, n)
+        cnt, tmin, tmax, tmean = st.count, st.min, st.max, st.mean
+    else:
+        on = island_region >= 0
+        to = island_region[on]
+        cnt = np.bincount(to, weights=ist.count[on], minlength=n).astype(np.int64)
+        tmin = np.full(n, np.inf)
+        tmax = np.full(n, -np.inf)
+        np.minimum.at(tmin, to, ist.min[on])
+        np.maximum.at(tmax, to, ist.max[on])
+        tmean = _fold_mean(to, ist.count[on], ist.total[on], n)
     table["region_id"] = np.arange(n)
     table["group_id"] = region_group
     table["beta_rad"] = means[region_group]
