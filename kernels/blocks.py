@@ -9,7 +9,10 @@ its pixels:
   (sums in float64), the mask pixel count, and whether at least half the
   block is on the mask;
 - ``spread_blocks``: out[i, j] = small[i // f, j // f] on the mask, 0
-  elsewhere.
+  elsewhere;
+- ``label_block_max``: the largest small[i // f, j // f] over the pixels of
+  each label, as ``spread_blocks`` then a per-label maximum would give it,
+  without the full-size image.
 
 Blocks past the image's last row or column are cut short (they count only
 the pixels inside). numpy twin: ``tpath._reference.block_means_reference``.
@@ -85,3 +88,54 @@ def spread_blocks(
                     if mask[i, j] != 0:
                         o = v
                     out[i, j] = o
+
+
+@ti.kernel
+def label_block_max(
+    labels: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    small: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    f: ti.i32,
+    mask: ti.types.ndarray(dtype=ti.u8, ndim=2),
+    exclude: ti.types.ndarray(dtype=ti.u8, ndim=2),
+    hi: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    rep: ti.i32,
+):
+    """hi[band, l] = max over the pixels of label l (0 <= l < n) in the band, not excluded, of
+    small[i // f, j // f] on the mask and 0 off it (the values of ``spread_blocks``).
+
+    labels, mask, exclude : (H, W); hi : (n_bands, n) float64, -inf on entry (the
+    host takes the maximum over the bands). Rows are cut into n_bands bands,
+    one task each (``rep``: ``tpath.runtime.loop_rep()``); along a row a run
+    of one label keeps its maximum in a register.
+    """
+    h = labels.shape[0]
+    w = labels.shape[1]
+    n_bands = hi.shape[0]
+    n = hi.shape[1]
+    rows = (h + n_bands - 1) // n_bands
+    for t_b in range(n_bands * rep):
+        if t_b % rep != 0:
+            continue
+        band = t_b // rep
+        for i in range(band * rows, ti.min(h, band * rows + rows)):
+            r = i // f
+            cur = -1
+            m = ti.f64(-ti.math.inf)
+            for bj in range(small.shape[1]):  # block by block: no division per pixel
+                sv = ti.cast(small[r, bj], ti.f64)
+                for b in range(f):
+                    j = bj * f + b
+                    if j < w:
+                        lab = labels[i, j]
+                        if 0 <= lab < n and exclude[i, j] == 0:
+                            if lab != cur:
+                                if cur >= 0:
+                                    hi[band, cur] = ti.max(hi[band, cur], m)
+                                cur = lab
+                                m = -ti.math.inf
+                            v = ti.f64(0.0)
+                            if mask[i, j] != 0:
+                                v = sv
+                            m = ti.max(m, v)
+            if cur >= 0:
+                hi[band, cur] = ti.max(hi[band, cur], m)

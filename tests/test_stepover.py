@@ -131,3 +131,26 @@ def test_decimated_curvature_is_the_twin_on_block_means(res):
     yy, xx = np.mgrid[0:h, 0:w]
     want = np.where(zm.mask, small[yy // f, xx // f], 0)
     assert np.max(np.abs(got - want)) <= 1e-6 * float(want.max()) and want.max() > 0
+
+
+@pytest.mark.parametrize("res", [7.0, 10.0, 23.0])  # full-size curvature (f = 1), and on 2 x 2 and 4 x 4 blocks
+def test_region_curvature_is_the_per_region_maximum_of_the_image(res):
+    from tpath.label_stats import label_stats
+    from tpath.stepover import region_curvature
+
+    zm, X, Y = grid_zmap(lambda X, Y: 5.0 - 0.02 * (X - 3) ** 2 - 0.01 * (Y + 2) ** 2 + 0.3 * np.sin(0.5 * X) * np.cos(0.4 * Y),
+                         resolution=res)
+    d = differentials(zm.z, zm.mask, resolution=zm.resolution)
+    h, w = zm.mask.shape
+    rng = np.random.default_rng(int(res))
+    labels = (np.arange(w)[None, :] * 5 // w + 5 * (np.arange(h)[:, None] * 3 // h)).astype(np.int32) + np.zeros((h, w), np.int32)
+    labels[rng.random((h, w)) < 0.05] = -1
+    labels[:3, :3] = 1  # a few labelled pixels off the mask count with the value 0 there, as in the image
+    mask = zm.mask.copy()
+    mask[:3, :3] = False
+    exclude = rng.random((h, w)) < 0.3
+    n = 16  # label 15 has no pixel: 0
+    kappa = convex_curvature(d.gx, d.gy, mask, resolution=res, scale_mm=2.0)
+    want = np.maximum(label_stats(labels, kappa, n, exclude=exclude).max, 0.0)
+    got = region_curvature(labels, d.gx, d.gy, mask, n, resolution=res, scale_mm=2.0, exclude=exclude)
+    assert np.array_equal(got, want) and want[15] == 0 and np.count_nonzero(want) >= 10

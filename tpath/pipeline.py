@@ -35,7 +35,7 @@ from .machine import limit_violations
 from .orientation import orient_curves
 from .projectability import analyse
 from .regions import partition, projected_step_px, smooth_theta
-from .stepover import convex_curvature, region_steps
+from .stepover import region_curvature, steps_for
 from .result import Benchmark, ImageResult, PartResult
 from .surface import Surface, load, orient_open_surface
 from .toolpath import CUT, LINK, RAPID, Toolpath
@@ -180,13 +180,10 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
         )
         step_all = config.tool.step_mm
         if config.tool.step_formula == "curvature" and len(regions):
-            kappa = convex_curvature(
-                diffs.gx, diffs.gy, zm.mask, resolution=zm.resolution, scale_mm=config.tool.radius_mm
-            )
             near_crease = (distance_field(crease) <= config.tool.radius_mm * zm.resolution) if crease.any() else crease
-            _k, steps = region_steps(
-                labels, kappa, len(regions), radius_mm=config.tool.radius_mm, scallop_mm=config.tool.scallop_mm, exclude=near_crease
-            )
+            kmax = region_curvature(labels, diffs.gx, diffs.gy, zm.mask, len(regions), resolution=zm.resolution,
+                                    scale_mm=config.tool.radius_mm, exclude=near_crease)
+            steps = steps_for(kmax, radius_mm=config.tool.radius_mm, scallop_mm=config.tool.scallop_mm)
             regions["step_mm"] = steps
             regions["step_px"] = projected_step_px(steps, regions["theta_max_rad"], zm.resolution)
             step_all = float(steps.min())

@@ -44,6 +44,27 @@ def step_mm(radius_mm: float, scallop_mm: float, kappa_per_mm: float = 0.0) -> f
     return max(0.25 * flat, min(flat, rho * phi))
 
 
+def _decimation(scale_mm: float, resolution: float) -> int:
+    """Block size f of the curvature: the ball's scale needs no more than ~10 px across it."""
+    return max(1, int(scale_mm * resolution // 10))
+
+
+def _block_curvature(gx, gy, m: np.ndarray, f: int, *, resolution: float, scale_mm: float) -> np.ndarray:
+    """The curvature of the f x f block means of the gradient: (ceil(H / f), ceil(W / f)) float32."""
+    from . import runtime
+    from .kernels import blocks
+
+    runtime.ensure_init()
+    h0, w0 = m.shape
+    hs, ws = -(-h0 // f), -(-w0 // f)
+    gxs = np.empty((hs, ws), dtype=np.float32)
+    gys = np.empty((hs, ws), dtype=np.float32)
+    on = np.empty((hs, ws), dtype=np.uint8)
+    blocks.block_means(np.ascontiguousarray(gx, dtype=np.float32), np.ascontiguousarray(gy, dtype=np.float32),
+                       mask_u8(m), f, gxs, gys, on)
+    return convex_curvature(gxs, gys, on.view(bool), resolution=resolution / f, scale_mm=scale_mm)
+
+
 def convex_curvature(
     gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, *, resolution: float, scale_mm: float
 ) -> np.ndarray:
@@ -59,24 +80,14 @@ def convex_curvature(
     ``tpath._reference``.
     """
     m = np.asarray(mask, dtype=bool)
-    # the ball's scale needs no more than ~10 px across it: decimate finer images
-    f = max(1, int(scale_mm * resolution // 10))
+    f = _decimation(scale_mm, resolution)
     if f > 1:
         from . import runtime
         from .kernels import blocks
 
-        runtime.ensure_init()
-        h0, w0 = m.shape
-        hs, ws = -(-h0 // f), -(-w0 // f)
-        gxs = np.empty((hs, ws), dtype=np.float32)
-        gys = np.empty((hs, ws), dtype=np.float32)
-        on = np.empty((hs, ws), dtype=np.uint8)
-        mu = mask_u8(m)
-        blocks.block_means(np.ascontiguousarray(gx, dtype=np.float32), np.ascontiguousarray(gy, dtype=np.float32),
-                           mu, f, gxs, gys, on)
-        small = convex_curvature(gxs, gys, on.view(bool), resolution=resolution / f, scale_mm=scale_mm)
-        out = np.empty((h0, w0), dtype=np.float32)
-        blocks.spread_blocks(small, mu, f, out)
+        small = _block_curvature(gx, gy, m, f, resolution=resolution, scale_mm=scale_mm)
+        out = np.empty(m.shape, dtype=np.float32)
+        blocks.spread_blocks(small, mask_u8(m), f, out)
         return out
     from . import runtime
     from .kernels import boxfilter
@@ -107,6 +118,41 @@ def convex_curvature(
     return out
 
 
+def region_curvature(
+    labels: np.ndarray, gx: np.ndarray, gy: np.ndarray, mask: np.ndarray, n_regions: int, *, resolution: float,
+    scale_mm: float, exclude: np.ndarray | None = None,
+) -> np.ndarray:
+    """Per region (n_regions,): the largest :func:`convex_curvature` over its pixels (1/mm, >= 0; 0 for none).
+
+    ``exclude`` : (H, W) bool, pixels left out. Where the curvature is taken
+    on blocks, each region's maximum is read from the block image directly
+    (``kernels.blocks.label_block_max``), without the full-size image.
+    """
+    m = np.asarray(mask, dtype=bool)
+    n = int(n_regions)
+    if n == 0:
+        return np.zeros(0)
+    f = _decimation(scale_mm, resolution)
+    if f == 1:
+        kappa = convex_curvature(gx, gy, m, resolution=resolution, scale_mm=scale_mm)
+        return np.maximum(label_stats(labels, kappa, n, exclude=exclude).max, 0.0)
+    from . import runtime
+    from .kernels import blocks
+    from .label_stats import N_BANDS
+
+    small = _block_curvature(gx, gy, m, f, resolution=resolution, scale_mm=scale_mm)
+    lab = np.ascontiguousarray(labels, dtype=np.int32)
+    ex = mask_u8(exclude) if exclude is not None else np.zeros(lab.shape, np.uint8)
+    hi = np.full((max(1, min(N_BANDS, lab.shape[0])), n), -np.inf)
+    blocks.label_block_max(lab, small, f, mask_u8(m), ex, hi, runtime.loop_rep())
+    return np.maximum(hi.max(axis=0), 0.0)
+
+
+def steps_for(kmax: np.ndarray, *, radius_mm: float, scallop_mm: float) -> np.ndarray:
+    """The side step ds (mm) for each curvature of ``kmax`` (1/mm), :func:`step_mm`."""
+    return np.array([step_mm(radius_mm, scallop_mm, k) for k in np.asarray(kmax, dtype=np.float64)])
+
+
 def region_steps(
     labels: np.ndarray, kappa: np.ndarray, n_regions: int, *, radius_mm: float, scallop_mm: float, exclude: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -114,5 +160,4 @@ def region_steps(
     kmax = np.zeros(n_regions)
     if n_regions:
         kmax = np.maximum(label_stats(labels, kappa, n_regions, exclude=exclude).max, 0.0)
-    steps = np.array([step_mm(radius_mm, scallop_mm, k) for k in kmax])  # one per region
-    return kmax, steps
+    return kmax, steps_for(kmax, radius_mm=radius_mm, scallop_mm=scallop_mm)
