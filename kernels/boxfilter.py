@@ -60,6 +60,66 @@ def _column_sums(src: ti.template(), acc: ti.template(), i: ti.i32, s: ti.i32, h
         acc -= ti.cast(src[k, s], ti.f64)
 
 
+@ti.func
+def _row_step(theta: ti.template(), support: ti.template(), a: ti.template(), b: ti.template(), i: ti.i32, j: ti.i32,
+              half: ti.i32, w: ti.i32, w2: ti.i32, w_img: ti.i32, acc0: ti.template(), acc1: ti.template(),
+              bcc0: ti.template(), bcc1: ti.template(), checked: ti.template()):
+    """Step j of ``smooth_masked``'s row walk on row i: the first box's running sums (acc) take pixel j and
+    drop pixel j - 2 half - 1; its output o = j - half goes to ``a`` and into the second box (bcc), which
+    drops o - 2 half - 1 and writes o - half to ``b``. ``checked`` False: every bound is known to hold
+    (3 half + 1 <= j < min(W, w_img + half)), so none is tested."""
+    if ti.static(checked):
+        if j < w:
+            if support[i, j] != 0:
+                acc0 += ti.cast(theta[i, j], ti.f64)
+                acc1 += 1.0
+        k = j - 2 * half - 1
+        if 0 <= k < w:
+            if support[i, k] != 0:
+                acc0 -= ti.cast(theta[i, k], ti.f64)
+                acc1 -= 1.0
+        o = j - half  # first box's output, the second box's input
+        if 0 <= o < w2:
+            v0 = ti.f32(0.0)
+            v1 = ti.f32(0.0)
+            if o < w_img:
+                v0 = ti.cast(acc0, ti.f32)
+                v1 = ti.cast(acc1, ti.f32)
+            a[i, 2 * o] = v0
+            a[i, 2 * o + 1] = v1
+            bcc0 += ti.cast(v0, ti.f64)
+            bcc1 += ti.cast(v1, ti.f64)
+        k2 = o - 2 * half - 1
+        if k2 >= 0:
+            bcc0 -= ti.cast(a[i, 2 * k2], ti.f64)
+            bcc1 -= ti.cast(a[i, 2 * k2 + 1], ti.f64)
+        o2 = o - half
+        if o2 >= 0:
+            b[i, 2 * o2] = ti.cast(bcc0, ti.f32)
+            b[i, 2 * o2 + 1] = ti.cast(bcc1, ti.f32)
+    else:
+        if support[i, j] != 0:
+            acc0 += ti.cast(theta[i, j], ti.f64)
+            acc1 += 1.0
+        k = j - 2 * half - 1
+        if support[i, k] != 0:
+            acc0 -= ti.cast(theta[i, k], ti.f64)
+            acc1 -= 1.0
+        o = j - half
+        v0 = ti.cast(acc0, ti.f32)
+        v1 = ti.cast(acc1, ti.f32)
+        a[i, 2 * o] = v0
+        a[i, 2 * o + 1] = v1
+        bcc0 += ti.cast(v0, ti.f64)
+        bcc1 += ti.cast(v1, ti.f64)
+        k2 = o - 2 * half - 1
+        bcc0 -= ti.cast(a[i, 2 * k2], ti.f64)
+        bcc1 -= ti.cast(a[i, 2 * k2 + 1], ti.f64)
+        o2 = o - half
+        b[i, 2 * o2] = ti.cast(bcc0, ti.f32)
+        b[i, 2 * o2 + 1] = ti.cast(bcc1, ti.f32)
+
+
 @ti.kernel
 def smooth_masked(
     theta: ti.types.ndarray(dtype=ti.f32, ndim=2),
@@ -100,35 +160,15 @@ def smooth_masked(
         acc1 = ti.f64(0.0)
         bcc0 = ti.f64(0.0)
         bcc1 = ti.f64(0.0)
-        for j in range(w2 + 2 * half):
-            if j < w:
-                if support[i, j] != 0:
-                    acc0 += ti.cast(theta[i, j], ti.f64)
-                    acc1 += 1.0
-            k = j - 2 * half - 1
-            if 0 <= k < w:
-                if support[i, k] != 0:
-                    acc0 -= ti.cast(theta[i, k], ti.f64)
-                    acc1 -= 1.0
-            o = j - half  # first box's output, the second box's input
-            if 0 <= o < w2:
-                v0 = ti.f32(0.0)
-                v1 = ti.f32(0.0)
-                if o < w_img:
-                    v0 = ti.cast(acc0, ti.f32)
-                    v1 = ti.cast(acc1, ti.f32)
-                a[i, 2 * o] = v0
-                a[i, 2 * o + 1] = v1
-                bcc0 += ti.cast(v0, ti.f64)
-                bcc1 += ti.cast(v1, ti.f64)
-            k2 = o - 2 * half - 1
-            if k2 >= 0:
-                bcc0 -= ti.cast(a[i, 2 * k2], ti.f64)
-                bcc1 -= ti.cast(a[i, 2 * k2 + 1], ti.f64)
-            o2 = o - half
-            if o2 >= 0:
-                b[i, 2 * o2] = ti.cast(bcc0, ti.f32)
-                b[i, 2 * o2 + 1] = ti.cast(bcc1, ti.f32)
+        # the walk's middle, where every bound holds, runs without the checks of its two ends
+        j0 = ti.min(3 * half + 1, w2 + 2 * half)
+        j1 = ti.max(j0, ti.min(w, w_img + half))
+        for j in range(0, j0):
+            _row_step(theta, support, a, b, i, j, half, w, w2, w_img, acc0, acc1, bcc0, bcc1, True)
+        for j in range(j0, j1):
+            _row_step(theta, support, a, b, i, j, half, w, w2, w_img, acc0, acc1, bcc0, bcc1, False)
+        for j in range(j1, w2 + 2 * half):
+            _row_step(theta, support, a, b, i, j, half, w, w2, w_img, acc0, acc1, bcc0, bcc1, True)
     for t_s in range(a_s.shape[1] * rep):  # both column boxes in one walk per strip, writing out
         if t_s % rep != 0:
             continue
