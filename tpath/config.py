@@ -10,6 +10,7 @@ and hashed (``config_sha256``) so that a batch rerun knows what changed.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -238,10 +239,14 @@ class Config:
         return dataclasses.asdict(self)
 
     def to_json(self) -> str:
-        """Canonical JSON (sorted keys), the form stored in every result."""
+        """Canonical JSON (sorted keys), the form stored in every result (made once per frozen Config)."""
+        return self._json
+
+    @functools.cached_property
+    def _json(self) -> str:
         return json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
 
-    @property
+    @functools.cached_property
     def sha256(self) -> str:
         return hashlib.sha256(self.to_json().encode()).hexdigest()
 

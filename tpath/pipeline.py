@@ -214,7 +214,7 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
             f"its regions are narrower than the {config.tool.step_mm:.3g} mm step of the R {config.tool.radius_mm:g} mm "
             f"ball (coordinates are read as mm: is the file in metres or inches?)"
         )
-    extent = float(np.max(surface.bounds_mm[1, :2] - surface.bounds_mm[0, :2]))
+    extent = float(np.max(b[1, :2] - b[0, :2]))
     if extent < 4.0 * config.tool.radius_mm:
         warnings.append(
             f"the surface is only {extent:.3g} mm across, under 4 tool radii (coordinates are read as mm)"
