@@ -736,3 +736,42 @@ def test_binary_stl_planning_never_imports_trimesh_and_mesh_is_built_on_demand(t
     assert p.returncode == 0, p.stderr[-2000:]
     ok, n_faces, n_curves = p.stdout.split()
     assert ok == "ok" and int(n_faces) == bench.paper_part(0).n_faces and int(n_curves) > 0
+
+
+def _analyse_both_ways(s, res=5.0):
+    """analyse() as planned (maybe through single_cover) and with the second raster pass forced."""
+    from tpath.projectability import analyse, single_cover
+    from tpath.zmap import zmap
+
+    zm = zmap(s, res, 1.0)
+    quick = single_cover(s, zm)
+    a = analyse(s, zm)
+    del zm._cover_count  # no record: the full second pass over the faces
+    b = analyse(s, zm)
+    return quick, a, b
+
+
+def test_single_cover_skips_the_second_pass_only_where_it_finds_nothing():
+    # a height field: every pixel centre has one face, so nothing is hidden, as the full pass finds
+    hf = Surface.from_function(lambda x, y: 3 + 0.2 * np.sin(x) * y, (0, 10), (0, 8), (21, 17), name="hf")
+    quick, a, b = _analyse_both_ways(hf)
+    assert quick and a == b and a.projectable and a.hidden_area_fraction == 0.0
+    # two stacked up-facing sheets: centres covered twice, the full pass runs and finds the lower sheet hidden
+    stacked = Surface.from_arrays(*_join(_square(0, 0, 0, size=10.0), _square(2, 2, 3, size=4.0)), name="stacked")
+    quick, a, b = _analyse_both_ways(stacked)
+    assert not quick and a == b and not a.projectable and a.hidden_area_fraction == pytest.approx(16 / 116, rel=0.05)
+    # a closed box: its bottom lies under its top, so the quick test does not apply; the top skin is projectable
+    box = trimesh.creation.box(extents=(6, 6, 2))
+    quick, a, b = _analyse_both_ways(Surface.from_arrays(box.vertices, box.faces, name="box"))
+    assert not quick and a == b and a.projectable
+
+
+def test_single_cover_needs_a_tolerance_above_float32_rounding():
+    # a 0.05 mm patch 1000 mm up: float32 heights round by 3e-5 mm, above the 1e-6 mm tolerance
+    from tpath.projectability import single_cover
+    from tpath.zmap import zmap
+
+    far = Surface.from_function(lambda x, y: 1000 + 0.1 * x, (0, 0.05), (0, 0.05), 3, name="far")
+    zm = zmap(far, 200.0, 0.0)
+    assert zm._cover_count[3] == np.count_nonzero(zm.mask) > 0  # one face per centre...
+    assert not single_cover(far, zm)  # ...but the second pass decides

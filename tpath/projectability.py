@@ -43,14 +43,40 @@ class Projectability:
         )
 
 
+def single_cover(surface: Surface, zm: ZMap) -> bool:
+    """True when the Z-map's raster of this surface covered every pixel centre once: no face lies under another.
+
+    The raster counts its (face, centre) pairs (``tpath.zmap.zmap``); when
+    they are as many as the covered centres, each centre has one face, whose
+    own height the Z-map holds (to float32 rounding). No face can then be
+    hidden by more than :func:`tpath.zmap.hidden_faces`'s tolerance, so its
+    second pass over the faces would find nothing, provided that tolerance is
+    at least the float32 rounding of the highest |z| (checked here).
+    """
+    rec = getattr(zm, "_cover_count", None)
+    if rec is None or rec[0] is not surface or rec[1] is not zm.z or rec[2] is not zm.mask:
+        return False
+    v = surface.vertices
+    if v.size == 0:
+        return False
+    tol = max(1e-6, 1e-5 * float(np.ptp(v, axis=0).max()))  # hidden_faces' default tolerance
+    zabs = float(np.abs(v[:, 2]).max())
+    if zabs > 0 and tol < float(np.spacing(np.float32(zabs))):
+        return False
+    return rec[3] == int(np.count_nonzero(zm.mask))
+
+
 def analyse(surface: Surface, zm: ZMap) -> Projectability:
     """Projectability of an (already oriented) surface against its own Z-map."""
     areas = surface.face_areas
     nz = surface.face_normals[:, 2]
     up = nz > NZ_TOL
-    covered, hidden = hidden_faces(surface, zm)
-    share = np.divide(hidden, covered, out=np.zeros(hidden.shape[0]), where=covered > 0)
-    hidden_area = float((areas * share)[up].sum())
+    if single_cover(surface, zm):  # one face per covered centre: nothing hidden, no second pass
+        hidden_area = 0.0
+    else:
+        covered, hidden = hidden_faces(surface, zm)
+        share = np.divide(hidden, covered, out=np.zeros(hidden.shape[0]), where=covered > 0)
+        hidden_area = float((areas * share)[up].sum())
     if surface.watertight:
         total = float(areas[up].sum())
         down = 0.0

@@ -147,13 +147,15 @@ def rasterise(
     shape: tuple[int, int],
     resolution: float,
     bins: tuple | None = None,
+    covers: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Z-map of a triangle soup on a given pixel grid.
 
     vertices : (V, 3) float64 mm; faces : (F, 3) int32; bins : the faces
     listed per band of rows (:func:`_bins` of the same mesh and grid), when
-    the caller already has them. Returns z (H, W) float32 (NaN outside) and
-    mask (H, W) bool.
+    the caller already has them; covers : (F,) int32 zeros, optional: gets
+    the pixel centres each face covers. Returns z (H, W) float32 (NaN
+    outside) and mask (H, W) bool.
     """
     from .kernels import raster
 
@@ -166,9 +168,11 @@ def rasterise(
     band_rows = BAND_ROWS
     start, band_tris, tri_r0, tri_r1 = bins if bins is not None else _bins(verts, tris, x0, y0, res, h, w, band_rows)
     z = np.empty((h, w), dtype=np.float32)
+    if covers is None:
+        covers = np.zeros(tris.shape[0], dtype=np.int32)
     raster.scan_bands(
         verts, tris, _centres(x0, res, w), _centres(y0, res, h), start, band_tris, tri_r0, tri_r1, band_rows, x0, res,
-        0, 0.0, z, _DUMMY_U8, _DUMMY_I32, _DUMMY_I32, _slots(start.shape[0] - 1), runtime.loop_rep(),
+        0, 0.0, z, _DUMMY_U8, covers, _DUMMY_I32, _slots(start.shape[0] - 1), runtime.loop_rep(),
     )
     mask = np.equal(z, z)  # False exactly on NaN: no face covers the centre
     return z, mask
@@ -212,9 +216,13 @@ def zmap(surface, resolution: float = 10.0, margin: float = 1.0, *, max_pixels: 
     x0, y0, w, h = image_geometry(tuple(b), resolution, margin, max_pixels=max_pixels)
     runtime.ensure_init()
     bins = _bins(verts, faces, x0, y0, float(resolution), h, w, BAND_ROWS)
-    z, mask = rasterise(verts, faces, origin_mm=(x0, y0), shape=(h, w), resolution=resolution, bins=bins)
+    covers = np.zeros(faces.shape[0], dtype=np.int32)
+    z, mask = rasterise(verts, faces, origin_mm=(x0, y0), shape=(h, w), resolution=resolution, bins=bins,
+                        covers=covers)
     zm = ZMap(z=z, mask=mask, origin_mm=(x0, y0), resolution=float(resolution), margin_mm=float(margin))
     zm._bins_cache = (surface, bins)  # type: ignore[attr-defined]  # hidden_faces bins the same mesh again
+    # (face, centre) pairs of the raster, for the projectability check (tpath.projectability.single_cover)
+    zm._cover_count = (surface, z, mask, int(covers.sum(dtype=np.int64)))  # type: ignore[attr-defined]
     return zm
 
 
