@@ -86,6 +86,8 @@ def edt_exact(
     want_index: ti.template(),
     rep: ti.i32,
     columns: ti.template(),
+    far2: ti.i64,
+    bounded: ti.template(),
 ):
     """Exact distance in px from every pixel to its nearest seed.
 
@@ -105,6 +107,12 @@ def edt_exact(
         over the CPU threads.
     columns : True to run the column pass here; False when ``out`` already
         holds it (:func:`column_nearest_lanes`).
+    far2, bounded : with ``bounded``, only seeds within sqrt(far2) px count:
+        a column whose nearest seed lies farther than that from the row
+        gives no parabola, and a pixel with no seed that near gets +inf (and
+        index -1). Every pixel within the bound gets the distance and seed
+        of the whole transform: its nearest seeds all give parabolas, and a
+        dropped parabola never lies between two that tie at a pixel.
     """
     h = seeds.shape[0]
     w = seeds.shape[1]
@@ -122,7 +130,11 @@ def edt_exact(
             k = -1
             for q in range(w):
                 r = out[i, q]
-                if r != NONE:
+                keep = r != NONE
+                if ti.static(bounded):
+                    if keep:
+                        keep = ti.cast(i - r, ti.i64) * ti.cast(i - r, ti.i64) <= far2
+                if keep:
                     dy = ti.cast(i - r, ti.f64)
                     fq = dy * dy
                     qf = ti.cast(q, ti.f64)
@@ -154,14 +166,35 @@ def edt_exact(
                         qb = ti.cast(ti.floor(z[c, kk + 1]), ti.i32) + 1
                 vq = v[c, kk]
                 f = fv[c, kk]
-                for q in range(qa, qb):
-                    dx = ti.cast(q - vq, ti.f64)
-                    out[i, q] = ti.bit_cast(ti.cast(ti.sqrt(f + dx * dx), ti.f32), ti.i32)
-                if ti.static(want_index):
+                if ti.static(bounded):
                     seed = rv[c, kk] * w + vq
+                    far = ti.cast(far2, ti.f64)
                     for q in range(qa, qb):
-                        index[i, q] = seed
+                        dx = ti.cast(q - vq, ti.f64)
+                        d2 = f + dx * dx
+                        if d2 <= far:
+                            out[i, q] = ti.bit_cast(ti.cast(ti.sqrt(d2), ti.f32), ti.i32)
+                            if ti.static(want_index):
+                                index[i, q] = seed
+                        else:
+                            out[i, q] = ti.bit_cast(ti.cast(ti.math.inf, ti.f32), ti.i32)
+                            if ti.static(want_index):
+                                index[i, q] = -1
+                else:
+                    for q in range(qa, qb):
+                        dx = ti.cast(q - vq, ti.f64)
+                        out[i, q] = ti.bit_cast(ti.cast(ti.sqrt(f + dx * dx), ti.f32), ti.i32)
+                    if ti.static(want_index):
+                        seed = rv[c, kk] * w + vq
+                        for q in range(qa, qb):
+                            index[i, q] = seed
                 qa = ti.max(qa, qb)
+            if ti.static(bounded):  # a row with no parabola at all: nothing within the bound
+                if k < 0:
+                    for q in range(w):
+                        out[i, q] = ti.bit_cast(ti.cast(ti.math.inf, ti.f32), ti.i32)
+                        if ti.static(want_index):
+                            index[i, q] = -1
 
 
 #: 4-column groups one task of :func:`column_nearest_lanes` sweeps together (32 int32 columns, 128 bytes)

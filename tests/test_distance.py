@@ -353,3 +353,30 @@ def test_simd_boundary_equals_the_numpy_twin(seed, h, w4, p):
     frame = np.ones((h, w), dtype=bool)
     frame[1:-1, 1:-1] = False
     assert np.array_equal(boundary_pixels(one), frame)
+
+
+@settings(deadline=None, max_examples=30)
+@given(st.integers(0, 10_000), st.integers(1, 90), st.integers(1, 90), st.floats(0.0, 30.0), st.floats(0.001, 0.2))
+def test_bounded_nearest_seed_is_the_whole_transform_within_the_bound(seed, h, w, within, density):
+    # every pixel within the bound: the same distance and the same seed (ties included) as the whole transform;
+    # every pixel beyond it: +inf and -1
+    rng = np.random.default_rng(seed)
+    s = rng.random((h, w)) < density
+    if seed % 3 == 0:  # lattices of seeds: many exact ties
+        s = np.zeros((h, w), bool)
+        s[:: 1 + seed % 7, :: 1 + seed % 5] = True
+    if not s.any():
+        s[h // 2, w // 2] = True
+    d, idx = nearest_seed(s, method="exact")
+    db, ib = nearest_seed(s, method="exact", within=within)
+    y, x = np.mgrid[0:h, 0:w]
+    r, c = np.divmod(idx.astype(np.int64), w)
+    near = (r - y) ** 2 + (c - x) ** 2 <= within * within
+    np.testing.assert_array_equal(db[near], d[near])
+    np.testing.assert_array_equal(ib[near], idx[near])
+    assert np.isposinf(db[~near]).all() and (ib[~near] == -1).all()
+
+
+def test_bounded_nearest_seed_checks_its_bound():
+    with pytest.raises(ValueError, match="within"):
+        nearest_seed(np.ones((3, 3), bool), within=-1.0)

@@ -222,10 +222,11 @@ def _extra_levels(labels, field, uncovered, step_px):
     blob_region = np.maximum(label_stats(b_at, labels.ravel()[at].astype(np.float32)[None, :], n).max, 0).astype(np.int64)
     s = step_px[blob_region]
     e = np.maximum(m - s / (2.0 * np.sqrt(2.0)), 0.5 * m)
-    # neighbourhood of each blob (nearest blob within one step), inside its region
-    dist, flat = nearest_seed(on)
-    ext = np.empty(labels.shape, dtype=np.int32)
+    # neighbourhood of each blob (nearest blob within one step), inside its region; the nearest-blob
+    # transform only out to the largest reach (and a pixel more, for the float32 distances' rounding)
     reach = np.ascontiguousarray(s + 2.0)
+    dist, flat = nearest_seed(on, within=float(reach.max()) + 1.0)
+    ext = np.empty(labels.shape, dtype=np.int32)
     coverage.blob_reach(dist, flat, blobs, np.ascontiguousarray(labels, dtype=np.int32),
                         blob_region.astype(np.int32), reach, float(reach.max()), ext)
     return ext, e.astype(np.float64), np.full(n, 1e12), blob_region.astype(np.int32)

@@ -25,6 +25,8 @@ exact kernel is exact far beyond that).
 
 from __future__ import annotations
 
+import math
+
 import logging
 
 import numpy as np
@@ -88,10 +90,14 @@ def distance_field(seeds, *, method: str = "auto") -> np.ndarray:
     return _run(seeds, method, want_index=False)[0]
 
 
-def nearest_seed(seeds, *, method: str = "auto") -> tuple[np.ndarray, np.ndarray]:
+def nearest_seed(seeds, *, method: str = "auto", within: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Distance to and flat index of the nearest seed of every pixel.
 
-    Parameters are those of :func:`distance_field`.
+    Parameters are those of :func:`distance_field`, and ``within`` (px,
+    optional): only seeds within this distance count (exact transform): a
+    pixel farther from every seed gets +inf and index -1, every other pixel
+    the distance and seed of the whole transform, in less time for sparse
+    seeds. Jump flooding ignores it (its whole transform is returned).
 
     Returns
     -------
@@ -102,10 +108,12 @@ def nearest_seed(seeds, *, method: str = "auto") -> tuple[np.ndarray, np.ndarray
         seeds.shape)`` gives row, column); when several seeds are equally
         near, any one of them; -1 everywhere when there is no seed.
     """
-    return _run(seeds, method, want_index=True)
+    if within is not None and not within >= 0:
+        raise ValueError(f"within: expected a distance >= 0 px, got {within!r}")
+    return _run(seeds, method, want_index=True, within=within)
 
 
-def _run(seeds, method: str, *, want_index: bool) -> tuple[np.ndarray, np.ndarray | None]:
+def _run(seeds, method: str, *, want_index: bool, within: float | None = None) -> tuple[np.ndarray, np.ndarray | None]:
     kind = resolve_method(method)
     s = _coerce_seeds(seeds)
     h, w = s.shape
@@ -114,7 +122,7 @@ def _run(seeds, method: str, *, want_index: bool) -> tuple[np.ndarray, np.ndarra
         return dist, (np.full((h, w), -1, dtype=np.int32) if want_index else None)
     runtime.ensure_init()
     if kind == "exact":
-        return _exact(s.view(np.uint8), want_index)
+        return _exact(s.view(np.uint8), want_index, within=within)
     return _jfa(s.view(np.uint8), want_index, gpu=runtime.is_gpu())
 
 
@@ -156,7 +164,7 @@ def column_pass(seeds_u8: np.ndarray, out: np.ndarray) -> bool:
     return True
 
 
-def _exact(seeds_u8: np.ndarray, want_index: bool) -> tuple[np.ndarray, np.ndarray | None]:
+def _exact(seeds_u8: np.ndarray, want_index: bool, *, within: float | None = None) -> tuple[np.ndarray, np.ndarray | None]:
     from .kernels import edt as k
 
     h, w = seeds_u8.shape
@@ -171,7 +179,18 @@ def _exact(seeds_u8: np.ndarray, want_index: bool) -> tuple[np.ndarray, np.ndarr
     z = np.empty((n_chunks, w + 1), dtype=np.float64)
     index = np.empty((h, w), dtype=np.int32) if want_index else _dummy()
     done = column_pass(seeds_u8, out)
-    k.edt_exact(seeds_u8, out, v, rv, fv, z, block, index, want_index, runtime.loop_rep(), not done)
+    # squared distances are integers: d <= within exactly when d2 <= floor(within^2) (up to float rounding
+    # of within^2 itself, which the integer search below corrects)
+    far2 = -1
+    if within is not None:
+        far2 = int(math.floor(float(within) ** 2))
+        while far2 >= 0 and math.sqrt(far2) > within:
+            far2 -= 1
+        while math.sqrt(far2 + 1) <= within:
+            far2 += 1
+        far2 = min(far2, 2 * (h + w) ** 2)  # beyond every pixel pair: no bound (and no int64 overflow)
+    k.edt_exact(seeds_u8, out, v, rv, fv, z, block, index, want_index, runtime.loop_rep(), not done, far2,
+                within is not None)
     return out.view(np.float32), (index if want_index else None)
 
 
