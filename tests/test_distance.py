@@ -380,3 +380,15 @@ def test_bounded_nearest_seed_is_the_whole_transform_within_the_bound(seed, h, w
 def test_bounded_nearest_seed_checks_its_bound():
     with pytest.raises(ValueError, match="within"):
         nearest_seed(np.ones((3, 3), bool), within=-1.0)
+
+
+def test_bounded_distance_field_is_exact_within_the_bound():
+    rng = np.random.default_rng(7)
+    s = rng.random((120, 97)) < 0.003
+    d = distance_field(s, method="exact")
+    db = distance_field(s, method="exact", within=6.5)
+    near = d <= 6.5
+    np.testing.assert_array_equal(db[near], d[near])
+    assert np.isposinf(db[~near]).all() and near.any() and (~near).any()
+    with pytest.raises(ValueError, match="within"):
+        distance_field(s, within=float("nan"))

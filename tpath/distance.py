@@ -70,7 +70,7 @@ def _coerce_seeds(seeds) -> np.ndarray:
     return a
 
 
-def distance_field(seeds, *, method: str = "auto") -> np.ndarray:
+def distance_field(seeds, *, method: str = "auto", within: float | None = None) -> np.ndarray:
     """Euclidean distance (px) from every pixel to the nearest seed.
 
     Parameters
@@ -85,9 +85,17 @@ def distance_field(seeds, *, method: str = "auto") -> np.ndarray:
     (H, W) float32, px
         Distance between pixel centres; 0 on seeds; ``+inf`` everywhere when
         there is no seed at all. ``"exact"`` equals
-        ``np.float32(scipy.ndimage.distance_transform_edt(~seeds))``.
+        ``np.float32(scipy.ndimage.distance_transform_edt(~seeds))``; with
+        ``within`` (px) it does so for the pixels within that distance of a
+        seed and is +inf beyond (see :func:`nearest_seed`).
     """
-    return _run(seeds, method, want_index=False)[0]
+    _check_within(within)
+    return _run(seeds, method, want_index=False, within=within)[0]
+
+
+def _check_within(within) -> None:
+    if within is not None and not within >= 0:
+        raise ValueError(f"within: expected a distance >= 0 px, got {within!r}")
 
 
 def nearest_seed(seeds, *, method: str = "auto", within: float | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -108,8 +116,7 @@ def nearest_seed(seeds, *, method: str = "auto", within: float | None = None) ->
         seeds.shape)`` gives row, column); when several seeds are equally
         near, any one of them; -1 everywhere when there is no seed.
     """
-    if within is not None and not within >= 0:
-        raise ValueError(f"within: expected a distance >= 0 px, got {within!r}")
+    _check_within(within)
     return _run(seeds, method, want_index=True, within=within)
 
 

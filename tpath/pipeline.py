@@ -180,7 +180,8 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
         )
         step_all = config.tool.step_mm
         if config.tool.step_formula == "curvature" and len(regions):
-            near_crease = (distance_field(crease) <= config.tool.radius_mm * zm.resolution) if crease.any() else crease
+            reach = config.tool.radius_mm * zm.resolution  # (a pixel more for the float32 distances' rounding)
+            near_crease = (distance_field(crease, within=reach + 1.0) <= reach) if crease.any() else crease
             kmax = region_curvature(labels, diffs.gx, diffs.gy, zm.mask, len(regions), resolution=zm.resolution,
                                     scale_mm=config.tool.radius_mm, exclude=near_crease)
             steps = steps_for(kmax, radius_mm=config.tool.radius_mm, scallop_mm=config.tool.scallop_mm)
