@@ -28,6 +28,7 @@ Environment:
 from __future__ import annotations
 
 import contextlib
+import gc
 import functools
 import io
 import logging
@@ -201,6 +202,9 @@ def init(arch: str | None = None, *, threads: int | None = None) -> str:
             raise ConfigError(f"arch: {want} was asked for but Taichi could only start {chosen}")
         _state["arch"] = chosen
         _state["threads"] = threads
+        # the objects made so far (Taichi's modules and runtime) live as long as the process: keep the cyclic
+        # collector from walking them again in every full collection (pauses of up to ~20 ms mid-plan)
+        gc.freeze()
         log.info("taichi initialised on %s with %d CPU threads", chosen, threads)
         return chosen
     raise ConfigError(f"arch: could not initialise Taichi on {want}: {last_error}")
