@@ -359,6 +359,6 @@ def test_widened_image_plans_the_same_part(monkeypatch, res, extra):
     c = Config().replace(**{"image.resolution_px_per_mm": res, "evaluation.sweep_spacing_px": 2.0, **extra})
     wide = tpath.plan(s, c)
     assert wide.image.zmap.shape[1] % 16 != 0  # the results keep the SPEC width
-    monkeypatch.setattr(pipeline, "widened", lambda zm, multiple=16: zm)
+    monkeypatch.setattr(pipeline, "LANE_COLUMNS", 1)  # the raster at the SPEC width W
     plain = tpath.plan(s, c)
     _same_part(wide, plain)

@@ -39,7 +39,7 @@ from .stepover import region_curvature, steps_for
 from .result import Benchmark, ImageResult, PartResult
 from .surface import Surface, load, orient_open_surface
 from .toolpath import CUT, LINK, RAPID, Toolpath
-from .zmap import ZMap, widened, zmap
+from .zmap import LANE_COLUMNS, ZMap, contiguous, cropped, image_shape, zmap
 
 log = logging.getLogger(__name__)
 
@@ -136,11 +136,16 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
     with stages("zmap"):
         if not surface.watertight:
             surface = orient_open_surface(surface)
+        # the region path works on whole SIMD blocks per row: the raster is widened to a multiple of
+        # LANE_COLUMNS columns (tpath.zmap.zmap), and the results are cut back to the SPEC width W
+        w_spec = image_shape(surface, config.image.resolution_px_per_mm, config.image.margin_mm,
+                             max_pixels=config.image.max_pixels)[1]
         zm = zmap(
             surface,
             config.image.resolution_px_per_mm,
             config.image.margin_mm,
             max_pixels=config.image.max_pixels,
+            columns_multiple=LANE_COLUMNS,
         )
         if not zm.mask.any():
             raise PlanningError(f"{label}: the surface covers no pixel centre at {zm.resolution:g} px/mm")
@@ -160,8 +165,7 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
         "overhang_area_fraction": float(pj.overhang_area_fraction),
     }
     with stages("inclination"):  # the creases come from the same pass over the neighbourhoods
-        # the region path works on whole SIMD blocks per row (tpath.zmap.widened); results are cut back to W
-        zm_spec, zm = zm, widened(zm)
+        zm_spec = cropped(zm, w_spec)  # views
         diffs = differentials(zm.z, zm.mask, resolution=zm.resolution, crease_angle_rad=config.planner.crease_angle_rad)
     with stages("regions"):
         crease = diffs.crease
@@ -233,9 +237,9 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
         warnings.extend(limit_violations(tp.machine, config.machine))
     benchmarks: dict[str, Benchmark] = {}
     scallop = None
-    w_spec = zm_spec.shape[1]
     if (config.evaluation.verify and tp.n_points) or config.evaluation.benchmarks:
         # the checks and the iso-planar benchmarks run on the SPEC-sized image
+        zm_spec = contiguous(zm_spec)
         diffs_spec = diffs if zm is zm_spec else Differentials(
             *(np.ascontiguousarray(a[:, :w_spec]) for a in (diffs.gx, diffs.gy, diffs.theta, diffs.mean_curvature)))
     if config.evaluation.verify and tp.n_points:

@@ -182,6 +182,22 @@ def rasterise(
 LANE_COLUMNS = 16
 
 
+def cropped(zm: ZMap, width: int) -> ZMap:
+    """The first ``width`` columns of a Z-map, as views (no copy)."""
+    if width == zm.shape[1]:
+        return zm
+    return ZMap(z=zm.z[:, :width], mask=zm.mask[:, :width], origin_mm=zm.origin_mm, resolution=zm.resolution,
+                margin_mm=zm.margin_mm)
+
+
+def contiguous(zm: ZMap) -> ZMap:
+    """The Z-map with C-contiguous arrays (copies where they are views)."""
+    if zm.z.flags.c_contiguous and zm.mask.flags.c_contiguous:
+        return zm
+    return ZMap(z=np.ascontiguousarray(zm.z), mask=np.ascontiguousarray(zm.mask), origin_mm=zm.origin_mm,
+                resolution=zm.resolution, margin_mm=zm.margin_mm)
+
+
 def widened(zm: ZMap, multiple: int = LANE_COLUMNS) -> ZMap:
     """The same Z-map with background columns added on the right up to a width that is a multiple of ``multiple``.
 
@@ -204,16 +220,33 @@ def widened(zm: ZMap, multiple: int = LANE_COLUMNS) -> ZMap:
     return ZMap(z=z, mask=mask, origin_mm=zm.origin_mm, resolution=zm.resolution, margin_mm=zm.margin_mm)
 
 
-def zmap(surface, resolution: float = 10.0, margin: float = 1.0, *, max_pixels: int | None = None) -> ZMap:
+def _xy_bounds(verts: np.ndarray) -> tuple[float, float, float, float]:
+    return (float(verts[:, 0].min()), float(verts[:, 1].min()), float(verts[:, 0].max()), float(verts[:, 1].max()))
+
+
+def image_shape(surface, resolution: float, margin: float, *, max_pixels: int | None = None) -> tuple[int, int]:
+    """(H, W) of the Z-map :func:`zmap` makes of ``surface`` (SPEC size, before any widening)."""
+    verts, _faces = _as_arrays(surface)
+    _x0, _y0, w, h = image_geometry(_xy_bounds(verts), resolution, margin, max_pixels=max_pixels)
+    return h, w
+
+
+def zmap(surface, resolution: float = 10.0, margin: float = 1.0, *, max_pixels: int | None = None,
+         columns_multiple: int = 1) -> ZMap:
     """Rasterise a :class:`tpath.Surface` into a :class:`ZMap` (Taichi kernel).
 
     The pixel height is the highest surface point on the vertical ray through
     the pixel centre (the first hit of a ray cast along -Z), equal to exact
-    ray casting up to float32 rounding.
+    ray casting up to float32 rounding. ``columns_multiple``: raster that many
+    more columns as needed for a width that is a multiple of it, the image
+    :func:`widened` would make of the W-wide one (the added pixel centres lie
+    beyond the margin, where no face is); its first W columns are the
+    W-wide image (see :func:`cropped`).
     """
     verts, faces = _as_arrays(surface)
-    b = np.array([verts[:, 0].min(), verts[:, 1].min(), verts[:, 0].max(), verts[:, 1].max()])
-    x0, y0, w, h = image_geometry(tuple(b), resolution, margin, max_pixels=max_pixels)
+    x0, y0, w, h = image_geometry(_xy_bounds(verts), resolution, margin, max_pixels=max_pixels)
+    m = max(1, int(columns_multiple))
+    w = -(-w // m) * m
     runtime.ensure_init()
     bins = _bins(verts, faces, x0, y0, float(resolution), h, w, BAND_ROWS)
     covers = np.zeros(faces.shape[0], dtype=np.int32)
