@@ -332,3 +332,18 @@ def test_partition_statistics_equal_direct_per_region_statistics(by_island, with
         assert r["theta_min_rad"] == th[sel].min() and r["theta_max_rad"] == th[sel].max()
         assert abs(r["theta_mean_rad"] - th[sel].mean()) < 1e-12
         assert abs(r["beta_rad"] - means[r["group_id"]]) < 1e-12
+
+
+def test_partition_of_a_nan_outside_image_is_the_same_either_way():
+    # smooth_theta's image is NaN off the mask: its range over the whole image is the range over the mask
+    from tpath.regions import smooth_theta
+
+    zm, X, Y = grid_zmap(lambda X, Y: 0.03 * (X - 9) ** 2 + 0.4 * np.sin(0.5 * Y), xlim=(0, 20), ylim=(0, 16),
+                         mask_fn=lambda X, Y: (X - 10) ** 2 / 90 + (Y - 8) ** 2 / 50 < 1)
+    d = differentials(zm.z, zm.mask, resolution=zm.resolution)
+    th = smooth_theta(d.theta, zm.mask, sigma_px=5.0)
+    assert np.isnan(th[~zm.mask]).all()
+    kw = dict(epsilon=0.1, resolution=zm.resolution, min_region_area_mm2=2.0, step_mm=1.9)
+    la, ta = partition(th, zm.mask, **kw)
+    lb, tb = partition(th, zm.mask, nan_outside=True, **kw)
+    assert np.array_equal(la, lb) and np.array_equal(ta, tb) and len(ta) > 2

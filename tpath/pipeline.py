@@ -181,6 +181,7 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
             min_region_area_mm2=config.min_region_area_mm2,
             step_mm=config.tool.step_mm,
             crease=crease,
+            nan_outside=True,  # smooth_theta's image
         )
         step_all = config.tool.step_mm
         if config.tool.step_formula == "curvature" and len(regions):

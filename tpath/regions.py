@@ -53,17 +53,22 @@ def group_count(theta_min: float, theta_max: float, epsilon: float) -> int:
     return max(1, int(math.ceil(span / epsilon - 1e-9)))
 
 
-def group_bins(theta: np.ndarray, mask: np.ndarray, *, epsilon: float) -> tuple[np.ndarray, int]:
+def group_bins(theta: np.ndarray, mask: np.ndarray, *, epsilon: float, nan_outside: bool = False) -> tuple[np.ndarray, int]:
     """Group index per pixel ((H, W) int32, -1 outside) and the number of groups k (Eq. 5).
 
-    theta : (H, W) float32 rad; mask : (H, W) bool.
+    theta : (H, W) float32 rad; mask : (H, W) bool; nan_outside : theta is
+    known to be NaN off the mask (its range is then taken over the whole image).
     """
     m = np.asarray(mask, dtype=bool)
     if not m.any():
         return np.full(theta.shape, -1, dtype=np.int32), 0
     # the range over the mask, NaN skipped (numpy: a kernel here costs a fresh process more than it saves)
-    lo = float(np.fmin.reduce(theta, axis=None, where=m, initial=np.inf))
-    hi = float(np.fmax.reduce(theta, axis=None, where=m, initial=-np.inf))
+    if nan_outside:
+        lo = float(np.fmin.reduce(theta, axis=None))
+        hi = float(np.fmax.reduce(theta, axis=None))
+    else:
+        lo = float(np.fmin.reduce(theta, axis=None, where=m, initial=np.inf))
+        hi = float(np.fmax.reduce(theta, axis=None, where=m, initial=-np.inf))
     k = group_count(lo, hi, epsilon)
     width = (hi - lo) / k if hi > lo else 1.0
     return bin_values(theta, m, lo=lo, width=width, k=k), k
@@ -193,7 +198,7 @@ def _border_counts(labels: np.ndarray, n: int, small: np.ndarray) -> tuple[np.nd
 
 
 def merge_small(labels: np.ndarray, island_group: np.ndarray, *, min_pixels: float,
-                areas: np.ndarray | None = None, with_map: bool = False):
+                areas: np.ndarray | None = None, with_map: bool = False, owned: bool = False):
     """Merge islands smaller than min_pixels into the neighbour they share most border with.
 
     The shared borders are counted once over the image (8-neighbour pixel
@@ -205,7 +210,8 @@ def merge_small(labels: np.ndarray, island_group: np.ndarray, *, min_pixels: flo
     labels renumbered 0..n-1 (in order of the old ids) and each new label's
     group. ``areas`` : (n,) pixel count of each island when known (else
     counted here). ``with_map``: also return each old island's new label
-    ((n,) int32, -1 for an island without pixels).
+    ((n,) int32, -1 for an island without pixels). ``owned``: ``labels`` is
+    the caller's to give away, and comes back itself (no copy) when nothing merges.
     """
     import heapq
 
@@ -219,7 +225,8 @@ def merge_small(labels: np.ndarray, island_group: np.ndarray, *, min_pixels: flo
     areas = np.asarray(areas, dtype=np.int64)
     small = (areas < min_pixels) & (areas > 0)
     if not small.any():  # nothing to merge: the islands are the regions
-        return (labels.copy(), group, np.arange(n, dtype=np.int32)) if with_map else (labels.copy(), group)
+        out = labels if owned else labels.copy()
+        return (out, group, np.arange(n, dtype=np.int32)) if with_map else (out, group)
     a, b, cnt = _border_counts(labels, n, small)
     adj: dict[int, dict[int, int]] = {}
     for x, y, c in zip(a.tolist(), b.tolist(), cnt.tolist()):  # one entry per adjacent island pair
@@ -293,10 +300,12 @@ def partition(
     min_region_area_mm2: float,
     step_mm: float,
     crease: np.ndarray | None = None,
+    nan_outside: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Partition the inclination image into machining regions.
 
-    theta : (H, W) float32 rad (NaN outside); mask : (H, W) bool;
+    theta : (H, W) float32 rad; mask : (H, W) bool; nan_outside : theta is
+    known to be NaN off the mask (as :func:`smooth_theta` makes it);
     epsilon : rad; resolution : px/mm; min_region_area_mm2 : mm^2;
     step_mm : side step ds (mm) of the CC curves;
     crease : (H, W) bool, optional: C0 ridge pixels (:func:`creases`) that
@@ -308,7 +317,7 @@ def partition(
     ``step_px = resolution * step_mm * cos(theta_max of the region)`` (Eq. 8).
     """
     mask = np.asarray(mask, dtype=bool)
-    g, k = group_bins(theta, mask, epsilon=epsilon)
+    g, k = group_bins(theta, mask, epsilon=epsilon, nan_outside=nan_outside)
     islands, island_group, areas = _islands(g, crease)
     # one pass over the islands gives the statistics of the groups and of the regions, which are unions of
     # them; with very many islands (a noisy part) the per-island tables would outgrow two passes
@@ -320,7 +329,7 @@ def partition(
         means = _fold_mean(island_group, ist.count, ist.total, k)
     min_px = float(min_region_area_mm2) * resolution**2
     labels, region_group, island_region = merge_small(islands, island_group, min_pixels=min_px, areas=areas,
-                                                      with_map=True)
+                                                      with_map=True, owned=True)
     n = int(region_group.shape[0])
     table = np.zeros(n, dtype=REGION_DTYPE)
     if n == 0:
