@@ -161,7 +161,7 @@ def _coverage(labels, field, rows, cols, step_px) -> np.ndarray:
     return _uncovered_near(seeds, labels, field, step_px, f32_dist=True)
 
 
-def _recheck(uncovered, labels, field, rows, cols, step_px) -> np.ndarray:
+def _recheck(uncovered, labels, field, rows, cols, step_px, *, flat: np.ndarray | None = None) -> np.ndarray:
     """Pixels still uncovered after new curve vertices (rows, cols) were added.
 
     New curves only bring the path nearer, so only the pixels that were
@@ -177,7 +177,8 @@ def _recheck(uncovered, labels, field, rows, cols, step_px) -> np.ndarray:
     if rows.size == 0:
         return uncovered
     h, w = labels.shape
-    q = np.flatnonzero(uncovered)  # 1-D: several times faster than a 2-D np.nonzero
+    # the uncovered pixels' flat indices (given, or found: 1-D is several times faster than a 2-D np.nonzero)
+    q = np.flatnonzero(uncovered) if flat is None else flat
     if q.size == 0:
         return uncovered
     qr, qc = np.divmod(q, w)
@@ -207,7 +208,8 @@ def _recheck(uncovered, labels, field, rows, cols, step_px) -> np.ndarray:
 
 def _extra_levels(labels, field, uncovered, step_px):
     """Extra contours for the uncovered blobs: the neighbourhood label image (H, W) int32, each
-    blob's level (px), a step that gives one level per blob, and each blob's region."""
+    blob's level (px), a step that gives one level per blob, each blob's region, and the uncovered
+    pixels' flat indices (ascending)."""
     from .kernels import coverage
 
     blobs, blob_value = islands(np.subtract(uncovered, 1, dtype=np.int32))  # 0-based ids, -1 where covered
@@ -229,7 +231,7 @@ def _extra_levels(labels, field, uncovered, step_px):
     ext = np.empty(labels.shape, dtype=np.int32)
     coverage.blob_reach(dist, flat, blobs, np.ascontiguousarray(labels, dtype=np.int32),
                         blob_region.astype(np.int32), reach, float(reach.max()), ext)
-    return ext, e.astype(np.float64), np.full(n, 1e12), blob_region.astype(np.int32)
+    return ext, e.astype(np.float64), np.full(n, 1e12), blob_region.astype(np.int32), at
 
 
 def cc_curves(
@@ -260,12 +262,12 @@ def cc_curves(
         ex = _extra_levels(labels, field, uncovered, step_px)
         if ex is None:
             break
-        ext_labels, e, big, blob_region = ex
+        ext_labels, e, big, blob_region, at = ex
         pe = extract_levels(field, ext_labels, step_px=big, offset_px=e)
         if pe.start.shape[0] == 0:
             break
         parts.append((pe, blob_region[pe.label], np.ones(pe.start.shape[0], dtype=bool)))
-        uncovered = _recheck(uncovered, labels, field, pe.points[:, 0], pe.points[:, 1], step_px)
+        uncovered = _recheck(uncovered, labels, field, pe.points[:, 0], pe.points[:, 1], step_px, flat=at)
     n_uncovered = int(uncovered.sum())
     if n_uncovered:
         log.debug("%d region pixels remain uncovered after %d rounds", n_uncovered, max_rounds)
