@@ -22,6 +22,8 @@ import taichi as ti
 from . import lanes as ln
 from .ball import fill_centres, may_exceed
 
+F16 = ti.types.vector(16, ti.f32)  # a 4 x 4 quarter's tile
+
 
 @ti.func
 def _may_reach(a0: ti.i32, b0: ti.i32, n: ti.i32, zmax: ti.f32, cx: ti.f64, cy: ti.f64, best: ti.f64,
@@ -39,11 +41,11 @@ def _may_reach(a0: ti.i32, b0: ti.i32, n: ti.i32, zmax: ti.f32, cx: ti.f64, cy: 
 
 
 @ti.func
-def _pixel(zmap: ti.template(), xs: ti.template(), a: ti.i32, b: ti.i32, cx: ti.f64, cy: ti.f64, dy2: ti.f64,
+def _pixel(zp32: ti.f32, xs: ti.template(), a: ti.i32, b: ti.i32, cx: ti.f64, cy: ti.f64, dy2: ti.f64,
            r2: ti.f64, best: ti.template(), bi: ti.template(), bj: ti.template()):
-    """Pixel (a, b) against the ball at (cx, cy): raise best to its height and take it as (bi, bj) when higher
-    (or as high and first in row-major order). dy2 : (ys[a] - cy)^2."""
-    zp = ti.cast(zmap[a, b], ti.f64)
+    """Pixel (a, b) of height zp32 against the ball at (cx, cy): raise best to its height and take it as
+    (bi, bj) when higher (or as high and first in row-major order). dy2 : (ys[a] - cy)^2."""
+    zp = ti.cast(zp32, ti.f64)
     if zp > -1.0e30:
         px = xs[b]
         d2 = (px - cx) * (px - cx) + dy2
@@ -57,34 +59,35 @@ def _pixel(zmap: ti.template(), xs: ti.template(), a: ti.i32, b: ti.i32, cx: ti.
 
 
 @ti.func
-def _row_may_reach(zmap4: ti.template(), xs: ti.template(), a: ti.i32, g: ti.i32, cx: ti.f64, dy2: ti.f64,
-                   r2: ti.f64, best: ti.f64) -> ti.i32:
-    """1 when a pixel of 4-vector group g of row a may pass ``_pixel``'s test: the 4 pixels in SIMD lanes.
+def _tile_may_reach(zv, xs: ti.template(), ys: ti.template(), a0: ti.i32, b0: ti.i32, cx: ti.f64, cy: ti.f64,
+                    r2: ti.f64, best: ti.f64) -> ti.i32:
+    """1 when a pixel of the 4 x 4 quarter at (a0, b0), heights ``zv`` (its tile as one 16-vector, row-major),
+    may pass ``_pixel``'s test: the 16 pixels in SIMD lanes.
 
     A looser test than ``_pixel``'s (twice its margin on the gap, a 1e-12
-    relative slack on the reach), so a row it drops has no pixel that
-    ``_pixel`` would take, at this best or any higher one.
+    relative slack on the reach), so a quarter it drops has no pixel that
+    ``_pixel`` would take, at this best or any higher one. Tile entries past
+    the image hold the fill height (below -1e30), which no lane takes.
     """
-    z = ln.f64(zmap4[a, g], 4)
-    b0 = g * 4
-    px = ti.Vector([xs[b0 + k] for k in ti.static(range(4))])
-    dx = px - cx
-    d2 = dx * dx + dy2
+    z = ti.Vector([ti.cast(zv[k], ti.f64) for k in ti.static(range(16))])
+    pxs = [xs[b0 + k] for k in ti.static(range(4))]
+    pys = [ys[a0 + t] for t in ti.static(range(4))]
+    dx = ti.Vector([pxs[k] for t in ti.static(range(4)) for k in ti.static(range(4))]) - cx
+    dy = ti.Vector([pys[t] for t in ti.static(range(4)) for k in ti.static(range(4))]) - cy
+    d2 = dx * dx + dy * dy
     q = r2 - d2
     gap = best - z - 2.0e-9 * (1.0 + ti.abs(best))
     clear = ln.i32(gap > 0.0) * ln.i32(q < gap * gap * (1.0 - 2.0e-9))
     cand = ln.i32(z > -1.0e30) * ln.i32(d2 <= r2 * (1.0 + 1.0e-12)) * (1 - clear)
-    return cand[0] | cand[1] | cand[2] | cand[3]
+    return cand.max()
 
 
 @ti.func
-def _drop(xyz: ti.template(), zmap: ti.template(), zmap4: ti.template(), block_max: ti.template(),
+def _drop(xyz: ti.template(), zt: ti.template(), zt16: ti.template(), h: ti.i32, w: ti.i32, block_max: ti.template(),
           quarter_max: ti.template(), block: ti.i32, x0: ti.f64, y0: ti.f64, res: ti.f64, radius: ti.f64,
           z_out: ti.template(), pixel_out: ti.template(), xs: ti.template(), ys: ti.template(), lanes: ti.template()):
-    """The body of ``drop`` and ``drop_lanes``: with ``lanes``, each quarter row is one 4-vector group
-    of ``zmap4`` (block 8, W a multiple of 4), tested in lanes before its pixels are."""
-    h = zmap.shape[0]
-    w = zmap.shape[1]
+    """The body of ``drop`` and ``drop_lanes``: with ``lanes``, each quarter's tile (block 8: 4 x 4, one
+    16-vector of ``zt16``) is tested in lanes before its pixels are."""
     bh = block_max.shape[0]
     bw = block_max.shape[1]
     k = ti.cast(radius * res, ti.i32) + 1
@@ -114,15 +117,20 @@ def _drop(xyz: ti.template(), zmap: ti.template(), zmap4: ti.template(), block_m
                         b0_ = qb * half
                         if (a0_ < h and b0_ < w
                                 and _may_reach(a0_, b0_, half, quarter_max[qa, qb], cx, cy, best, xs, ys, r2)):
-                            for a in range(a0_, ti.min(h, a0_ + half)):
-                                py = ys[a]
-                                dy2 = (py - cy) * (py - cy)
-                                go = 1
-                                if ti.static(lanes):
-                                    go = _row_may_reach(zmap4, xs, a, qb, cx, dy2, r2, best)
-                                if go != 0:
-                                    for b in range(b0_, ti.min(w, b0_ + half)):
-                                        _pixel(zmap, xs, a, b, cx, cy, dy2, r2, best, bi, bj)
+                            go = 1
+                            if ti.static(lanes):
+                                go = _tile_may_reach(zt16[qa, qb], xs, ys, a0_, b0_, cx, cy, r2, best)
+                            if go != 0:  # the quarter's pixels in row-major order, from its tile
+                                for ta in range(half):
+                                    a = a0_ + ta
+                                    if a < h:
+                                        py = ys[a]
+                                        dy2 = (py - cy) * (py - cy)
+                                        for tb in range(half):
+                                            b = b0_ + tb
+                                            if b < w:
+                                                _pixel(zt[qa, qb, ta * half + tb], xs, a, b, cx, cy, dy2, r2, best,
+                                                       bi, bj)
         z_out[i] = best
         pixel_out[i, 0] = bi
         pixel_out[i, 1] = bj
@@ -131,7 +139,9 @@ def _drop(xyz: ti.template(), zmap: ti.template(), zmap4: ti.template(), block_m
 @ti.kernel
 def drop(
     xyz: ti.types.ndarray(dtype=ti.f64, ndim=2),
-    zmap: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    zt: ti.types.ndarray(dtype=ti.f32, ndim=3),
+    h: ti.i32,
+    w: ti.i32,
     block_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
     quarter_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
     block: ti.i32,
@@ -146,19 +156,22 @@ def drop(
 ):
     """z_out[i] = max(xyz[i, 2], drop height); pixel_out[i] = touched (row, col) when higher, else -1.
 
+    zt : the (H, W) Z-map in quarter tiles, as ``drop_grid`` writes it;
     xs, ys : (bw B,), (bh B,) float64 scratch, filled here with the pixel
     centres (mm) of every column and row of the blocks (``ball.fill_centres``), so a
     pixel test looks its centre up instead of dividing by the resolution.
     Called inside ``tpath.runtime.kernel_settings()``, as ``drop_lanes``.
     """
-    _drop(xyz, zmap, zmap, block_max, quarter_max, block, x0, y0, res, radius, z_out, pixel_out, xs, ys, False)
+    _drop(xyz, zt, zt, h, w, block_max, quarter_max, block, x0, y0, res, radius, z_out, pixel_out, xs, ys, False)
 
 
 @ti.kernel
 def drop_lanes(
     xyz: ti.types.ndarray(dtype=ti.f64, ndim=2),
-    zmap: ti.types.ndarray(dtype=ti.f32, ndim=2),
-    zmap4: ti.types.ndarray(dtype=ln.F4, ndim=2),
+    zt: ti.types.ndarray(dtype=ti.f32, ndim=3),
+    zt16: ti.types.ndarray(dtype=F16, ndim=2),
+    h: ti.i32,
+    w: ti.i32,
     block_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
     quarter_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
     block: ti.i32,
@@ -171,13 +184,12 @@ def drop_lanes(
     xs: ti.types.ndarray(dtype=ti.f64, ndim=1),
     ys: ti.types.ndarray(dtype=ti.f64, ndim=1),
 ):
-    """``drop`` with each quarter row's 4 pixels tested in SIMD lanes first; the same results, bit for bit.
+    """``drop`` with each 4 x 4 quarter's tile tested in SIMD lanes first; the same results, bit for bit.
 
-    zmap4 : zmap's buffer as (H, W / 4) 4-vectors (W a multiple of 4);
-    block 8 (quarters of 4 x 4). Called inside
-    ``tpath.runtime.kernel_settings(lanes=True)``.
+    zt16 : zt's buffer as (QH, QW) 16-vectors (block 8; the buffer 64-byte
+    aligned). Called inside ``tpath.runtime.kernel_settings(lanes=True)``.
     """
-    _drop(xyz, zmap, zmap4, block_max, quarter_max, block, x0, y0, res, radius, z_out, pixel_out, xs, ys, True)
+    _drop(xyz, zt, zt16, h, w, block_max, quarter_max, block, x0, y0, res, radius, z_out, pixel_out, xs, ys, True)
 
 
 @ti.kernel
@@ -186,15 +198,19 @@ def drop_grid(
     mask: ti.types.ndarray(dtype=ti.u8, ndim=2),
     fill: ti.f32,
     q: ti.i32,
-    z_out: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    z_out: ti.types.ndarray(dtype=ti.f32, ndim=3),
     quarter_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
     block_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
 ):
-    """z_out = z on the mask, ``fill`` elsewhere; the maxima of its q x q quarters and 2q x 2q blocks.
+    """z_out = z on the mask, ``fill`` elsewhere, in quarter tiles; the maxima of its q x q quarters and
+    2q x 2q blocks.
 
-    z, mask, z_out : (H, W); quarter_max : (2 ceil(H/2q), 2 ceil(W/2q));
-    block_max : (ceil(H/2q), ceil(W/2q)); pixels past the image count as
-    ``fill``. One pass over the image, quarter rows in parallel.
+    z, mask : (H, W); z_out : (QH, QW, q q), quarter (qi, qj)'s pixels in
+    row-major order (the drop-cutter reads a quarter from one stretch of
+    memory: 64 bytes for q = 4), entries past the image ``fill``;
+    quarter_max : (QH, QW) = (2 ceil(H/2q), 2 ceil(W/2q)); block_max :
+    (ceil(H/2q), ceil(W/2q)); pixels past the image count as ``fill``. One
+    pass over the image, quarter rows in parallel.
     """
     h = z.shape[0]
     w = z.shape[1]
@@ -204,15 +220,14 @@ def drop_grid(
             m = fill
             for a in range(q):
                 i = qi * q + a
-                if i < h:
-                    for b in range(q):
-                        j = qj * q + b
-                        if j < w:
-                            v = fill
-                            if mask[i, j] != 0:
-                                v = z[i, j]
-                            z_out[i, j] = v
-                            m = ti.max(m, v)
+                for b in range(q):
+                    j = qj * q + b
+                    v = fill
+                    if i < h and j < w:
+                        if mask[i, j] != 0:
+                            v = z[i, j]
+                    z_out[qi, qj, a * q + b] = v
+                    m = ti.max(m, v)
             quarter_max[qi, qj] = m
     for bi in range(block_max.shape[0]):
         for bj in range(block_max.shape[1]):

@@ -26,7 +26,13 @@ def test_drop_grid_kernel_equals_numpy_twin(seed, h, w):
     got = _drop_grid(zm)
     want = drop_grid_reference(z, mask, block=BLOCK)
     assert got[3] == BLOCK
-    for a, b in zip(got[:3], want):
+    q = BLOCK // 2
+    tiles = got[0]  # (QH, QW, q q): each quarter's pixels in row-major order, -3e38 past the image
+    qh, qw = tiles.shape[:2]
+    flat = tiles.reshape(qh, qw, q, q).transpose(0, 2, 1, 3).reshape(qh * q, qw * q)
+    np.testing.assert_array_equal(flat[:h, :w], want[0])
+    assert np.all(flat[h:] == np.float32(-3.0e38)) and np.all(flat[:, w:] == np.float32(-3.0e38))
+    for a, b in zip(got[1:3], want[1:]):
         np.testing.assert_array_equal(a, b)
     assert _drop_grid(zm) is got  # cached per Z-map
 
@@ -120,9 +126,7 @@ def test_drop_lanes_kernel_equals_one_pixel_kernel(seed):
     k = rng.uniform(0.6, 1.6)
     zm, X, Y = grid_zmap(lambda X, Y: 0.8 * np.sin(k * X) * np.cos(0.7 * Y) + 0.3 * X, xlim=(0, 8), ylim=(0, 6),
                          resolution=10.0, mask_fn=lambda X, Y: (X - 4) ** 2 + (Y - 3) ** 2 < 9 + 3 * np.sin(5 * X))
-    w = zm.z.shape[1] // 4 * 4  # a width of whole 4-vectors
-    zm = ZMap(z=np.ascontiguousarray(zm.z[:, :w]), mask=np.ascontiguousarray(zm.mask[:, :w]), origin_mm=zm.origin_mm,
-              resolution=zm.resolution)
+    w = zm.z.shape[1] - 3  # any width: the quarters' tiles are padded
     d = differentials(zm.z, zm.mask, resolution=zm.resolution)
     rows, cols = rng.uniform(0, zm.z.shape[0], 300), rng.uniform(0, w, 300)
     z, gx, gy = bilinear_many((zm.z, d.gx, d.gy), rows, cols)
@@ -130,16 +134,19 @@ def test_drop_lanes_kernel_equals_one_pixel_kernel(seed):
     x, y = zm.xy_of(rows[ok], cols[ok])
     centre = np.c_[x, y, z[ok]] + normals(gx[ok], gy[ok])
     centre[::3, 2] -= rng.uniform(0, 2, centre[::3].shape[0])  # some balls well inside the surface
+    zm = ZMap(z=np.ascontiguousarray(zm.z[:, :w]), mask=np.ascontiguousarray(zm.mask[:, :w]), origin_mm=zm.origin_mm,
+              resolution=zm.resolution)
     zg, bmax, qmax, block = _drop_grid(zm)
-    assert block == 8 and zg.shape[1] % 4 == 0
+    assert block == 8 and zg.shape[2] == 16 and zg.ctypes.data % 64 == 0
+    h = zm.z.shape[0]
     out = []
     for lanes in (False, True):
         zc, pix = np.empty(centre.shape[0]), np.empty((centre.shape[0], 2), np.int32)
         xs, ys = np.empty(bmax.shape[1] * block), np.empty(bmax.shape[0] * block)
-        args = (bmax, qmax, block, zm.origin_mm[0], zm.origin_mm[1], zm.resolution, 1.0, zc, pix, xs, ys)
+        args = (h, w, bmax, qmax, block, zm.origin_mm[0], zm.origin_mm[1], zm.resolution, 1.0, zc, pix, xs, ys)
         with runtime.kernel_settings(lanes=lanes):
             if lanes:
-                dropcutter.drop_lanes(np.ascontiguousarray(centre), zg, zg.reshape(zg.shape[0], -1, 4), *args)
+                dropcutter.drop_lanes(np.ascontiguousarray(centre), zg, zg, *args)
             else:
                 dropcutter.drop(np.ascontiguousarray(centre), zg, *args)
         out.append((zc, pix))

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .arrays import lanes_fit, mask_u8
+from .arrays import aligned_empty, mask_u8
 from .zmap import ZMap
 
 
@@ -19,7 +19,8 @@ BLOCK = 8  # pixels per side of the drop-cutter's pruning blocks
 
 
 def _drop_grid(zm: ZMap) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-    """The Z-map with -3e38 outside the mask, its 8 x 8 block and 4 x 4 quarter maxima, once per Z-map.
+    """The Z-map with -3e38 outside the mask in 4 x 4 quarter tiles ((QH, QW, 16), ``kernels.dropcutter.drop_grid``),
+    its 8 x 8 block and 4 x 4 quarter maxima, once per Z-map.
 
     The region path and both iso-planar benchmarks lift their balls over the
     same Z-map; the grid is kept on the ZMap object, tied to its ``z`` and
@@ -34,7 +35,8 @@ def _drop_grid(zm: ZMap) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     runtime.ensure_init()
     h, w = zm.z.shape
     nbi, nbj = -(-h // BLOCK), -(-w // BLOCK)
-    z = np.empty((h, w), dtype=np.float32)
+    q = BLOCK // 2
+    z = aligned_empty((2 * nbi, 2 * nbj, q * q), np.float32)  # quarter tiles, each 64-byte aligned for q = 4
     qmax = np.empty((2 * nbi, 2 * nbj), dtype=np.float32)
     bmax = np.empty((nbi, nbj), dtype=np.float32)
     dropcutter.drop_grid(
@@ -80,10 +82,11 @@ def lift_gouges(zm: ZMap, cc: np.ndarray, normal: np.ndarray, sel: np.ndarray, *
     start = np.ascontiguousarray(centre.copy())
     start[:, 2] += tol_mm  # only heights above the ball's own centre (plus tol) matter
     xs, ys = np.empty(bmax.shape[1] * block), np.empty(bmax.shape[0] * block)  # pixel centres, filled by the kernel
-    args = (bmax, qmax, block, zm.origin_mm[0], zm.origin_mm[1], zm.resolution, float(radius_mm), zc, pix, xs, ys)
-    if block == 8 and lanes_fit(z):  # a quarter row is one 4-vector
+    h, w = zm.z.shape
+    args = (h, w, bmax, qmax, block, zm.origin_mm[0], zm.origin_mm[1], zm.resolution, float(radius_mm), zc, pix, xs, ys)
+    if block == 8 and not runtime.is_gpu() and z.ctypes.data % 64 == 0:  # a quarter's tile is one 16-vector
         with runtime.kernel_settings(lanes=True):
-            dropcutter.drop_lanes(start, z, z.reshape(z.shape[0], -1, 4), *args)
+            dropcutter.drop_lanes(start, z, z.reshape(z.shape[0], z.shape[1], 16), *args)
     else:
         with runtime.kernel_settings():  # as the lanes kernel: no fast math
             dropcutter.drop(start, z, *args)
