@@ -115,14 +115,14 @@ def test_block_means_equal_numpy_twin(f, shape):
     assert np.array_equal(out, np.where(mask, small[yy // f, xx // f], 0).astype(np.float32))
 
 
-@pytest.mark.parametrize("res", [10.0, 40.0])
+@pytest.mark.parametrize("res", [20.0, 40.0])
 def test_decimated_curvature_is_the_twin_on_block_means(res):
     # the decimated path is exactly: block means, the full-resolution kernel on them, each block's value to its pixels
     from tpath._reference import block_means_reference
 
     zm, X, Y = grid_zmap(lambda X, Y: 5.0 - 0.02 * (X - 3) ** 2 - 0.01 * (Y + 2) ** 2 + 0.3 * np.sin(0.2 * X), resolution=res)
     d = differentials(zm.z, zm.mask, resolution=zm.resolution)
-    f = int(2.0 * res // 10)
+    f = int(2.0 * res // 20)
     assert f >= 2
     got = convex_curvature(d.gx, d.gy, zm.mask, resolution=res, scale_mm=2.0)
     gxs, gys, on = block_means_reference(d.gx, d.gy, zm.mask, f)
@@ -133,7 +133,7 @@ def test_decimated_curvature_is_the_twin_on_block_means(res):
     assert np.max(np.abs(got - want)) <= 1e-6 * float(want.max()) and want.max() > 0
 
 
-@pytest.mark.parametrize("res", [7.0, 10.0, 23.0])  # full-size curvature (f = 1), and on 2 x 2 and 4 x 4 blocks
+@pytest.mark.parametrize("res", [10.0, 23.0, 41.0])  # full-size curvature (f = 1), and on 2 x 2 and 4 x 4 blocks
 def test_region_curvature_is_the_per_region_maximum_of_the_image(res):
     from tpath.label_stats import label_stats
     from tpath.stepover import region_curvature
@@ -154,3 +154,15 @@ def test_region_curvature_is_the_per_region_maximum_of_the_image(res):
     want = np.maximum(label_stats(labels, kappa, n, exclude=exclude).max, 0.0)
     got = region_curvature(labels, d.gx, d.gy, mask, n, resolution=res, scale_mm=2.0, exclude=exclude)
     assert np.array_equal(got, want) and want[15] == 0 and np.count_nonzero(want) >= 10
+
+
+def test_curvature_at_the_papers_resolution_is_the_full_size_one():
+    # 10 px/mm and R = 2 mm (20 px across the ball): no block averaging, whose coarser curvature let the
+    # scallop of the bundled face relief grow from 0.26 to 0.36 mm
+    from tpath._reference import convex_curvature_reference
+
+    zm, X, Y = grid_zmap(lambda X, Y: 0.6 * np.sin(1.7 * X) * np.cos(1.3 * Y), resolution=10.0)
+    d = differentials(zm.z, zm.mask, resolution=zm.resolution)
+    got = convex_curvature(d.gx, d.gy, zm.mask, resolution=10.0, scale_mm=2.0)
+    want = convex_curvature_reference(d.gx, d.gy, zm.mask, resolution=10.0, scale_mm=2.0)
+    assert np.array_equal(got > 0, want > 0) and np.max(np.abs(got - want)) <= 1e-5 * float(want.max())

@@ -45,8 +45,12 @@ def step_mm(radius_mm: float, scallop_mm: float, kappa_per_mm: float = 0.0) -> f
 
 
 def _decimation(scale_mm: float, resolution: float) -> int:
-    """Block size f of the curvature: the ball's scale needs no more than ~10 px across it."""
-    return max(1, int(scale_mm * resolution // 10))
+    """Block size f of the curvature: the ball's scale needs no more than ~20 px across it.
+
+    (At ~10 px across it the curvature of finely detailed parts comes out low: on the bundled face relief the
+    region path's largest scallop went from 0.26 to 0.36 mm.)
+    """
+    return max(1, int(scale_mm * resolution // 20))
 
 
 def _block_curvature(gx, gy, m: np.ndarray, f: int, *, resolution: float, scale_mm: float) -> np.ndarray:
@@ -74,7 +78,7 @@ def convex_curvature(
     averaged over a window of ``scale_mm`` and differenced over the same
     distance; the Hessian's most negative eigenvalue, divided by
     sqrt(1 + |grad z|^2), is the convex curvature (conservative on slopes).
-    Images finer than 10 px across the scale are averaged over f x f blocks
+    Images finer than 20 px across the scale are averaged over f x f blocks
     first (``tpath.kernels.blocks``) and each block's curvature given back to its pixels.
     Taichi kernel ``tpath.kernels.boxfilter.convex_curvature``; numpy twin in
     ``tpath._reference``.
