@@ -200,6 +200,23 @@ def smooth_masked(
                         out[o2, j] = val
 
 
+@ti.func
+def _kappa(b: ti.template(), mask: ti.template(), i: ti.i32, j: ti.i32, d: ti.i32, span: ti.f32, h: ti.i32,
+           w: ti.i32) -> ti.f32:
+    """``convex_curvature``'s value at pixel (i, j) from the mean-gradient image b; 0 where undefined."""
+    k = ti.f32(0.0)
+    if (mask[i, j] != 0 and b[i, 3 * j] > 0.0 and d <= i < h - d and d <= j < w - d
+            and b[i, 3 * (j - d)] > 0.0 and b[i, 3 * (j + d)] > 0.0 and b[i - d, 3 * j] > 0.0 and b[i + d, 3 * j] > 0.0):
+        zxx = (b[i, 3 * (j + d) + 1] - b[i, 3 * (j - d) + 1]) / span
+        zyy = (b[i + d, 3 * j + 2] - b[i - d, 3 * j + 2]) / span
+        zxy = 0.5 * ((b[i + d, 3 * j + 1] - b[i - d, 3 * j + 1]) / span + (b[i, 3 * (j + d) + 2] - b[i, 3 * (j - d) + 2]) / span)
+        lam = 0.5 * (zxx + zyy) - ti.sqrt(0.25 * (zxx - zyy) ** 2 + zxy * zxy)
+        sx = b[i, 3 * j + 1]
+        sy = b[i, 3 * j + 2]
+        k = ti.max(-lam / ti.sqrt(1.0 + sx * sx + sy * sy), 0.0)
+    return k
+
+
 @ti.kernel
 def convex_curvature(
     gx: ti.types.ndarray(dtype=ti.f32, ndim=2),
@@ -214,8 +231,18 @@ def convex_curvature(
     b: ti.types.ndarray(dtype=ti.f32, ndim=2),
     out: ti.types.ndarray(dtype=ti.f32, ndim=2),
     rep: ti.i32,
+    labels: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    exclude: ti.types.ndarray(dtype=ti.u8, ndim=2),
+    hi: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    reduce: ti.template(),
 ):
     """Largest convex normal curvature (1/mm, >= 0) at the box's scale; 0 outside the mask.
+
+    With ``reduce``, no image: hi[band, l] (-inf on entry, (n_bands, n)) gets
+    the largest value over the pixels of label l (0 <= l < n, labels
+    (H, W)) not in ``exclude`` (H, W) in each band of rows, the maxima the
+    image would give (out is not used); without it, labels, exclude and hi
+    are not used (pass any small arrays).
 
     a, b : (H, Wp) float32 scratch, Wp >= 3 W a multiple of STRIP; a_s : a
     as (H, Wp / STRIP) strips (``strips``). The mean
@@ -271,16 +298,29 @@ def convex_curvature(
                         b[o, j0 + 3 * t] = 0.0
                         b[o, j0 + 3 * t + 1] = ti.cast(acc[3 * t + 1], ti.f32)
                         b[o, j0 + 3 * t + 2] = ti.cast(acc[3 * t + 2], ti.f32)
-    for i in range(h):  # rows in parallel
-        for j in range(w):
-            k = ti.f32(0.0)
-            if (mask[i, j] != 0 and b[i, 3 * j] > 0.0 and d <= i < h - d and d <= j < w - d
-                    and b[i, 3 * (j - d)] > 0.0 and b[i, 3 * (j + d)] > 0.0 and b[i - d, 3 * j] > 0.0 and b[i + d, 3 * j] > 0.0):
-                zxx = (b[i, 3 * (j + d) + 1] - b[i, 3 * (j - d) + 1]) / span
-                zyy = (b[i + d, 3 * j + 2] - b[i - d, 3 * j + 2]) / span
-                zxy = 0.5 * ((b[i + d, 3 * j + 1] - b[i - d, 3 * j + 1]) / span + (b[i, 3 * (j + d) + 2] - b[i, 3 * (j - d) + 2]) / span)
-                lam = 0.5 * (zxx + zyy) - ti.sqrt(0.25 * (zxx - zyy) ** 2 + zxy * zxy)
-                sx = b[i, 3 * j + 1]
-                sy = b[i, 3 * j + 2]
-                k = ti.max(-lam / ti.sqrt(1.0 + sx * sx + sy * sy), 0.0)
-            out[i, j] = k
+    if ti.static(not reduce):
+        for i in range(h):  # rows in parallel
+            for j in range(w):
+                out[i, j] = _kappa(b, mask, i, j, d, span, h, w)
+    else:  # each label's maximum over its pixels, per band of rows (one task each, as kernels/labels.py)
+        n_bands = hi.shape[0]
+        n = hi.shape[1]
+        rows = (h + n_bands - 1) // n_bands
+        for t_b in range(n_bands * rep):
+            if t_b % rep != 0:
+                continue
+            band = t_b // rep
+            for i in range(band * rows, ti.min(h, band * rows + rows)):
+                cur = -1
+                m = ti.f64(-ti.math.inf)
+                for j in range(w):
+                    lab = labels[i, j]
+                    if 0 <= lab < n and exclude[i, j] == 0:
+                        if lab != cur:
+                            if cur >= 0:
+                                hi[band, cur] = ti.max(hi[band, cur], m)
+                            cur = lab
+                            m = -ti.math.inf
+                        m = ti.max(m, ti.cast(_kappa(b, mask, i, j, d, span, h, w), ti.f64))
+                if cur >= 0:
+                    hi[band, cur] = ti.max(hi[band, cur], m)

@@ -93,8 +93,22 @@ def convex_curvature(
         out = np.empty(m.shape, dtype=np.float32)
         blocks.spread_blocks(small, mask_u8(m), f, out)
         return out
+    return _full_size(gx, gy, m, resolution=resolution, scale_mm=scale_mm)
+
+
+_DUMMY_I32 = np.zeros((1, 1), dtype=np.int32)
+_DUMMY_U8 = np.zeros((1, 1), dtype=np.uint8)
+_DUMMY_F64 = np.zeros((1, 1), dtype=np.float64)
+
+
+def _full_size(gx, gy, m: np.ndarray, *, resolution: float, scale_mm: float, labels=None, exclude=None,
+               n: int = 0) -> np.ndarray:
+    """The full-size curvature image (H, W) float32, or with ``labels``, each label's maximum over its
+    pixels not in ``exclude`` ((n,) float64, -inf for none) without the image (Taichi
+    ``kernels.boxfilter.convex_curvature``)."""
     from . import runtime
     from .kernels import boxfilter
+    from .label_stats import N_BANDS
 
     runtime.ensure_init()
     w = max(1, int(round(scale_mm * resolution)))
@@ -104,7 +118,15 @@ def convex_curvature(
     wp = -(-3 * w0 // boxfilter.STRIP) * boxfilter.STRIP
     a = np.empty((h0, wp), dtype=np.float32)
     b = np.empty((h0, wp), dtype=np.float32)
-    out = np.empty((h0, w0), dtype=np.float32)
+    reduce = labels is not None
+    if reduce:
+        out = np.zeros((1, 1), dtype=np.float32)
+        lab = np.ascontiguousarray(labels, dtype=np.int32)
+        ex = mask_u8(exclude) if exclude is not None else np.zeros(lab.shape, np.uint8)
+        hi = np.full((max(1, min(N_BANDS, h0)), max(1, int(n))), -np.inf)
+    else:
+        out = np.empty((h0, w0), dtype=np.float32)
+        lab, ex, hi = _DUMMY_I32, _DUMMY_U8, _DUMMY_F64
     boxfilter.convex_curvature(
         np.ascontiguousarray(gx, dtype=np.float32),
         np.ascontiguousarray(gy, dtype=np.float32),
@@ -118,8 +140,12 @@ def convex_curvature(
         b,
         out,
         runtime.loop_rep(),
+        lab,
+        ex,
+        hi,
+        reduce,
     )
-    return out
+    return hi.max(axis=0)[: int(n)] if reduce else out
 
 
 def region_curvature(
@@ -128,18 +154,19 @@ def region_curvature(
 ) -> np.ndarray:
     """Per region (n_regions,): the largest :func:`convex_curvature` over its pixels (1/mm, >= 0; 0 for none).
 
-    ``exclude`` : (H, W) bool, pixels left out. Where the curvature is taken
-    on blocks, each region's maximum is read from the block image directly
-    (``kernels.blocks.label_block_max``), without the full-size image.
+    ``exclude`` : (H, W) bool, pixels left out. No full-size curvature image
+    is made: at full size each region's maximum is taken in the curvature's
+    last pass, and on blocks it is read from the block image
+    (``kernels.blocks.label_block_max``).
     """
     m = np.asarray(mask, dtype=bool)
     n = int(n_regions)
     if n == 0:
         return np.zeros(0)
     f = _decimation(scale_mm, resolution)
-    if f == 1:
-        kappa = convex_curvature(gx, gy, m, resolution=resolution, scale_mm=scale_mm)
-        return np.maximum(label_stats(labels, kappa, n, exclude=exclude).max, 0.0)
+    if f == 1:  # each region's maximum in the curvature's last pass, without the image
+        return np.maximum(_full_size(gx, gy, m, resolution=resolution, scale_mm=scale_mm, labels=labels,
+                                     exclude=exclude, n=n), 0.0)
     from . import runtime
     from .kernels import blocks
     from .label_stats import N_BANDS
