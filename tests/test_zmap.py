@@ -113,3 +113,18 @@ def test_widened_adds_background_columns_only():
     assert np.all(np.isnan(wz.z[:, 21:])) and not wz.mask[:, 21:].any()
     assert widened(wz) is wz and widened(zm, 7) is zm  # already whole blocks
     assert widened(zm, 4).shape == (3, 24)
+
+
+def test_widened_raster_is_the_widened_image():
+    # rasterising the wider grid gives the W-wide Z-map with background columns added, bit for bit
+    from tpath.zmap import cropped, image_shape, widened, zmap
+
+    s = Surface.from_function(lambda x, y: 3 + 0.2 * np.sin(x) * y, (0, 10.3), (0, 8), (23, 17), name="hf")
+    plain = zmap(s, 5.0, 1.0)
+    wide = zmap(s, 5.0, 1.0, columns_multiple=16)
+    assert plain.shape[1] % 16 != 0 and wide.shape[1] % 16 == 0 and image_shape(s, 5.0, 1.0) == plain.shape
+    ref = widened(plain)
+    assert wide.shape == ref.shape and wide.origin_mm == ref.origin_mm
+    assert np.array_equal(wide.z, ref.z, equal_nan=True) and np.array_equal(wide.mask, ref.mask)
+    back = cropped(wide, plain.shape[1])
+    assert np.array_equal(back.z, plain.z, equal_nan=True) and np.array_equal(back.mask, plain.mask)

@@ -23,7 +23,6 @@ import math
 import numpy as np
 
 from .arrays import mask_u8
-from .label_stats import label_stats
 
 
 def step_mm(radius_mm: float, scallop_mm: float, kappa_per_mm: float = 0.0) -> float:
@@ -86,7 +85,6 @@ def convex_curvature(
     m = np.asarray(mask, dtype=bool)
     f = _decimation(scale_mm, resolution)
     if f > 1:
-        from . import runtime
         from .kernels import blocks
 
         small = _block_curvature(gx, gy, m, f, resolution=resolution, scale_mm=scale_mm)
@@ -182,13 +180,3 @@ def region_curvature(
 def steps_for(kmax: np.ndarray, *, radius_mm: float, scallop_mm: float) -> np.ndarray:
     """The side step ds (mm) for each curvature of ``kmax`` (1/mm), :func:`step_mm`."""
     return np.array([step_mm(radius_mm, scallop_mm, k) for k in np.asarray(kmax, dtype=np.float64)])
-
-
-def region_steps(
-    labels: np.ndarray, kappa: np.ndarray, n_regions: int, *, radius_mm: float, scallop_mm: float, exclude: np.ndarray | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """Per region: the largest convex curvature (1/mm) and the step ds (mm) for it."""
-    kmax = np.zeros(n_regions)
-    if n_regions:
-        kmax = np.maximum(label_stats(labels, kappa, n_regions, exclude=exclude).max, 0.0)
-    return kmax, steps_for(kmax, radius_mm=radius_mm, scallop_mm=scallop_mm)
