@@ -243,7 +243,7 @@ def _scan(
     the triangle in float64, clamped to the triangle's z range.
 
     occl = 0: keep the highest height per covered centre in zmap (NaN = none yet);
-    ``cov`` counts the centres f covers.
+    occl = 2: the same, and ``cov`` counts the centres f covers.
     occl = 1: count (covered, hidden) centres of f if it faces up in the file's
     winding, zmap being read only (hidden: mask set and zmap > z + tol).
     """
@@ -322,7 +322,8 @@ def _scan(
                         if mask[iy, ix] != 0 and ti.cast(zmap[iy, ix], ti.f64) > z + tol:
                             hid += 1
                 else:
-                    cov += cb - ca + 1
+                    if occl == 2:
+                        cov += cb - ca + 1
                     for ix in range(ca, cb + 1):
                         zf = ti.cast(ti.min(ti.max(vz0 + (zr + nx * (xs[ix] - vx0)) * inv, zlo), zhi), ti.f32)
                         cur = zmap[iy, ix]
@@ -360,9 +361,10 @@ def scan_bands(
 
     mode 0 (raster): the Z-map (H, W) float32 mm, NaN where no face covers the
     centre; zmap needs no initialisation (the host derives the mask as
-    ``zmap == zmap``); covered (F,) int32, zero on entry, gets the pixel
-    centres each face covers (any orientation: their sum is the number of
-    (face, centre) pairs); mask and hidden are not used (pass any small arrays).
+    ``zmap == zmap``); mask, covered, hidden are not used (pass any small
+    arrays). mode 2: the same, and covered (F,) int32, zero on entry, gets
+    the pixel centres each face covers (any orientation: their sum is the
+    number of (face, centre) pairs).
 
     mode 1 (occlusion): per face, the pixel centres it covers (covered) and
     those where the Z-map lies more than tol above it (hidden), counted only
@@ -383,7 +385,7 @@ def scan_bands(
         while b < n_bands:
             ra = b * band_rows
             rb = ti.min(ra + band_rows, h) - 1
-            if mode == 0:
+            if mode != 1:
                 for iy in range(ra, rb + 1):
                     for ix in range(w):
                         zmap[iy, ix] = ti.math.nan

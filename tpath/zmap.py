@@ -168,11 +168,10 @@ def rasterise(
     band_rows = BAND_ROWS
     start, band_tris, tri_r0, tri_r1 = bins if bins is not None else _bins(verts, tris, x0, y0, res, h, w, band_rows)
     z = np.empty((h, w), dtype=np.float32)
-    if covers is None:
-        covers = np.zeros(tris.shape[0], dtype=np.int32)
     raster.scan_bands(
         verts, tris, _centres(x0, res, w), _centres(y0, res, h), start, band_tris, tri_r0, tri_r1, band_rows, x0, res,
-        0, 0.0, z, _DUMMY_U8, covers, _DUMMY_I32, _slots(start.shape[0] - 1), runtime.loop_rep(),
+        0 if covers is None else 2, 0.0, z, _DUMMY_U8, _DUMMY_I32 if covers is None else covers, _DUMMY_I32,
+        _slots(start.shape[0] - 1), runtime.loop_rep(),
     )
     mask = np.equal(z, z)  # False exactly on NaN: no face covers the centre
     return z, mask
