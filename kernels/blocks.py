@@ -1,6 +1,6 @@
 """Block averages of a masked gradient and their spread back to the image (``tpath.stepover.convex_curvature``).
 
-The curvature at the ball's scale needs no more than about 10 pixels across
+The curvature at the ball's scale needs no more than about 20 pixels across
 that scale, so finer images are averaged over f x f blocks first, the
 curvature taken on the small image, and each block's value given back to
 its pixels:

@@ -5,9 +5,10 @@ T(gamma) = (sin b cos g, sin b sin g, cos b); the kernel finds the gamma in
 (-pi, pi] that minimises the angle between T and the unit normal n, i.e.
 maximises f(g) = sin b (nx cos g + ny sin g) + cos b nz. It scans 16
 evenly spaced angles (their cosines and sines by rotation), so the best one
-lies within 11.25 degrees of the optimum, then refines it by N_NEWTON = 4 Newton steps
+lies within 11.25 degrees of the optimum, then refines it by N_NEWTON = 6 Newton steps
 on f'(g) = 0 (f is a sinusoid: an error e becomes about e^3 / 3 per step,
-0.2 -> 3e-3 -> 8e-9 -> 0, so the fourth step is a margin). The result
+0.2 -> 3e-3 -> 8e-9 -> 0; the last steps move gamma by an ulp at most, and
+are kept so that the tool paths stay the same bits). The result
 agrees with the closed form atan2(ny, nx) to ~1e-12 rad in float64.
 
 Points whose normal has no horizontal component (|n_xy| <= pole_tol), or
@@ -18,7 +19,7 @@ host holds the previous value. Checked on x64 (CPU).
 import taichi as ti
 
 N_SCAN = 16  # sample angles before the Newton refinement
-N_NEWTON = 4  # Newton steps after it
+N_NEWTON = 6  # Newton steps after it
 
 
 @ti.kernel

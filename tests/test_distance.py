@@ -392,3 +392,15 @@ def test_bounded_distance_field_is_exact_within_the_bound():
     assert np.isposinf(db[~near]).all() and near.any() and (~near).any()
     with pytest.raises(ValueError, match="within"):
         distance_field(s, within=float("nan"))
+
+
+@pytest.mark.parametrize("within", [np.inf, 1e200, 1e12, 300.0])
+def test_a_bound_past_the_image_bounds_nothing(within):
+    rng = np.random.default_rng(3)
+    s = rng.random((40, 50)) < 0.01
+    s[5, 5] = True
+    d, idx = nearest_seed(s, method="exact")
+    db, ib = nearest_seed(s, method="exact", within=within)
+    np.testing.assert_array_equal(db, d)
+    np.testing.assert_array_equal(ib, idx)
+    np.testing.assert_array_equal(distance_field(s, method="exact", within=within), d)

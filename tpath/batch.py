@@ -401,7 +401,7 @@ def _init_local_worker(arch: str, threads: int, config_json: str, planner: str) 
     from . import runtime
 
     os.environ["TPATH_THREADS"] = str(threads)
-    runtime.init(arch, threads=threads)
+    runtime.init(arch, threads=threads, freeze_gc=True)  # a process of its own
     _worker_state.update(config=Config.from_json(config_json), planner=_load_planner(planner), arch=arch)
 
 

@@ -601,7 +601,7 @@ def status(key):  # kB, this process only (ru_maxrss would carry the parent's pe
     return -1
 
 
-runtime.init(sys.argv[1])
+runtime.init(sys.argv[1], freeze_gc=True)
 side = int(sys.argv[2])
 s = paper_part(0)
 cfg = region_only_config(**{"image.resolution_px_per_mm": side / 102.0})  # 100 mm part + 2 x 1 mm margin
@@ -785,7 +785,7 @@ def run_bench(
     """
     from . import runtime
 
-    runtime.init(arch)
+    runtime.init(arch, freeze_gc=True)  # the bench's own process, as a batch worker
     mode = "full" if full else "quick" if quick else "default"
     cfg = dict(SIZES[mode])
     for k, v in (("zmap_tris", zmap_tris), ("zmap_sides", zmap_sides), ("edt_sides", edt_sides),

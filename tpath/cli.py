@@ -125,7 +125,7 @@ def plan(
             raise fail(f"{file}: no such file")
         if file.is_dir():
             raise fail(f"{file}: is a directory; use `tpath run {file}` for a catalogue")
-        runtime.init(arch)
+        runtime.init(arch, freeze_gc=True)
         result = plan_file(file, cfg, root=file.parent)
         dest = out if out is not None else file.with_suffix(".h5")
         write_part(dest, result)

@@ -25,9 +25,8 @@ exact kernel is exact far beyond that).
 
 from __future__ import annotations
 
-import math
-
 import logging
+import math
 
 import numpy as np
 
@@ -114,7 +113,8 @@ def nearest_seed(seeds, *, method: str = "auto", within: float | None = None) ->
     index : (H, W) int32
         ``row * W + col`` of a nearest seed (``np.unravel_index(index,
         seeds.shape)`` gives row, column); when several seeds are equally
-        near, any one of them; -1 everywhere when there is no seed.
+        near, any one of them; -1 everywhere when there is no seed (and,
+        with ``within``, where none is that near).
     """
     _check_within(within)
     return _run(seeds, method, want_index=True, within=within)
@@ -188,16 +188,16 @@ def _exact(seeds_u8: np.ndarray, want_index: bool, *, within: float | None = Non
     done = column_pass(seeds_u8, out)
     # squared distances are integers: d <= within exactly when d2 <= floor(within^2) (up to float rounding
     # of within^2 itself, which the integer search below corrects)
+    # a bound at or past the image's size bounds nothing (and +inf or a huge one needs no integer search)
+    bounded = within is not None and float(within) < h + w
     far2 = -1
-    if within is not None:
+    if bounded:
         far2 = int(math.floor(float(within) ** 2))
         while far2 >= 0 and math.sqrt(far2) > within:
             far2 -= 1
         while math.sqrt(far2 + 1) <= within:
             far2 += 1
-        far2 = min(far2, 2 * (h + w) ** 2)  # beyond every pixel pair: no bound (and no int64 overflow)
-    k.edt_exact(seeds_u8, out, v, rv, fv, z, block, index, want_index, runtime.loop_rep(), not done, far2,
-                within is not None)
+    k.edt_exact(seeds_u8, out, v, rv, fv, z, block, index, want_index, runtime.loop_rep(), not done, far2, bounded)
     return out.view(np.float32), (index if want_index else None)
 
 

@@ -320,7 +320,9 @@ def partition(
     g, k = group_bins(theta, mask, epsilon=epsilon, nan_outside=nan_outside)
     islands, island_group, areas = _islands(g, crease)
     # one pass over the islands gives the statistics of the groups and of the regions, which are unions of
-    # them; with very many islands (a noisy part) the per-island tables would outgrow two passes
+    # them (counts, minima and maxima exactly; the float64 sums of a group's or region's several islands
+    # are added island by island, so a mean may differ from a direct sum in its last bit); with very many
+    # islands (a noisy part) the per-island tables would outgrow two passes
     by_island = island_group.shape[0] <= ISLAND_STATS_MAX
     ist = label_stats(islands, theta, island_group.shape[0]) if by_island else None
     if ist is None or areas is None:  # (crease pixels joined the island of their nearest pixel, maybe of another group)

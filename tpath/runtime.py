@@ -139,7 +139,7 @@ def _lighten_debug_info() -> None:
     ASTTransformerContext._tpath_light = True
 
 
-def init(arch: str | None = None, *, threads: int | None = None) -> str:
+def init(arch: str | None = None, *, threads: int | None = None, freeze_gc: bool = False) -> str:
     """Initialise Taichi once for this process and return the arch in use.
 
     Parameters
@@ -149,6 +149,13 @@ def init(arch: str | None = None, *, threads: int | None = None) -> str:
         returns the arch already chosen (asking for another one raises).
     threads : int, optional
         CPU threads Taichi may use; default ``$TPATH_THREADS`` or all cores.
+    freeze_gc : bool, optional
+        For a process tpath owns (the CLI, a batch worker): once Taichi has
+        started, move every object made so far out of the cyclic garbage
+        collector's way (``gc.freeze``). They live as long as the process,
+        and a full collection mid-plan would walk them all again (pauses of
+        up to ~20 ms). Not for a user's own process: objects frozen there are
+        never collected.
 
     Returns
     -------
@@ -202,9 +209,8 @@ def init(arch: str | None = None, *, threads: int | None = None) -> str:
             raise ConfigError(f"arch: {want} was asked for but Taichi could only start {chosen}")
         _state["arch"] = chosen
         _state["threads"] = threads
-        # the objects made so far (Taichi's modules and runtime) live as long as the process: keep the cyclic
-        # collector from walking them again in every full collection (pauses of up to ~20 ms mid-plan)
-        gc.freeze()
+        if freeze_gc:
+            gc.freeze()
         log.info("taichi initialised on %s with %d CPU threads", chosen, threads)
         return chosen
     raise ConfigError(f"arch: could not initialise Taichi on {want}: {last_error}")
