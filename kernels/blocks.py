@@ -21,6 +21,8 @@ Checked on x64 (CPU).
 
 import taichi as ti
 
+from . import labels as lb
+
 
 @ti.kernel
 def block_means(
@@ -128,14 +130,8 @@ def label_block_max(
                     if j < w:
                         lab = labels[i, j]
                         if 0 <= lab < n and exclude[i, j] == 0:
-                            if lab != cur:
-                                if cur >= 0:
-                                    hi[band, cur] = ti.max(hi[band, cur], m)
-                                cur = lab
-                                m = -ti.math.inf
                             v = ti.f64(0.0)
                             if mask[i, j] != 0:
                                 v = sv
-                            m = ti.max(m, v)
-            if cur >= 0:
-                hi[band, cur] = ti.max(hi[band, cur], m)
+                            lb.run_max(hi, band, lab, v, cur, m)
+            lb.run_max_end(hi, band, cur, m)

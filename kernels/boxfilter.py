@@ -33,6 +33,8 @@ twins: ``tpath._reference.smooth_theta_reference`` and
 import numpy as np
 import taichi as ti
 
+from . import labels as lb
+
 STRIP = 24  # columns per strip of a column pass: 12 pixels of 2 channels, 8 of 3
 
 
@@ -61,6 +63,15 @@ def _column_sums(src: ti.template(), acc: ti.template(), i: ti.i32, s: ti.i32, h
 
 
 @ti.func
+def _holds(cond, checked: ti.template()) -> ti.i32:
+    """cond where ``checked``, else 1 (a bound known to hold: the branch on it folds away)."""
+    r = 1
+    if ti.static(checked):
+        r = ti.cast(cond, ti.i32)
+    return r
+
+
+@ti.func
 def _row_step(theta: ti.template(), support: ti.template(), a: ti.template(), b: ti.template(), i: ti.i32, j: ti.i32,
               half: ti.i32, w: ti.i32, w2: ti.i32, w_img: ti.i32, acc0: ti.template(), acc1: ti.template(),
               bcc0: ti.template(), bcc1: ti.template(), checked: ti.template()):
@@ -68,54 +79,32 @@ def _row_step(theta: ti.template(), support: ti.template(), a: ti.template(), b:
     drop pixel j - 2 half - 1; its output o = j - half goes to ``a`` and into the second box (bcc), which
     drops o - 2 half - 1 and writes o - half to ``b``. ``checked`` False: every bound is known to hold
     (3 half + 1 <= j < min(W, w_img + half)), so none is tested."""
-    if ti.static(checked):
-        if j < w:
-            if support[i, j] != 0:
-                acc0 += ti.cast(theta[i, j], ti.f64)
-                acc1 += 1.0
-        k = j - 2 * half - 1
-        if 0 <= k < w:
-            if support[i, k] != 0:
-                acc0 -= ti.cast(theta[i, k], ti.f64)
-                acc1 -= 1.0
-        o = j - half  # first box's output, the second box's input
-        if 0 <= o < w2:
-            v0 = ti.f32(0.0)
-            v1 = ti.f32(0.0)
-            if o < w_img:
-                v0 = ti.cast(acc0, ti.f32)
-                v1 = ti.cast(acc1, ti.f32)
-            a[i, 2 * o] = v0
-            a[i, 2 * o + 1] = v1
-            bcc0 += ti.cast(v0, ti.f64)
-            bcc1 += ti.cast(v1, ti.f64)
-        k2 = o - 2 * half - 1
-        if k2 >= 0:
-            bcc0 -= ti.cast(a[i, 2 * k2], ti.f64)
-            bcc1 -= ti.cast(a[i, 2 * k2 + 1], ti.f64)
-        o2 = o - half
-        if o2 >= 0:
-            b[i, 2 * o2] = ti.cast(bcc0, ti.f32)
-            b[i, 2 * o2 + 1] = ti.cast(bcc1, ti.f32)
-    else:
+    if _holds(j < w, checked):
         if support[i, j] != 0:
             acc0 += ti.cast(theta[i, j], ti.f64)
             acc1 += 1.0
-        k = j - 2 * half - 1
+    k = j - 2 * half - 1
+    if _holds(0 <= k < w, checked):
         if support[i, k] != 0:
             acc0 -= ti.cast(theta[i, k], ti.f64)
             acc1 -= 1.0
-        o = j - half
-        v0 = ti.cast(acc0, ti.f32)
-        v1 = ti.cast(acc1, ti.f32)
+    o = j - half  # first box's output, the second box's input
+    if _holds(0 <= o < w2, checked):
+        v0 = ti.f32(0.0)
+        v1 = ti.f32(0.0)
+        if _holds(o < w_img, checked):
+            v0 = ti.cast(acc0, ti.f32)
+            v1 = ti.cast(acc1, ti.f32)
         a[i, 2 * o] = v0
         a[i, 2 * o + 1] = v1
         bcc0 += ti.cast(v0, ti.f64)
         bcc1 += ti.cast(v1, ti.f64)
-        k2 = o - 2 * half - 1
+    k2 = o - 2 * half - 1
+    if _holds(k2 >= 0, checked):
         bcc0 -= ti.cast(a[i, 2 * k2], ti.f64)
         bcc1 -= ti.cast(a[i, 2 * k2 + 1], ti.f64)
-        o2 = o - half
+    o2 = o - half
+    if _holds(o2 >= 0, checked):
         b[i, 2 * o2] = ti.cast(bcc0, ti.f32)
         b[i, 2 * o2 + 1] = ti.cast(bcc1, ti.f32)
 
@@ -316,11 +305,5 @@ def convex_curvature(
                 for j in range(w):
                     lab = labels[i, j]
                     if 0 <= lab < n and exclude[i, j] == 0:
-                        if lab != cur:
-                            if cur >= 0:
-                                hi[band, cur] = ti.max(hi[band, cur], m)
-                            cur = lab
-                            m = -ti.math.inf
-                        m = ti.max(m, ti.cast(_kappa(b, mask, i, j, d, span, h, w), ti.f64))
-                if cur >= 0:
-                    hi[band, cur] = ti.max(hi[band, cur], m)
+                        lb.run_max(hi, band, lab, ti.cast(_kappa(b, mask, i, j, d, span, h, w), ti.f64), cur, m)
+                lb.run_max_end(hi, band, cur, m)

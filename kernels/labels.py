@@ -31,6 +31,26 @@ def _flush(count: ti.template(), total: ti.template(), lo: ti.template(), hi: ti
     hi[band, lab] = ti.max(hi[band, lab], b)
 
 
+@ti.func
+def run_max(hi: ti.template(), band: ti.i32, lab: ti.i32, v: ti.f64, cur: ti.template(), m: ti.template()):
+    """Take value v of a pixel of label lab into a row's run (label cur, maximum m, both in registers):
+    a new label first folds the run's maximum into hi[band, cur]. ``run_max_end`` folds the last run.
+    (The per-label maxima of ``kernels.blocks.label_block_max`` and ``kernels.boxfilter.convex_curvature``.)"""
+    if lab != cur:
+        if cur >= 0:
+            hi[band, cur] = ti.max(hi[band, cur], m)
+        cur = lab
+        m = -ti.math.inf
+    m = ti.max(m, v)
+
+
+@ti.func
+def run_max_end(hi: ti.template(), band: ti.i32, cur: ti.i32, m: ti.f64):
+    """Fold a row's last run (see ``run_max``) into hi[band, cur]."""
+    if cur >= 0:
+        hi[band, cur] = ti.max(hi[band, cur], m)
+
+
 @ti.kernel
 def label_stats(
     labels: ti.types.ndarray(dtype=ti.i32, ndim=2),

@@ -86,7 +86,7 @@ def lift_gouges(zm: ZMap, cc: np.ndarray, normal: np.ndarray, sel: np.ndarray, *
     args = (h, w, bmax, qmax, block, zm.origin_mm[0], zm.origin_mm[1], zm.resolution, float(radius_mm), zc, pix, xs, ys)
     if block == 8 and not runtime.is_gpu() and z.ctypes.data % 64 == 0:  # a quarter's tile is one 16-vector
         with runtime.kernel_settings(lanes=True):
-            dropcutter.drop_lanes(start, z, z.reshape(z.shape[0], z.shape[1], 16), *args)
+            dropcutter.drop_lanes(start, z, z, *args)  # the tiles, also as 16-vectors
     else:
         with runtime.kernel_settings():  # as the lanes kernel: no fast math
             dropcutter.drop(start, z, *args)

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .surface import NZ_TOL, Surface
-from .zmap import ZMap, hidden_faces
+from .zmap import ZMap, hidden_faces, occlusion_tolerance
 
 
 @dataclass
@@ -59,7 +59,7 @@ def single_cover(surface: Surface, zm: ZMap) -> bool:
     v = surface.vertices
     if v.size == 0:
         return False
-    tol = max(1e-6, 1e-5 * float(np.ptp(v, axis=0).max()))  # hidden_faces' default tolerance
+    tol = occlusion_tolerance(v)
     zabs = float(np.abs(v[:, 2]).max())
     if zabs > 0 and tol < float(np.spacing(np.float32(zabs))):
         return False

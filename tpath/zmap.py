@@ -258,6 +258,13 @@ def zmap(surface, resolution: float = 10.0, margin: float = 1.0, *, max_pixels: 
     return zm
 
 
+def occlusion_tolerance(vertices: np.ndarray) -> float:
+    """:func:`hidden_faces`' default tolerance (mm): 1e-5 of the mesh's largest extent, at least 1e-6."""
+    v = np.asarray(vertices, dtype=np.float64)
+    span = float(np.ptp(v, axis=0).max()) if v.size else 1.0
+    return max(1e-6, 1e-5 * span)
+
+
 def hidden_faces(surface, zm: ZMap, *, tol_mm: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """For each face: pixel centres it covers and those where the Z-map lies above it.
 
@@ -274,8 +281,7 @@ def hidden_faces(surface, zm: ZMap, *, tol_mm: float | None = None) -> tuple[np.
     covered = np.zeros(faces.shape[0], dtype=np.int32)
     hidden = np.zeros(faces.shape[0], dtype=np.int32)
     if tol_mm is None:
-        span = float(np.ptp(verts, axis=0).max()) if verts.size else 1.0
-        tol_mm = max(1e-6, 1e-5 * span)
+        tol_mm = occlusion_tolerance(verts)
     x0, y0, res = float(zm.origin_mm[0]), float(zm.origin_mm[1]), float(zm.resolution)
     cached = getattr(zm, "_bins_cache", None)
     if cached is not None and cached[0] is surface:
