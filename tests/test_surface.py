@@ -634,12 +634,27 @@ def test_info_is_plain_types(tmp_path):
 
 @pytest.fixture(scope="module")
 def ds():
+    from tpath import example_surfaces
+
+    return example_surfaces
+
+
+def test_make_datasets_script_is_the_package_generator(tmp_path):
+    """datasets/make_datasets.py re-exports tpath.example_surfaces and writes the same files."""
+    from tpath import example_surfaces
+
     spec = importlib.util.spec_from_file_location("make_datasets", REPO / "datasets" / "make_datasets.py")
     mod = importlib.util.module_from_spec(spec)
     sys.modules["make_datasets"] = mod
-    spec.loader.exec_module(mod)
-    yield mod
-    sys.modules.pop("make_datasets", None)
+    try:
+        spec.loader.exec_module(mod)
+        assert mod.DATASETS is example_surfaces.DATASETS and mod.ridge_z is example_surfaces.ridge_z
+        written = mod.main(tmp_path)
+    finally:
+        sys.modules.pop("make_datasets", None)
+    assert [p.name for p in written] == [f"{n}.stl" for n in example_surfaces.DATASETS]
+    s, ref = load(written[0]), example_surfaces.DATASETS["convex"]()
+    np.testing.assert_allclose(s.vertices[s.faces], ref.vertices[ref.faces], atol=1e-5)
 
 
 OPEN_SETS = ("convex", "concave", "saddle", "ridge", "face")
@@ -699,7 +714,7 @@ def test_dataset_closed_solid(ds):
 def test_committed_stl_matches_builder(ds, name):
     p = REPO / "datasets" / f"{name}.stl"
     if not p.exists():
-        pytest.skip(f"{p.name} not generated (run python datasets/make_datasets.py)")
+        pytest.skip(f"{p.name} not generated (run python datasets/make_datasets.py or tpath datasets)")
     s, ref = load(p), ds.DATASETS[name]()
     assert s.n_faces == ref.n_faces and s.watertight == ref.watertight
     np.testing.assert_allclose(s.vertices[s.faces], ref.vertices[ref.faces], atol=1e-5)

@@ -36,7 +36,7 @@ def test_bench_command_prints_the_table(tmp_path):
     import typer
     from typer.testing import CliRunner
 
-    from tpath.cli_bench import bench_command
+    from tpath.cli.bench import bench_command
 
     app = typer.Typer()
     app.command()(bench_command)

@@ -23,7 +23,7 @@ from typer.testing import CliRunner
 
 from tpath import catalogue
 from tpath.batch import PartRecord, ProgressEvent, run_catalogue
-from tpath.cli_run import _RichProgress, run_command
+from tpath.cli.run import _RichProgress, run_command
 from tpath.config import Config
 from tpath.lock import RunLock
 from conftest import assert_same_part
@@ -164,7 +164,7 @@ def test_rich_progress_on_a_terminal():
 
 def start_run(root: Path, out: Path, cfg: Path, *extra: str) -> subprocess.Popen:
     env = dict(os.environ, **ENV)
-    cmd = [sys.executable, "-m", "tpath.cli_run", str(root), "-o", str(out), "-c", str(cfg), "--arch", "cpu", *extra]
+    cmd = [sys.executable, "-m", "tpath.cli", "run", str(root), "-o", str(out), "-c", str(cfg), "--arch", "cpu", *extra]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, text=True)
 
 

@@ -1,7 +1,6 @@
 """``tpath run DIR``: plan a catalogue of parts (the CLI face of :mod:`tpath.batch`).
 
-Registered by ``tpath.cli`` as the ``run`` command; also runnable as
-``python -m tpath.cli_run DIR ...``. On a terminal it shows a rich progress
+Registered by :mod:`tpath.cli` as the ``run`` command. On a terminal it shows a rich progress
 bar (done, failed, elapsed, remaining) on stderr, otherwise one plain line per
 part; at the end a summary table on stdout. Exit status: 0 every part ok,
 1 some failed, 2 usage errors (DIR missing, bad options or config, bad
@@ -22,7 +21,8 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from .errors import TpathError
+from ..errors import TpathError
+from .common import BenchOpt, ConfigOpt, DebugOpt, EpsOpt, RadiusOpt, ResOpt, ScallopOpt, VerboseOpt, config_from_options
 
 _PART_LOGGER = "tpath.batch.parts"
 
@@ -171,22 +171,21 @@ def run_command(
     force: Annotated[bool, typer.Option("--force", help="Plan every part again, even up-to-date ones.")] = False,
     timeout: Annotated[Optional[float], typer.Option("--timeout", help="Per-part time limit, seconds; a part past it is recorded as failed.")] = None,
     gcode: Annotated[bool, typer.Option("--gcode", help="Also write OUT/gcode/<part_id>.ngc for every ok part.")] = False,
-    config: Annotated[Optional[Path], typer.Option("--config", "-c", help="TOML config file (sections tool, image, planner, machine, gcode, evaluation).")] = None,
+    config: ConfigOpt = None,
     arch: Annotated[str, typer.Option("--arch", envvar="TPATH_ARCH", help="Taichi backend of the workers: auto, cpu, cuda or vulkan.")] = "auto",
-    radius: Annotated[Optional[float], typer.Option("--radius", help="Ball-end radius R, mm [default 2].")] = None,
-    scallop: Annotated[Optional[float], typer.Option("--scallop", help="Scallop height h, mm [default 0.25].")] = None,
-    epsilon: Annotated[Optional[float], typer.Option("--epsilon", help="Inclination range per region, rad [default 0.4].")] = None,
-    resolution: Annotated[Optional[float], typer.Option("--resolution", help="Image resolution, px/mm [default 10].")] = None,
+    radius: RadiusOpt = None,
+    scallop: ScallopOpt = None,
+    epsilon: EpsOpt = None,
+    resolution: ResOpt = None,
     allow_overhang: Annotated[Optional[bool], typer.Option("--allow-overhang/--no-allow-overhang", help="Machine the visible top skin of non-projectable parts.")] = None,
-    benchmarks: Annotated[Optional[bool], typer.Option("--benchmarks/--no-benchmarks", help="Plan the iso-planar X and Y benchmarks too [default on].")] = None,
+    benchmarks: BenchOpt = None,
     verify: Annotated[Optional[bool], typer.Option("--verify/--no-verify", help="Scallop and gouge check [default on].")] = None,
-    verbose: Annotated[int, typer.Option("--verbose", "-v", count=True, help="More log output (-vv for debug).")] = 0,
+    verbose: VerboseOpt = 0,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress and no table; errors only.")] = False,
-    debug: Annotated[bool, typer.Option("--debug", help="Show tracebacks.")] = False,
+    debug: DebugOpt = False,
 ) -> None:
     """Plan every part below DIR into OUT: part files, catalogue.h5, run.log (and G-code)."""
-    from .batch import run_catalogue
-    from .cli import config_from_options
+    from ..batch import run_catalogue
 
     err = Console(stderr=True)
     outc = Console()
@@ -226,7 +225,7 @@ def run_command(
             typer.echo("tpath run: interrupted; rerun to finish the remaining parts", err=True)
             raise typer.Exit(130) from None
         if summary.n_parts == 0:
-            from .surface import SUPPORTED_SUFFIXES
+            from ..surface import SUPPORTED_SUFFIXES
 
             typer.echo(f"tpath run: warning: {dir}: no surface files found (looked for {' '.join(SUPPORTED_SUFFIXES)})",
                        err=True)
@@ -244,22 +243,6 @@ def run_command(
         pkg.propagate = old_propagate
 
 
-_STANDALONE = {"on": False}
-
-
 def _command_line() -> str:
     """The command as a person typed it, for provenance."""
-    if _STANDALONE["on"]:  # python -m tpath.cli_run DIR ...
-        return shlex.join(["tpath", "run", *sys.argv[1:]])
     return shlex.join(["tpath", *sys.argv[1:]]) if sys.argv else "tpath run"
-
-
-def main() -> None:
-    _STANDALONE["on"] = True
-    app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None)
-    app.command()(run_command)
-    app()
-
-
-if __name__ == "__main__":
-    main()

@@ -1,55 +1,16 @@
-"""Commands beside plan/run/inspect: gcode, compare, datasets, bench."""
+"""``tpath compare PATH``: the region path against both iso-planar benchmarks (paper Table 1, Fig. 27)."""
 
 from __future__ import annotations
 
 import json
 import math
 from pathlib import Path
-from typing import Optional
+from typing import Annotated, Optional
 
 import typer
 
-from .errors import TpathError
-
-
-def _fail(message: str, code: int = 2) -> typer.Exit:
-    typer.echo(f"tpath: error: {message}", err=True)
-    return typer.Exit(code)
-
-
-def gcode_command(
-    part: Path = typer.Argument(..., help="A part file written by `tpath plan` or `tpath run`."),
-    out: Optional[Path] = typer.Option(None, "--out", "-o", help="G-code file [default PART with suffix .ngc]."),
-    path: str = typer.Option("region", "--path", help="Which path: region, isoplanar_x or isoplanar_y."),
-    debug: bool = typer.Option(False, "--debug", help="Show tracebacks."),
-) -> None:
-    """Post-process a part file's tool path into G-code for the B-C table (LinuxCNC / ISO)."""
-    from .config import Config
-    from .gcode import write_gcode
-    from .io import read_part
-
-    if not part.exists():
-        raise _fail(f"{part}: no such file")
-    try:
-        r = read_part(part)
-        if not r.ok:
-            raise _fail(f"{part}: the part failed ({r.error}); nothing to post-process", 1)
-        cfg = Config.from_json(r.provenance.get("config_json", "{}"))
-        if path == "region":
-            tp = r.toolpath
-        elif path in r.benchmarks:
-            tp = r.benchmarks[path].toolpath
-        else:
-            raise _fail(f"--path: expected region, {', '.join(r.benchmarks) or 'no benchmarks stored'}; got {path!r}")
-        dest = out or part.with_suffix(".ngc" if path == "region" else f".{path}.ngc")
-        write_gcode(dest, tp, cfg, part_id=r.part_id)
-        typer.echo(f"{dest}: {tp.n_points} points")
-    except typer.Exit:
-        raise
-    except TpathError as exc:
-        if debug:
-            raise
-        raise _fail(str(exc), 1)
+from ..errors import TpathError
+from .common import fail
 
 
 def _scallop_target(config_json) -> float:
@@ -67,8 +28,8 @@ def _rows_from_part(path: Path, machine=None) -> list[dict] | None:
     import h5py
 
     if machine is not None:
-        from .io import read_part
-        from .kinematics import estimate_time
+        from ..io import read_part
+        from ..kinematics import estimate_time
 
         r = read_part(path)
         if not r.ok:
@@ -95,11 +56,11 @@ def _rows_from_part(path: Path, machine=None) -> list[dict] | None:
 
 
 def compare_command(
-    path: Path = typer.Argument(..., help="A part file, a catalogue.h5, or a run folder."),
-    as_json: bool = typer.Option(False, "--json", help="Print the rows as JSON."),
-    config: Optional[Path] = typer.Option(
-        None, "--config", "-c", help="TOML whose [machine] section re-estimates the times from the stored paths."
-    ),
+    path: Annotated[Path, typer.Argument(help="A part file, a catalogue.h5, or a run folder.")],
+    as_json: Annotated[bool, typer.Option("--json", help="Print the rows as JSON.")] = False,
+    config: Annotated[Optional[Path], typer.Option(
+        "--config", "-c", help="TOML whose [machine] section re-estimates the times from the stored paths."
+    )] = None,
 ) -> None:
     """The paper's comparison (Table 1, Fig. 27): region path against both iso-planar benchmarks."""
     import sys
@@ -107,14 +68,14 @@ def compare_command(
     from rich.console import Console
     from rich.table import Table
 
-    from .config import Config
+    from ..config import Config
 
     machine = None
     if config is not None:
         try:
             machine = Config.from_toml(config).machine
         except TpathError as exc:
-            raise _fail(str(exc))
+            raise fail(str(exc))
 
     p = path
     files: list[Path]
@@ -126,7 +87,7 @@ def compare_command(
     elif p.is_file():
         files = [p]
     else:
-        raise _fail(f"{p}: no such file or folder")
+        raise fail(f"{p}: no such file or folder")
     rows: list[dict] = []
     n_failed = 0
     for f in files:
@@ -140,7 +101,7 @@ def compare_command(
         else:
             rows.extend(got)
     if not rows:
-        raise _fail(f"{p}: no ok part files with metrics found", 1)
+        raise fail(f"{p}: no ok part files with metrics found", 1)
     if as_json:
         typer.echo(json.dumps(rows, indent=1, default=float))
         return
@@ -190,35 +151,3 @@ def compare_command(
                 console.print(
                     f"all parts: region path {totals['region']:.0f} s against {name} {totals[name]:.0f} s: {verdict}"
                 )
-
-
-def datasets_command(
-    out: Path = typer.Argument(Path("datasets"), help="Folder to write the example STL files into."),
-) -> None:
-    """Write the example surfaces (the paper's four, a face relief and a closed solid) as STL."""
-    import importlib.util
-    import sys
-
-    here = Path(__file__).resolve().parent.parent / "datasets" / "make_datasets.py"
-    if not here.is_file():
-        raise _fail("datasets/make_datasets.py is not available in this installation (run from a source checkout)")
-    spec = importlib.util.spec_from_file_location("tpath_make_datasets", here)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["tpath_make_datasets"] = mod
-    spec.loader.exec_module(mod)  # type: ignore[union-attr]
-    written = mod.main(Path(out))
-    if written:
-        for w in written:
-            typer.echo(str(w))
-
-
-def register(app: typer.Typer) -> None:
-    app.command("gcode")(gcode_command)
-    app.command("compare")(compare_command)
-    app.command("datasets")(datasets_command)
-    try:
-        from .cli_bench import bench_command
-
-        app.command("bench", help="Time every stage against its established peer in the same run.")(bench_command)
-    except ImportError:  # pragma: no cover
-        pass

@@ -1,6 +1,6 @@
 """``tpath bench``: time every stage against its established peer in one run (the CLI face of :mod:`tpath.bench`).
 
-Registered by ``tpath.cli_extra`` as the ``bench`` command. Prints the
+Registered by :mod:`tpath.cli` as the ``bench`` command. Prints the
 arch, thread count and versions, then one row per case with tpath's time,
 its JIT compile time, the peer's time, the ratio, the target and whether it
 is met, and the exactness of both. Exit status 0 when every target with a
@@ -16,7 +16,8 @@ from typing import Optional
 
 import typer
 
-from .errors import TpathError
+from ..errors import TpathError
+from .common import DebugOpt, fail
 
 
 def bench_command(
@@ -31,16 +32,15 @@ def bench_command(
     parts: Optional[int] = typer.Option(None, "--parts", min=1, help="Parts in the catalogue run (default: 60; 4 with --quick)."),
     markdown: bool = typer.Option(False, "--markdown", help="Print a Markdown table instead of the rich one."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log each case as it finishes."),
-    debug: bool = typer.Option(False, "--debug", help="Show tracebacks."),
+    debug: DebugOpt = False,
 ) -> None:
     """Time every stage against its established peer in the same run; print times, ratios and exactness."""
     from rich.console import Console
 
-    from . import bench
+    from .. import bench
 
     if quick and full:
-        typer.echo("tpath: error: --quick and --full exclude each other", err=True)
-        raise typer.Exit(2)
+        raise fail("--quick and --full exclude each other")
     if verbose:
         logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
     err = Console(stderr=True)
@@ -57,8 +57,7 @@ def bench_command(
     except TpathError as exc:
         if debug:
             raise
-        typer.echo(f"tpath: error: {exc}", err=True)
-        raise typer.Exit(2) from None
+        raise fail(str(exc)) from None
     env = bench.environment()
     if markdown or not sys.stdout.isatty():
         typer.echo(bench.format_table(rows, env=env, markdown=markdown))
