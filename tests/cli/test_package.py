@@ -21,7 +21,7 @@ from tpath.surface import load
 
 REPO = Path(__file__).resolve().parents[2]
 CLI = REPO / "tpath" / "cli"
-COMMANDS = ("plan", "run", "inspect", "compare", "gcode", "bench", "datasets")
+COMMANDS = ("plan", "run", "inspect", "compare", "gcode", "bench", "datasets", "report")
 
 
 def _cli_imports(path: Path) -> set[str]:
@@ -102,6 +102,7 @@ def test_datasets_from_an_installed_wheel(tmp_path):
     with zipfile.ZipFile(wheel) as z:
         names = set(z.namelist())
     assert {f"tpath/cli/{c}.py" for c in COMMANDS} <= names and "tpath/example_surfaces.py" in names
+    assert {f"tpath/qa_report/{m}.py" for m in ("__init__", "build", "figures", "html", "view3d")} <= names
     assert not any(n.startswith("datasets/") for n in names)
     site = tmp_path / "site"
     with zipfile.ZipFile(wheel) as z:  # what `pip install --target` does for a pure wheel

@@ -1,5 +1,6 @@
 """What every command shares: the one-line error, logging set-up, the config options and
-building a :class:`~tpath.config.Config` from them.
+building a :class:`~tpath.config.Config` from them, and writing the QA report (``report`` and
+``run --report``).
 
 Imports nothing from the command modules (they import this), so the CLI package has
 no import circle: ``__init__`` -> command modules -> ``common``.
@@ -79,6 +80,21 @@ def config_from_options(config, radius, scallop, epsilon, resolution, margin, fe
             "evaluation.verify": verify,
         },
     )
+
+
+def write_report_for(out: Path, dest: Optional[Path], *, force: bool, arch: str, quiet: bool,
+                     prog: str = "tpath") -> None:
+    """Write OUT's HTML QA report (``tpath report``, ``tpath run --report``) and print one line on it
+    (unless ``quiet``); raises TpathError."""
+    from .. import runtime
+    from ..qa_report import write_report
+
+    if runtime.arch() is None:  # the time model's kernel (B and C against machining time)
+        runtime.init(arch)
+    s = write_report(out, dest, force=force)
+    if not quiet:
+        typer.echo(f"{prog}: report of {s.n_parts} part(s) ({s.n_ok} ok, {s.n_failed} failed; {s.n_drawn} drawn, "
+                   f"{s.n_up_to_date} up to date) in {s.elapsed_s:.1f} s -> {s.index}")
 
 
 # Options shared by several commands (same flag, same help) -----------------------------

@@ -22,7 +22,8 @@ from rich.markup import escape
 from rich.table import Table
 
 from ..errors import TpathError
-from .common import BenchOpt, ConfigOpt, DebugOpt, EpsOpt, RadiusOpt, ResOpt, ScallopOpt, VerboseOpt, config_from_options
+from .common import (BenchOpt, ConfigOpt, DebugOpt, EpsOpt, RadiusOpt, ResOpt, ScallopOpt, VerboseOpt, config_from_options,
+                     write_report_for)
 
 _PART_LOGGER = "tpath.batch.parts"
 
@@ -171,6 +172,7 @@ def run_command(
     force: Annotated[bool, typer.Option("--force", help="Plan every part again, even up-to-date ones.")] = False,
     timeout: Annotated[Optional[float], typer.Option("--timeout", help="Per-part time limit, seconds; a part past it is recorded as failed.")] = None,
     gcode: Annotated[bool, typer.Option("--gcode", help="Also write OUT/gcode/<part_id>.ngc for every ok part.")] = False,
+    report: Annotated[bool, typer.Option("--report", help="Also write the HTML QA report OUT/report/index.html at the end (see `tpath report`).")] = False,
     config: ConfigOpt = None,
     arch: Annotated[str, typer.Option("--arch", envvar="TPATH_ARCH", help="Taichi backend of the workers: auto, cpu, cuda or vulkan.")] = "auto",
     radius: RadiusOpt = None,
@@ -184,7 +186,7 @@ def run_command(
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress and no table; errors only.")] = False,
     debug: DebugOpt = False,
 ) -> None:
-    """Plan every part below DIR into OUT: part files, catalogue.h5, run.log (and G-code)."""
+    """Plan every part below DIR into OUT: part files, catalogue.h5, run.log (and G-code, and the HTML report)."""
     from ..batch import run_catalogue
 
     err = Console(stderr=True)
@@ -235,6 +237,14 @@ def run_command(
         else:
             for table in summary_table(summary):
                 outc.print(table)
+        if report and summary.n_parts:
+            try:
+                write_report_for(Path(summary.out), None, force=False, arch=arch, quiet=quiet, prog="tpath run")
+            except TpathError as exc:
+                if debug:
+                    raise
+                typer.echo(f"tpath run: error: report: {' '.join(str(exc).split())}", err=True)
+                raise typer.Exit(max(summary.exit_code, 1)) from None
         raise typer.Exit(summary.exit_code)
     finally:
         pkg = logging.getLogger("tpath")
