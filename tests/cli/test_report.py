@@ -188,6 +188,14 @@ def test_unchanged_parts_are_not_drawn_again(run_out, tmp_path):
     (out / "parts" / "notamesh.obj.h5").unlink()
     gone = write_report(out)
     assert gone.n_parts == 3 and gone.n_removed == 1 and not (out / "report" / "parts" / "notamesh.obj").exists()
+    # a part file that is not HDF5: listed as unreadable with its reason, without a page, and the report goes on
+    (out / "parts" / "junk.h5").write_bytes(b"not hdf5 at all")
+    junk = write_report(out)
+    assert (junk.n_parts, junk.n_drawn) == (4, 1)
+    (row,) = [r for r in junk.rows if r["part_id"] == "junk"]
+    assert row["status"] == "unreadable" and "not an HDF5 file" in row["error"] and row["page"] == ""
+    index = (out / "report" / "index.html").read_text()
+    assert '<span class="part">junk</span>' in index and "not an HDF5 file" in index
 
 
 def test_report_command(run_out, tmp_path):

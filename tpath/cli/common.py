@@ -86,12 +86,9 @@ def write_report_for(out: Path, dest: Optional[Path], *, force: bool, arch: str,
                      prog: str = "tpath") -> None:
     """Write OUT's HTML QA report (``tpath report``, ``tpath run --report``) and print one line on it
     (unless ``quiet``); raises TpathError."""
-    from .. import runtime
     from ..qa_report import write_report
 
-    if runtime.arch() is None:  # the time model's kernel (B and C against machining time)
-        runtime.init(arch)
-    s = write_report(out, dest, force=force)
+    s = write_report(out, dest, force=force, arch=arch)  # Taichi starts only if a part is drawn
     if not quiet:
         typer.echo(f"{prog}: report of {s.n_parts} part(s) ({s.n_ok} ok, {s.n_failed} failed; {s.n_drawn} drawn, "
                    f"{s.n_up_to_date} up to date) in {s.elapsed_s:.1f} s -> {s.index}")

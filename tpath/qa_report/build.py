@@ -34,7 +34,7 @@ from ..errors import TpathError
 log = logging.getLogger(__name__)
 
 #: bump when the pictures or pages change, so that every part is redrawn once
-RENDER_VERSION = 1
+RENDER_VERSION = 2
 BENCHMARKS = ("isoplanar_x", "isoplanar_y")
 PICTURES = ("hillshade", "inclination", "regions", "scallop", "axes", "bars")
 
@@ -235,13 +235,17 @@ def totals(rows: list[dict[str, Any]], bench_times: dict[str, float]) -> dict[st
     return t
 
 
-def write_report(out: Path | str, dest: Path | str | None = None, *, force: bool = False) -> ReportSummary:
+def write_report(out: Path | str, dest: Path | str | None = None, *, force: bool = False,
+                 arch: str | None = None) -> ReportSummary:
     """Write the HTML report of the run folder ``out`` into ``dest`` (default ``out/report``).
 
     Returns a :class:`ReportSummary`. Raises :class:`TpathError` when ``out`` is not a
     folder or holds no part files. Parts whose stamp matches their part file are kept as
-    drawn (``force`` redraws every part).
+    drawn (``force`` redraws every part). Taichi (for the time model's kernel) starts on
+    ``arch`` (default ``$TPATH_ARCH`` or auto) only when a part is drawn, unless it runs already.
     """
+    from .. import runtime
+
     from . import html
 
     t0 = time.perf_counter()
@@ -273,6 +277,8 @@ def write_report(out: Path | str, dest: Path | str | None = None, *, force: bool
                     row = stamp["row"]
                     _write_stamp(page_dir, path, sha, row)  # same bytes, new mtime: no redraw
         if row is None:
+            if runtime.arch() is None:
+                runtime.init(arch)
             sha = _sha256(path)
             rel = os.path.relpath(plotly_js, page_dir)
             row = render_part(path, page_dir, plotly_rel=Path(rel).as_posix(),

@@ -16,6 +16,8 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import LightSource, ListedColormap
 from matplotlib.figure import Figure
 
+from .palette import PATH_COLOURS, PATH_LABELS, REGION_COLOURS
+
 #: largest side (pixels) of a map drawn into a picture; bigger images are subsampled
 MAX_MAP_PX = 700
 #: picture width (inches) at :data:`DPI`
@@ -23,12 +25,6 @@ WIDTH_IN = 6.4
 DPI = 100
 THUMB_PX = 112
 
-#: region colours (region id modulo their count), shared with the 3D view
-REGION_COLOURS = ("#4c72b0", "#dd8452", "#55a868", "#c44e52", "#8172b3", "#937860", "#da8bc3", "#8c8c8c",
-                  "#ccb974", "#64b5cd")
-#: the three paths' colours in the axis and bar charts
-PATH_COLOURS = {"region": "#1f5fa8", "isoplanar_x": "#d9822b", "isoplanar_y": "#6a9f3a"}
-PATH_LABELS = {"region": "region path", "isoplanar_x": "iso-planar X", "isoplanar_y": "iso-planar Y"}
 _INK = "#263238"
 _GRID = "#dde3e8"
 
@@ -101,19 +97,19 @@ def hillshade(path: Path, zmap: np.ndarray, mask: np.ndarray, origin_mm, resolut
     if m.any():
         lo, hi = float(z[m].min()), float(z[m].max())
         filled = np.where(m, z, lo)
-        ls = LightSource(azdeg=315, altdeg=40)
         import matplotlib
-
-        cmap = matplotlib.colormaps["gist_earth"]
-        span = max(hi - lo, 1e-9)
-        rgb = ls.shade(filled, cmap=cmap, blend_mode="soft", vert_exag=1.0, dx=k / resolution, dy=k / resolution,
-                       vmin=lo - 0.15 * span, vmax=hi + 0.05 * span)
-        rgb[~m] = (1.0, 1.0, 1.0, 0.0)
-        ax.imshow(rgb, origin="lower", extent=ext, interpolation="bilinear")
         from matplotlib.cm import ScalarMappable
         from matplotlib.colors import Normalize
 
-        sm = ScalarMappable(norm=Normalize(lo - 0.15 * span, hi + 0.05 * span), cmap=cmap)
+        cmap = matplotlib.colormaps["gist_earth"]
+        span = max(hi - lo, 1e-9)
+        norm = Normalize(lo - 0.3 * span, hi + 0.1 * span)
+        # height tint times the light's intensity (sun at the upper left, 45 deg up, relief x2)
+        light = LightSource(azdeg=315, altdeg=45).hillshade(filled, vert_exag=2.0, dx=k / resolution, dy=k / resolution)
+        rgb = cmap(norm(filled))[..., :3] * (0.55 + 0.45 * light[..., None])
+        rgb[~m] = 1.0
+        ax.imshow(np.clip(rgb, 0.0, 1.0), origin="lower", extent=ext, interpolation="bilinear")
+        sm = ScalarMappable(norm=norm, cmap=cmap)
         cb = fig.colorbar(sm, ax=ax, fraction=0.046, pad=0.03)
         cb.set_label("z, mm", fontsize=8)
         cb.ax.tick_params(labelsize=7)
@@ -200,7 +196,9 @@ def regions(path: Path, labels: np.ndarray, origin_mm, resolution: float, cc: np
 
         handles = [Patch(facecolor=REGION_COLOURS[int(r["region_id"]) % len(REGION_COLOURS)],
                          label=f"region {int(r['region_id'])}: B {np.degrees(r['beta_rad']):.1f}°")
-                   for r in region_table[:12]]
+                   for r in region_table[:14]]
+        if len(region_table) > 14:
+            handles.append(Patch(facecolor="white", edgecolor="white", label=f"... {len(region_table) - 14} more"))
         ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False,
                   title="regions", title_fontsize=8)
     ax.set_title("Regions and CC curves (white: cutting, yellow: links)", fontsize=10, loc="left")

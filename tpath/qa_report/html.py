@@ -18,7 +18,7 @@ from urllib.parse import quote
 import numpy as np
 
 from ..runtime import tpath_version, utc_now
-from .figures import PATH_LABELS
+from .palette import PATH_LABELS
 
 CSS = """
 :root{--ink:#1f2933;--muted:#616e7c;--line:#e4e7eb;--bg:#f5f7fa;--card:#fff;--ok:#1b873f;--okbg:#e3f5e9;
@@ -28,13 +28,14 @@ body{margin:0;font:14px/1.45 system-ui,-apple-system,"Segoe UI",Roboto,"Helvetic
 color:var(--ink);background:var(--bg)}
 header.top{background:#102a43;color:#f0f4f8;padding:18px 28px 16px}
 header.top h1{margin:0;font-size:20px;font-weight:600;letter-spacing:.2px}
+header.top h1 .badge{vertical-align:3px;margin-left:8px}
 header.top .sub{margin-top:4px;color:#bcccdc;font-size:12.5px}
 header.top a{color:#9fb3c8;text-decoration:none}header.top a:hover{color:#fff}
 main{padding:20px 28px 40px;max-width:1500px;margin:0 auto}
 .cards{display:grid;grid-template-columns:repeat(auto-fill,minmax(138px,1fr));gap:12px;margin-bottom:18px}
 .card{background:var(--card);border:1px solid var(--line);border-radius:8px;padding:10px 13px}
 .card .k{color:var(--muted);font-size:11px;text-transform:uppercase;letter-spacing:.4px;white-space:nowrap;overflow:hidden;text-overflow:ellipsis}
-.card .v{font-size:20px;font-weight:600;margin-top:2px;font-variant-numeric:tabular-nums}
+.card .v{font-size:20px;font-weight:600;margin-top:2px;font-variant-numeric:tabular-nums;white-space:nowrap}
 .card .v small{font-size:12px;font-weight:400;color:var(--muted)}
 .card.bad .v{color:var(--bad)}.card.ok .v{color:var(--ok)}.card.warn .v{color:var(--warn)}
 .panel{background:var(--card);border:1px solid var(--line);border-radius:8px;margin-bottom:18px}
@@ -346,12 +347,12 @@ def part_page(r, *, row: dict[str, Any], pictures: dict[str, str], paths: list[d
     h = row["h_mm"]
     status = row["status"]
     m = r.metrics
-    cards = [_card("status", f'<span class="badge {escape(status)}">{escape(status)}</span>')]
+    cards = []
     if r.ok:
         cards += [
             _card("regions", str(row["n_regions"])),
             _card("curves / points", f'{int(m.get("n_curves", 0))} <small>/ {int(m.get("n_points", 0)):,}</small>'),
-            _card("cut length", _f(row["path_length_mm"], 0, "mm")),
+            _card("cut length", f'{_f(row["path_length_mm"], 0)} <small>mm</small>'),
             _card("est. time", _time(row["est_time_s"])),
         ]
         for b, g in row["saving"].items():
@@ -359,7 +360,8 @@ def part_page(r, *, row: dict[str, Any], pictures: dict[str, str], paths: list[d
                                "ok" if math.isfinite(g) and g >= 0 else "bad"))
         sc = row["max_scallop_mm"]
         over = math.isfinite(sc) and math.isfinite(h) and sc > h
-        cards.append(_card("max scallop", f'{_f(sc, 3)} <small>mm, h = {h:g}</small>', "bad" if over else "ok"))
+        cards.append(_card("max scallop", f'{_f(sc, 3)} <small>mm {"&gt;" if over else "&le;"} h</small>',
+                           "bad" if over else "ok"))
         gg = row["max_gouge_mm"]
         cards.append(_card("max gouge", f'{_f(gg, 4)} <small>mm</small>',
                            "bad" if math.isfinite(gg) and math.isfinite(h) and gg > h else ""))
@@ -393,7 +395,7 @@ subsampled); drag to rotate, scroll to zoom. The view loads the report's plotly 
     sections.append('<section class="panel"><h2>Provenance</h2><div class="body">' + _provenance(r, prov, config)
                     + "</div></section>")
     body = f"""<header class="top"><div class="sub"><a href="{_href(index_rel)}">&larr; catalogue</a></div>
-<h1>{escape(row["part_id"])}</h1><div class="sub">source <code>{escape(row["source_path"] or "-")}</code></div></header>
+<h1>{escape(row["part_id"])} <span class="badge {escape(status)}">{escape(status)}</span></h1><div class="sub">source <code>{escape(row["source_path"] or "-")}</code></div></header>
 <main>
 <div class="cards">{''.join(cards)}</div>
 {alerts}

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .figures import REGION_COLOURS
+from .palette import REGION_COLOURS
 
 #: most path points drawn (the path is subsampled evenly along its points beyond this)
 MAX_POINTS = 6000
