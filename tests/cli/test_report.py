@@ -198,6 +198,23 @@ def test_unchanged_parts_are_not_drawn_again(run_out, tmp_path):
     assert '<span class="part">junk</span>' in index and "not an HDF5 file" in index
 
 
+def test_parallel_drawing_gives_the_same_report(run_out, tmp_path):
+    seq = write_report(run_out)  # drawn here (or kept from an earlier test: drawn here too)
+    par = write_report(run_out, tmp_path / "par", workers=2, arch="cpu")
+    assert par.n_drawn == 4 and json.dumps(par.rows) == json.dumps(seq.rows)  # NaN as NaN
+    a, b = run_out / "report", tmp_path / "par"
+    files = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file())
+    made = re.compile(r"made [^<]* UTC")
+    for rel in files:
+        x, y = (a / rel).read_bytes(), (b / rel).read_bytes()
+        if rel.name == "stamp.json":
+            x, y = json.dumps(json.loads(x)["row"]), json.dumps(json.loads(y)["row"])
+        elif rel.name == "index.html" and rel.parent == Path("."):
+            x, y = made.sub("", x.decode()), made.sub("", y.decode())
+        assert x == y, rel
+
+
 def test_report_command(run_out, tmp_path):
     dest = tmp_path / "qa"
     res = CliRunner().invoke(tpath.cli.app, ["report", str(run_out), "-o", str(dest)], env=ENV)

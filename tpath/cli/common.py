@@ -82,13 +82,13 @@ def config_from_options(config, radius, scallop, epsilon, resolution, margin, fe
     )
 
 
-def write_report_for(out: Path, dest: Optional[Path], *, force: bool, arch: str, quiet: bool,
+def write_report_for(out: Path, dest: Optional[Path], *, force: bool, arch: str, quiet: bool, workers: int = 1,
                      prog: str = "tpath") -> None:
     """Write OUT's HTML QA report (``tpath report``, ``tpath run --report``) and print one line on it
     (unless ``quiet``); raises TpathError."""
     from ..qa_report import write_report
 
-    s = write_report(out, dest, force=force, arch=arch)  # Taichi starts only if a part is drawn
+    s = write_report(out, dest, force=force, arch=arch, workers=workers)  # Taichi starts only if a part is drawn
     if not quiet:
         typer.echo(f"{prog}: report of {s.n_parts} part(s) ({s.n_ok} ok, {s.n_failed} failed; {s.n_drawn} drawn, "
                    f"{s.n_up_to_date} up to date) in {s.elapsed_s:.1f} s -> {s.index}")

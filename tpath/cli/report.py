@@ -15,6 +15,7 @@ def report_command(
                                         show_default=False, metavar="OUT")],
     dest: Annotated[Optional[Path], typer.Option("--out", "-o", help="Report folder (default: OUT/report); open its index.html.")] = None,
     force: Annotated[bool, typer.Option("--force", help="Draw every part again, even unchanged ones.")] = False,
+    workers: Annotated[int, typer.Option("--workers", "-w", min=1, help="Local processes drawing the parts (1: this process).")] = 1,
     arch: Annotated[str, typer.Option("--arch", envvar="TPATH_ARCH", help="Taichi backend of the time model: auto, cpu, cuda or vulkan.")] = "cpu",
     verbose: VerboseOpt = 0,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Errors only.")] = False,
@@ -30,4 +31,4 @@ def report_command(
     if not out.is_dir():
         raise fail(f"{out}: no such folder (expected the output folder of `tpath run`)")
     with tpath_errors(debug):
-        write_report_for(out, dest, force=force, arch=arch, quiet=quiet)
+        write_report_for(out, dest, force=force, arch=arch, quiet=quiet, workers=workers)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import shlex
 import sys
 from pathlib import Path
@@ -172,7 +173,7 @@ def run_command(
     force: Annotated[bool, typer.Option("--force", help="Plan every part again, even up-to-date ones.")] = False,
     timeout: Annotated[Optional[float], typer.Option("--timeout", help="Per-part time limit, seconds; a part past it is recorded as failed.")] = None,
     gcode: Annotated[bool, typer.Option("--gcode", help="Also write OUT/gcode/<part_id>.ngc for every ok part.")] = False,
-    report: Annotated[bool, typer.Option("--report", help="Also write the HTML QA report OUT/report/index.html at the end (see `tpath report`).")] = False,
+    report: Annotated[bool, typer.Option("--report", help="Also write the HTML QA report OUT/report/index.html at the end, on as many workers (see `tpath report`).")] = False,
     config: ConfigOpt = None,
     arch: Annotated[str, typer.Option("--arch", envvar="TPATH_ARCH", help="Taichi backend of the workers: auto, cpu, cuda or vulkan.")] = "auto",
     radius: RadiusOpt = None,
@@ -239,7 +240,11 @@ def run_command(
                 outc.print(table)
         if report and summary.n_parts:
             try:
-                write_report_for(Path(summary.out), None, force=False, arch=arch, quiet=quiet, prog="tpath run")
+                n = workers if workers is not None else (os.cpu_count() or 1)
+                # the report's time model runs one serial kernel a path: the CPU (Taichi keeps its arch if
+                # this process planned the parts, --workers 0)
+                write_report_for(Path(summary.out), None, force=False, arch="cpu", quiet=quiet, workers=max(n, 1),
+                                 prog="tpath run")
             except TpathError as exc:
                 if debug:
                     raise

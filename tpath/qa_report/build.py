@@ -235,17 +235,63 @@ def totals(rows: list[dict[str, Any]], bench_times: dict[str, float]) -> dict[st
     return t
 
 
+def _render_task(arg: tuple[str, str, str, str]) -> dict[str, Any]:
+    """Pool task: :func:`render_part` of (part file, page folder, plotly path, index path)."""
+    path, page_dir, plotly_rel, index_rel = arg
+    return render_part(Path(path), Path(page_dir), plotly_rel=plotly_rel, index_rel=index_rel)
+
+
+def _init_render_worker(arch: str | None) -> None:
+    """Pool initializer: Taichi on one thread (the time model's kernel is serial on the CPU)."""
+    from .. import runtime
+
+    runtime.init(arch, threads=1, freeze_gc=True)
+
+
+def _draw_failed(path: Path, reason: str) -> dict[str, Any]:
+    row = _row_base(path, path.stem)
+    row["error"] = f"the report could not draw this part ({reason})"
+    log.error("%s: %s", path, row["error"])
+    return row
+
+
+def _draw(todo: list[tuple[Path, Path, str]], rel: dict[str, str], arch: str | None,
+          workers: int) -> dict[Path, dict[str, Any]]:
+    """Rows of the parts to draw, drawn here (workers <= 1) or on a local process pool."""
+    from .. import runtime
+
+    rows: dict[Path, dict[str, Any]] = {}
+    args = {path: (str(path), str(page_dir), os.path.relpath(rel["plotly"], page_dir),
+                   os.path.relpath(rel["index"], page_dir)) for path, page_dir, _ in todo}
+    if workers <= 1 or len(todo) < 2:
+        if todo and runtime.arch() is None:
+            runtime.init(arch)
+        for path, _, _ in todo:
+            try:
+                rows[path] = _render_task(args[path])
+            except Exception as exc:  # noqa: BLE001 - one part's pictures never stop the report
+                rows[path] = _draw_failed(path, f"{type(exc).__name__}: {exc}")
+        return rows
+    from ..pool import ProcessPool
+
+    with ProcessPool(_render_task, min(workers, len(todo)), initializer=_init_render_worker,
+                     initargs=(arch,)) as pool:
+        for outcome in pool.imap_unordered((path, args[path]) for path, _, _ in todo):
+            rows[outcome.task_id] = outcome.value if outcome.ok else _draw_failed(outcome.task_id, outcome.error)
+    return rows
+
+
 def write_report(out: Path | str, dest: Path | str | None = None, *, force: bool = False,
-                 arch: str | None = None) -> ReportSummary:
+                 arch: str | None = None, workers: int = 1) -> ReportSummary:
     """Write the HTML report of the run folder ``out`` into ``dest`` (default ``out/report``).
 
     Returns a :class:`ReportSummary`. Raises :class:`TpathError` when ``out`` is not a
     folder or holds no part files. Parts whose stamp matches their part file are kept as
-    drawn (``force`` redraws every part). Taichi (for the time model's kernel) starts on
-    ``arch`` (default ``$TPATH_ARCH`` or auto) only when a part is drawn, unless it runs already.
+    drawn (``force`` redraws every part); the others are drawn in this process, or with
+    ``workers`` > 1 on that many local processes. Taichi (for the time model's kernel)
+    starts on ``arch`` (default ``$TPATH_ARCH`` or auto) only when a part is drawn. A part
+    whose drawing fails is listed with the reason, and the report goes on.
     """
-    from .. import runtime
-
     from . import html
 
     t0 = time.perf_counter()
@@ -260,41 +306,38 @@ def write_report(out: Path | str, dest: Path | str | None = None, *, force: bool
     pages.mkdir(parents=True, exist_ok=True)
     plotly_js = _plotly_bundle(dest / "assets")
     summary = ReportSummary(index=dest / "index.html")
-    rows = []
-    keep = set()
-    bench_times: dict[str, float] = {}
+    kept: dict[Path, dict[str, Any]] = {}
+    todo: list[tuple[Path, Path, str]] = []
     for path in files:
         page_dir = pages / path.stem
-        keep.add(page_dir.name)
         stamp = None if force else _load_stamp(page_dir)
-        row = None
         if stamp is not None:
             if (stamp.get("size"), stamp.get("mtime_ns")) == _stat_key(path):
-                row = stamp["row"]
-            else:
-                sha = _sha256(path)
-                if sha == stamp.get("sha256"):
-                    row = stamp["row"]
-                    _write_stamp(page_dir, path, sha, row)  # same bytes, new mtime: no redraw
-        if row is None:
-            if runtime.arch() is None:
-                runtime.init(arch)
+                kept[path] = stamp["row"]
+                continue
             sha = _sha256(path)
-            rel = os.path.relpath(plotly_js, page_dir)
-            row = render_part(path, page_dir, plotly_rel=Path(rel).as_posix(),
-                              index_rel=Path(os.path.relpath(summary.index, page_dir)).as_posix())
-            _write_stamp(page_dir, path, sha, row)
-            summary.n_drawn += 1
+            if sha == stamp.get("sha256"):
+                kept[path] = stamp["row"]
+                _write_stamp(page_dir, path, sha, stamp["row"])  # same bytes, new mtime: no redraw
+                continue
         else:
-            summary.n_up_to_date += 1
-        for k, v in row.get("bench_s", {}).items():
-            if math.isfinite(v):
-                bench_times[k] = bench_times.get(k, 0.0) + v
-        rows.append(row)
+            sha = _sha256(path)
+        todo.append((path, page_dir, sha))
+    drawn = _draw(todo, {"plotly": str(plotly_js), "index": str(summary.index)}, arch, workers)
+    for path, page_dir, sha in todo:
+        _write_stamp(page_dir, path, sha, drawn[path])
+    summary.n_drawn, summary.n_up_to_date = len(todo), len(kept)
+    rows = [kept[p] if p in kept else drawn[p] for p in files]
+    keep = {p.stem for p in files}
     for stale in pages.iterdir():
         if stale.is_dir() and stale.name not in keep:
             shutil.rmtree(stale)
             summary.n_removed += 1
+    bench_times: dict[str, float] = {}
+    for row in rows:
+        for k, v in row.get("bench_s", {}).items():
+            if math.isfinite(v):
+                bench_times[k] = bench_times.get(k, 0.0) + v
     tot = totals(rows, bench_times)
     text = html.catalogue_page(rows, tot, run_folder=out, n_pending=_pending(out))
     tmp = summary.index.with_suffix(".tmp")

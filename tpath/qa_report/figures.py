@@ -144,18 +144,6 @@ def _region_rgb(labels: np.ndarray) -> np.ndarray:
     return rgb
 
 
-def _polyline(points: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """x, y of the points where ``keep``, with NaN between runs (one matplotlib line)."""
-    n = points.shape[0]
-    if n == 0 or not keep.any():
-        return np.zeros(0), np.zeros(0)
-    idx = np.flatnonzero(keep)
-    gap = np.flatnonzero(np.diff(idx) > 1) + 1
-    x = np.insert(points[idx, 0], gap, np.nan)
-    y = np.insert(points[idx, 1], gap, np.nan)
-    return x, y
-
-
 def _path_lines(cc: np.ndarray, move: np.ndarray, curve_id: np.ndarray) -> tuple[tuple, tuple]:
     """(cut x, y), (link x, y) polylines of a path: cuts split where the curve changes,
     links and rapids as the segments into each non-cut point."""

@@ -28,15 +28,17 @@ def _keep_index(n: int, limit: int) -> np.ndarray:
     return np.unique(np.linspace(0, n - 1, limit).round().astype(np.int64))
 
 
+def _json_list(a: np.ndarray) -> list:
+    """An array as a JSON-ready (nested) list, rounded to 0.01, NaN as ``None`` (a plotly gap)."""
+    a = np.round(np.asarray(a, dtype=np.float64), 2)
+    obj = a.astype(object)
+    obj[np.isnan(a)] = None
+    return obj.tolist()
+
+
 def _with_breaks(idx: np.ndarray, brk: np.ndarray, *cols: np.ndarray) -> list[list]:
-    """Columns at ``idx`` with ``None`` inserted before positions ``brk`` (plotly line gaps), rounded."""
-    out = []
-    for c in cols:
-        v = np.round(c[idx].astype(np.float64), 2).tolist()
-        for b in brk[::-1]:
-            v.insert(int(b), None)
-        out.append(v)
-    return out
+    """Columns at ``idx`` with a gap (``None``) inserted before positions ``brk``, rounded to 0.01."""
+    return [_json_list(np.insert(c[idx].astype(np.float64), brk, np.nan)) for c in cols]
 
 
 def path_traces(cc: np.ndarray, move: np.ndarray, curve_id: np.ndarray, region_id: np.ndarray,
@@ -57,10 +59,9 @@ def path_traces(cc: np.ndarray, move: np.ndarray, curve_id: np.ndarray, region_i
         noncut = np.concatenate([[0], np.cumsum(move != 0)])  # noncut[i + 1]: non-cut moves in 0..i
         gap = (noncut[keep[1:] + 1] - noncut[keep[:-1] + 1] > 0) | (curve_id[keep[1:]] != curve_id[keep[:-1]])
         brk = np.flatnonzero(gap) + 1
-        x, y, z, reg, b = _with_breaks(keep, brk, cc[:, 0], cc[:, 1], cc[:, 2], region_id.astype(np.float64), b_deg)
         # a stepped colour scale: colour value r % k shows REGION_COLOURS[r % k], as the 2D pictures
         k = len(REGION_COLOURS)
-        rc = [None if v is None else float(int(v) % k) for v in reg]
+        x, y, z, rc, b = _with_breaks(keep, brk, cc[:, 0], cc[:, 1], cc[:, 2], region_id % k, b_deg)
         steps = []
         for i, c in enumerate(REGION_COLOURS):
             steps += [[i / k, c], [(i + 1) / k, c]]
@@ -81,7 +82,7 @@ def path_traces(cc: np.ndarray, move: np.ndarray, curve_id: np.ndarray, region_i
     if j.size:
         j = j[_keep_index(j.size, MAX_POINTS // 2)]
         seg = np.stack([cc[j - 1], cc[j], np.full((j.size, 3), np.nan)], axis=1).reshape(-1, 3)
-        vals = [[None if not np.isfinite(v) else round(float(v), 2) for v in seg[:, a]] for a in range(3)]
+        vals = [_json_list(seg[:, a]) for a in range(3)]
         traces.append({
             "type": "scatter3d", "mode": "lines", "name": "links and rapids", "x": vals[0], "y": vals[1], "z": vals[2],
             "line": {"width": 1, "color": "#e0a800"}, "opacity": 0.45, "hoverinfo": "skip",
@@ -98,7 +99,7 @@ def surface_trace(zmap: np.ndarray, mask: np.ndarray, origin_mm, resolution: flo
     z = np.where(mask[::k, ::k], zmap[::k, ::k], np.nan).astype(np.float64)
     x = origin_mm[0] + (np.arange(0, w, k) + 0.5) / resolution
     y = origin_mm[1] + (np.arange(0, h, k) + 0.5) / resolution
-    zl = [[None if not np.isfinite(v) else round(float(v), 2) for v in row] for row in z]
+    zl = _json_list(z)
     return {
         "type": "surface", "name": "Z-map", "x": np.round(x, 2).tolist(), "y": np.round(y, 2).tolist(), "z": zl,
         "colorscale": [[0, "#cfd8dc"], [1, "#eceff1"]], "showscale": False, "opacity": 0.55, "hoverinfo": "skip",
