@@ -3,7 +3,7 @@
 Defaults are the paper's experiment (ball-end R = 2 mm, scallop h = 0.25 mm,
 epsilon = 0.4 rad, feed 1000 mm/min, 10 px/mm, margin 1 mm). A config loads
 from TOML (sections ``[tool]``, ``[image]``, ``[planner]``, ``[machine]``,
-``[gcode]``, ``[evaluation]``), is stored as canonical JSON with every result
+``[gcode]``, ``[evaluation]``, ``[cad]``, ``[setup]``), is stored as canonical JSON with every result
 and hashed (``config_sha256``) so that a batch rerun knows what changed.
 """
 
@@ -206,6 +206,41 @@ class EvaluationConfig:
         _positive("evaluation.sweep_spacing_px", self.sweep_spacing_px)
 
 
+@dataclass(frozen=True, kw_only=True)
+class CadConfig:
+    """Tessellation of STEP/IGES/BREP files (tpath.loading.cad)."""
+
+    #: largest distance between a triangle and its exact B-rep face (mm); well
+    #: below the 0.1 mm pixel and the scallop, so that the Z-map is within
+    #: this of the exact surface (over the cosine of the slope)
+    tessellation_tolerance_mm: float = 0.005
+    #: largest angle between neighbouring triangles' normals on a curved face (deg)
+    tessellation_angle_deg: float = 15.0
+
+    def __post_init__(self) -> None:
+        _positive("cad.tessellation_tolerance_mm", self.tessellation_tolerance_mm)
+        _positive("cad.tessellation_angle_deg", self.tessellation_angle_deg)
+        if self.tessellation_angle_deg > 90:
+            raise ConfigError(f"cad.tessellation_angle_deg: expected at most 90, got {self.tessellation_angle_deg}")
+
+
+#: the setup orientations: as stored, searched, or the part-frame axis that points up
+ORIENTS = ("none", "auto", "+x", "-x", "+y", "-y", "+z", "-z")
+
+
+@dataclass(frozen=True, kw_only=True)
+class SetupConfig:
+    """How the part stands on the table (tpath.setup)."""
+
+    #: "none": as stored (+Z up); "+x" ... "-z": that part axis turned to +Z;
+    #: "auto": when the part is not projectable as stored, the best up direction found
+    orient: str = "none"
+
+    def __post_init__(self) -> None:
+        if self.orient not in ORIENTS:
+            raise ConfigError(f"setup.orient: expected one of {', '.join(ORIENTS)}, got {self.orient!r}")
+
+
 _SECTIONS = {
     "tool": ToolConfig,
     "image": ImageConfig,
@@ -213,6 +248,8 @@ _SECTIONS = {
     "machine": MachineConfig,
     "gcode": GcodeConfig,
     "evaluation": EvaluationConfig,
+    "cad": CadConfig,
+    "setup": SetupConfig,
 }
 
 
@@ -226,6 +263,8 @@ class Config:
     machine: MachineConfig = field(default_factory=MachineConfig)
     gcode: GcodeConfig = field(default_factory=GcodeConfig)
     evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)
+    cad: CadConfig = field(default_factory=CadConfig)
+    setup: SetupConfig = field(default_factory=SetupConfig)
 
     # -- derived values ---------------------------------------------------
     @property

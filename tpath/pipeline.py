@@ -44,6 +44,11 @@ from .zmap import LANE_COLUMNS, ZMap, contiguous, cropped, image_shape, zmap
 log = logging.getLogger(__name__)
 
 
+#: what a CAD part's /mesh records of its tessellation (tpath.loading.cad)
+_CAD_MESH_ATTRS = ("source_format", "tessellator", "tessellation_tolerance_mm", "tessellation_angle_deg", "n_cad_faces",
+                   "n_cad_solids", "source_units")
+
+
 class _Stages:
     """Wall time per pipeline stage, in s."""
 
@@ -133,6 +138,14 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
     pid = part_id or surface.name
     warnings: list[str] = []
 
+    if "tessellation_s" in surface.meta:  # a CAD part's B-rep tessellation (tpath.loading.cad), done by load()
+        stages.seconds["tessellation"] = float(surface.meta["tessellation_s"])
+    with stages("setup"):
+        from .setup import choose, rotated
+
+        setup = choose(surface, config.setup.orient, resolution=config.image.resolution_px_per_mm,
+                       margin=config.image.margin_mm, allow_overhang=config.planner.allow_overhang)
+        surface = rotated(surface, setup.rotation)
     with stages("zmap"):
         if not surface.watertight:
             surface = orient_open_surface(surface)
@@ -163,6 +176,8 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
         "bounds_mm": np.asarray(b, dtype=np.float64),
         "projectable": bool(pj.projectable),
         "overhang_area_fraction": float(pj.overhang_area_fraction),
+        **setup.mesh_attrs(),
+        **{k: surface.meta[k] for k in _CAD_MESH_ATTRS if k in surface.meta},
     }
     with stages("inclination"):  # the creases come from the same pass over the neighbourhoods
         zm_spec = cropped(zm, w_spec)  # views
@@ -339,7 +354,8 @@ def plan_part(
             p.write_bytes(source_bytes)
             if sidecar_bytes is not None:
                 (Path(tmp) / f"{stem}.json").write_bytes(sidecar_bytes)
-            surface = load(p, name=stem)
+            surface = load(p, name=stem, tessellation_tolerance_mm=config.cad.tessellation_tolerance_mm,
+                           tessellation_angle_deg=config.cad.tessellation_angle_deg)
             surface.source = Path(source_path)
             result = plan(surface, config, part_id=pid)
     except TpathError as exc:
