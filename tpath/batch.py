@@ -514,9 +514,11 @@ def _plan_bytes(
         t0 = time.perf_counter()
         try:
             from .gcode import gcode_text as _gcode_text
+            from .setup import describe
 
             gcode_text = _gcode_text(result.toolpath, config, part_id=meta["part_id"],
-                                     header_comment=f"source {meta['rel_path']}")
+                                     header_comment="\n".join(filter(None, (f"source {meta['rel_path']}",
+                                                                            describe(result.mesh_info)))))
         except Exception as exc:
             gcode_error = f"G-code: {type(exc).__name__}: {' '.join(str(exc).split())}"
         timings["gcode_s"] = time.perf_counter() - t0

@@ -66,15 +66,67 @@ def single_cover(surface: Surface, zm: ZMap) -> bool:
     return rec[3] == int(np.count_nonzero(zm.mask))
 
 
+#: a CAD part's face is hidden when the Z-map lies more than this many chordal tolerances above it (the error
+#: of each of two overlapping tessellated faces)
+CAD_LAYER_TOLERANCE = 2.0
+
+
+def within_tessellation_tolerance(surface: Surface) -> np.ndarray | None:
+    """(F,) bool for a tessellated CAD part: faces whose view from +Z is below its chordal tolerance, else None.
+
+    A triangle whose outline seen from +Z lies within twice the tolerance t
+    of a line (2 x projected area / longest projected edge <= 2 t) is, within
+    the tessellation's accuracy, a vertical face or an edge: the staggered
+    triangles of a vertical wall (tilted by their chords' sag) and the
+    slivers along a trimmed boundary. Its orientation is rounding, not the
+    part's, so for projectability it is neither up nor down, and it hides
+    nothing (a pixel centre on a wall's foot would otherwise see the wall's
+    slanted triangle above the face it stands on). Meshes (no
+    ``tessellation_tolerance_mm`` in ``meta``) get None: every face counts.
+    """
+    tol = surface.meta.get("tessellation_tolerance_mm")
+    if not tol:
+        return None
+    v, f = surface.vertices, surface.faces
+    p = [v[f[:, k], :2] for k in range(3)]
+    e = np.stack([p[1] - p[0], p[2] - p[1], p[0] - p[2]], axis=1)
+    lmax = np.sqrt(np.einsum("fkj,fkj->fk", e, e).max(axis=1))
+    twice = np.abs(e[:, 0, 0] * e[:, 1, 1] - e[:, 0, 1] * e[:, 1, 0])
+    return twice <= 2.0 * tol * lmax
+
+
+def _hidden_without(surface: Surface, zm: ZMap, keep: np.ndarray, tol_mm: float) -> tuple[np.ndarray, np.ndarray]:
+    """hidden_faces of the faces ``keep``, against a Z-map of those faces alone on zm's grid; (F,) int32 each."""
+    from .zmap import rasterise
+
+    sub = Surface._trusted(surface.vertices, surface.faces[keep], areas=surface.face_areas[keep],
+                           normals=surface.face_normals[keep], name=surface.name, source=surface.source,
+                           kind=surface.kind, dropped=0, meta=None)
+    z, mask = rasterise(sub.vertices, sub.faces, origin_mm=zm.origin_mm, shape=zm.shape, resolution=zm.resolution)
+    c, h = hidden_faces(sub, ZMap(z=z, mask=mask, origin_mm=zm.origin_mm, resolution=zm.resolution,
+                                  margin_mm=zm.margin_mm), tol_mm=tol_mm)
+    covered = np.zeros(surface.n_faces, dtype=np.int32)
+    hidden = np.zeros(surface.n_faces, dtype=np.int32)
+    covered[keep], hidden[keep] = c, h
+    return covered, hidden
+
+
 def analyse(surface: Surface, zm: ZMap) -> Projectability:
     """Projectability of an (already oriented) surface against its own Z-map."""
     areas = surface.face_areas
     nz = surface.face_normals[:, 2]
     up = nz > NZ_TOL
+    exempt = within_tessellation_tolerance(surface)
+    if exempt is not None:
+        up &= ~exempt
     if single_cover(surface, zm):  # one face per covered centre: nothing hidden, no second pass
         hidden_area = 0.0
     else:
-        covered, hidden = hidden_faces(surface, zm)
+        if exempt is not None and exempt.any():  # a CAD part: its near-vertical slivers neither hide nor count
+            tol = max(occlusion_tolerance(surface.vertices), CAD_LAYER_TOLERANCE * float(surface.meta["tessellation_tolerance_mm"]))
+            covered, hidden = _hidden_without(surface, zm, ~exempt, tol)
+        else:
+            covered, hidden = hidden_faces(surface, zm)
         share = np.divide(hidden, covered, out=np.zeros(hidden.shape[0]), where=covered > 0)
         hidden_area = float((areas * share)[up].sum())
     if surface.watertight:
@@ -82,7 +134,7 @@ def analyse(surface: Surface, zm: ZMap) -> Projectability:
         down = 0.0
     else:
         total = float(areas.sum())
-        down = float(areas[~up].sum())
+        down = float(areas[~up if exempt is None else ~up & ~exempt].sum())
     total = max(total, 1e-300)
     frac = (down + hidden_area) / total
     return Projectability(

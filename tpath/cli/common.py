@@ -64,7 +64,8 @@ def load_config(config: Optional[Path], overrides: dict[str, object]) -> Config:
     return cfg.replace(**given) if given else cfg
 
 
-def config_from_options(config, radius, scallop, epsilon, resolution, margin, feed, allow_overhang, benchmarks, verify) -> Config:
+def config_from_options(config, radius, scallop, epsilon, resolution, margin, feed, allow_overhang, benchmarks, verify,
+                        orient=None) -> Config:
     """The config of ``plan`` and ``run``: the TOML file, then the command-line overrides."""
     return load_config(
         config,
@@ -78,6 +79,7 @@ def config_from_options(config, radius, scallop, epsilon, resolution, margin, fe
             "planner.allow_overhang": allow_overhang,
             "evaluation.benchmarks": benchmarks,
             "evaluation.verify": verify,
+            "setup.orient": orient,
         },
     )
 
@@ -104,5 +106,9 @@ ScallopOpt = Annotated[Optional[float], typer.Option("--scallop", help="Scallop 
 EpsOpt = Annotated[Optional[float], typer.Option("--epsilon", help="Inclination range per region, rad [default 0.4].")]
 ResOpt = Annotated[Optional[float], typer.Option("--resolution", help="Image resolution, px/mm [default 10].")]
 BenchOpt = Annotated[Optional[bool], typer.Option("--benchmarks/--no-benchmarks", help="Plan the iso-planar X and Y benchmarks too [default on].")]
+OrientOpt = Annotated[Optional[str], typer.Option(
+    "--orient", help="Setup orientation: none (as stored), auto (when not projectable as stored, the best of the "
+                     "axis directions, the mean normal and the principal axes), or the part axis to turn up: "
+                     "+x -x +y -y +z -z [default: [setup] orient, none].")]
 VerboseOpt = Annotated[int, typer.Option("--verbose", "-v", count=True, help="More log output (-vv for debug).")]
 DebugOpt = Annotated[bool, typer.Option("--debug", help="Show tracebacks.")]

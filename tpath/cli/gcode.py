@@ -35,5 +35,7 @@ def gcode_command(
         else:
             raise fail(f"--path: expected region, {', '.join(r.benchmarks) or 'no benchmarks stored'}; got {path!r}")
         dest = out or part.with_suffix(".ngc" if path == "region" else f".{path}.ngc")
-        write_gcode(dest, tp, cfg, part_id=r.part_id)
+        from ..setup import describe
+
+        write_gcode(dest, tp, cfg, part_id=r.part_id, header_comment=describe(r.mesh_info))
         typer.echo(f"{dest}: {tp.n_points} points")

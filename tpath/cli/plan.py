@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from .common import (BenchOpt, ConfigOpt, DebugOpt, EpsOpt, RadiusOpt, ResOpt, ScallopOpt, VerboseOpt,
+from .common import (BenchOpt, ConfigOpt, OrientOpt, DebugOpt, EpsOpt, RadiusOpt, ResOpt, ScallopOpt, VerboseOpt,
                      config_from_options, fail, setup_logging, tpath_errors)
 
 
@@ -33,6 +33,7 @@ def plan_command(
     margin: Annotated[Optional[float], typer.Option("--margin", help="Image margin, mm [default 1].")] = None,
     feed: Annotated[Optional[float], typer.Option("--feed", help="Nominal feed, mm/min [default 1000].")] = None,
     allow_overhang: Annotated[Optional[bool], typer.Option("--allow-overhang/--no-allow-overhang", help="Machine the visible top skin of a non-projectable surface.")] = None,
+    orient: OrientOpt = None,
     benchmarks: BenchOpt = None,
     verify: Annotated[Optional[bool], typer.Option("--verify/--no-verify", help="Scallop and gouge check by sweeping the ball [default on].")] = None,
     verbose: VerboseOpt = 0,
@@ -46,7 +47,7 @@ def plan_command(
         from ..io import write_part
         from ..pipeline import plan_file
 
-        cfg = config_from_options(config, radius, scallop, epsilon, resolution, margin, feed, allow_overhang, benchmarks, verify)
+        cfg = config_from_options(config, radius, scallop, epsilon, resolution, margin, feed, allow_overhang, benchmarks, verify, orient)
         if not file.exists():
             raise fail(f"{file}: no such file")
         if file.is_dir():
@@ -60,7 +61,9 @@ def plan_command(
         if gcode is not None:
             from ..gcode import write_gcode
 
-            write_gcode(gcode, result.toolpath, cfg, part_id=result.part_id)
+            from ..setup import describe
+
+            write_gcode(gcode, result.toolpath, cfg, part_id=result.part_id, header_comment=describe(result.mesh_info))
         if not quiet:
             m = result.metrics
             sc = m["max_scallop_mm"]

@@ -22,7 +22,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from ..errors import TpathError
-from .common import (BenchOpt, ConfigOpt, DebugOpt, EpsOpt, RadiusOpt, ResOpt, ScallopOpt, VerboseOpt, config_from_options,
+from .common import (BenchOpt, ConfigOpt, OrientOpt, DebugOpt, EpsOpt, RadiusOpt, ResOpt, ScallopOpt, VerboseOpt, config_from_options,
                      write_report_for)
 
 _PART_LOGGER = "tpath.batch.parts"
@@ -180,6 +180,7 @@ def run_command(
     epsilon: EpsOpt = None,
     resolution: ResOpt = None,
     allow_overhang: Annotated[Optional[bool], typer.Option("--allow-overhang/--no-allow-overhang", help="Machine the visible top skin of non-projectable parts.")] = None,
+    orient: OrientOpt = None,
     benchmarks: BenchOpt = None,
     verify: Annotated[Optional[bool], typer.Option("--verify/--no-verify", help="Scallop and gouge check [default on].")] = None,
     verbose: VerboseOpt = 0,
@@ -196,7 +197,7 @@ def run_command(
     try:
         try:
             cfg = config_from_options(config, radius, scallop, epsilon, resolution, None, None, allow_overhang, benchmarks,
-                                      verify)
+                                      verify, orient)
             if quiet:
                 reporter = None
             elif err.is_terminal:

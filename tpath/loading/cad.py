@@ -222,6 +222,9 @@ def load_cad(
     good = np.sqrt(np.einsum("ij,ij->i", cross, cross)) > DEGENERATE_REL_TOL * emax2  # as validation drops them
     faces, face_of = faces[good], face_of[good]
     faces, n_flipped = _orient(verts, faces, face_of, n_cad)
+    faces, face_of, n_folded = _unfolded(verts, faces, face_of)
+    if n_folded:
+        log.warning("%s: dropped %d folded sliver triangles along open B-rep boundaries", label, n_folded)
     surf = Surface.from_arrays(verts, faces, name=stem, source=p, kind="mesh", max_faces=max_faces)
     surf.meta.update(
         format=suffix[1:],
@@ -234,6 +237,7 @@ def load_cad(
         source_units=units,
         n_faces_flipped_for_consistency=int(n_flipped),
         n_edges_conformed=int(n_split),
+        n_folded_dropped=int(n_folded),
         tessellation_s=float(seconds),
     )
     log.info("%s: %s, %d B-rep faces tessellated into %d triangles at %g mm / %g deg in %.2f s",
@@ -396,6 +400,44 @@ def _conformed(verts: np.ndarray, faces: np.ndarray, face_of: np.ndarray, tol: f
         owner = np.concatenate([owner[~drop], fan_owner])
         n_split += int(last.sum())
     return v, f, owner, n_split
+
+
+def _unfolded(verts: np.ndarray, faces: np.ndarray, face_of: np.ndarray, passes: int = 8):
+    """Drop the folded slivers OpenCASCADE leaves along some trimmed open boundaries.
+
+    A triangle that has an open (boundary) edge and whose normal points
+    against that of a neighbour in the same B-rep face (dot < 0 across the
+    shared edge) is a fold of the tessellation, not of the face: it is
+    removed (the boundary then runs along its other edges, within its
+    height -- a fraction of a mm -- of the trim curve), pass after pass.
+    Closed pieces have no open edges and are never touched. Returns faces,
+    face_of and the number of triangles dropped.
+    """
+    fm, nv = _merged_face_indices(verts, faces)
+    dropped = 0
+    for _ in range(passes):
+        v0, v1, v2 = verts[faces[:, 0]], verts[faces[:, 1]], verts[faces[:, 2]]
+        n = np.cross(v1 - v0, v2 - v0)
+        n /= np.maximum(np.linalg.norm(n, axis=1), 1e-300)[:, None]
+        a = fm.ravel()
+        b = fm[:, [1, 2, 0]].ravel()
+        key = np.minimum(a, b) * nv + np.maximum(a, b)
+        order = np.argsort(key, kind="stable")
+        starts = _run_starts(key[order])
+        counts = np.diff(np.append(starts, key.size))
+        on_boundary = np.zeros(faces.shape[0], dtype=bool)
+        on_boundary[order[starts[counts == 1]] // 3] = True
+        two = starts[counts == 2]
+        t1, t2 = order[two] // 3, order[two + 1] // 3
+        fold = (np.einsum("ij,ij->i", n[t1], n[t2]) < 0) & (face_of[t1] == face_of[t2])
+        bad = np.zeros(faces.shape[0], dtype=bool)
+        bad[t1[fold & on_boundary[t1]]] = True
+        bad[t2[fold & on_boundary[t2]]] = True
+        if not bad.any():
+            break
+        dropped += int(bad.sum())
+        faces, fm, face_of = faces[~bad], fm[~bad], face_of[~bad]
+    return faces, face_of, dropped
 
 
 def _orient(verts: np.ndarray, faces: np.ndarray, face_of: np.ndarray, n_cad: int) -> tuple[np.ndarray, int]:
