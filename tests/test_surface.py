@@ -216,12 +216,12 @@ def test_unsupported_suffix(tmp_path, suffix):
     assert ".stl" in msg and ".png" in msg
 
 
-@pytest.mark.parametrize("suffix", [".stp", ".STEP", ".igs", ".iges"])
-def test_cad_files_are_refused_with_export_hint(tmp_path, suffix):
+@pytest.mark.parametrize("suffix", [".x_t", ".SAT", ".sldprt", ".3dm"])
+def test_unread_cad_files_are_refused_with_export_hint(tmp_path, suffix):
     p = tmp_path / f"part{suffix}"
     p.write_text("ISO-10303-21;\n")
     msg = assert_error(p, "unsupported format")
-    assert "export to STL/OBJ/PLY" in msg
+    assert "export it to STEP" in msg
 
 
 def test_garbage_text_obj_and_off(tmp_path):
