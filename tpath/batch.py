@@ -135,11 +135,11 @@ class PartSource:
 
 
 def supported_suffixes() -> tuple[str, ...]:
-    """Suffixes that make a file a part: every loadable format, and CAD B-rep files too.
+    """Suffixes that make a file a part: every loadable format (STEP/IGES/BREP included), and other CAD B-rep files too.
 
-    A STEP or IGES file in a catalogue is a part the user expects planned;
-    it is recorded as failed with the loader's reason (export it to a mesh)
-    rather than silently left out.
+    A Parasolid or ACIS file in a catalogue is a part the user expects
+    planned; it is recorded as failed with the loader's reason (export it to
+    STEP) rather than silently left out.
     """
     from .surface import CAD_SUFFIXES, SUPPORTED_SUFFIXES
 

@@ -144,7 +144,8 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
         from .setup import choose, rotated
 
         setup = choose(surface, config.setup.orient, resolution=config.image.resolution_px_per_mm,
-                       margin=config.image.margin_mm, allow_overhang=config.planner.allow_overhang)
+                       margin=config.image.margin_mm, allow_overhang=config.planner.allow_overhang,
+                       cad_layer_mm=config.tool.scallop_mm)
         surface = rotated(surface, setup.rotation)
     with stages("zmap"):
         if not surface.watertight:
@@ -163,7 +164,7 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
         if not zm.mask.any():
             raise PlanningError(f"{label}: the surface covers no pixel centre at {zm.resolution:g} px/mm")
     with stages("projectability"):
-        pj = analyse(surface, zm)
+        pj = analyse(surface, zm, cad_layer_mm=config.tool.scallop_mm)
         if not pj.projectable:
             if not config.planner.allow_overhang:
                 raise ProjectabilityError(pj.reason(label), overhang_area_fraction=pj.overhang_area_fraction)

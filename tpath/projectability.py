@@ -67,7 +67,7 @@ def single_cover(surface: Surface, zm: ZMap) -> bool:
 
 
 #: a CAD part's face is hidden when the Z-map lies more than this many chordal tolerances above it (the error
-#: of each of two overlapping tessellated faces)
+#: of each of two overlapping tessellated faces), or more than the layer depth the caller allows
 CAD_LAYER_TOLERANCE = 2.0
 
 
@@ -111,8 +111,16 @@ def _hidden_without(surface: Surface, zm: ZMap, keep: np.ndarray, tol_mm: float)
     return covered, hidden
 
 
-def analyse(surface: Surface, zm: ZMap) -> Projectability:
-    """Projectability of an (already oriented) surface against its own Z-map."""
+def analyse(surface: Surface, zm: ZMap, *, cad_layer_mm: float = 0.0) -> Projectability:
+    """Projectability of an (already oriented) surface against its own Z-map.
+
+    cad_layer_mm : for a tessellated CAD part only (``tessellation_tolerance_mm``
+    in ``meta``), a face hidden by at most this depth (mm) is not an overhang.
+    Trim curves in real files lie off their surfaces, and OpenCASCADE's
+    triangles along them overlap the face's own by up to a tenth of a mm (an
+    automotive IGES panel, PRO20359); the planner passes the scallop height
+    h, the material the finished part may keep anyway. Meshes ignore it.
+    """
     areas = surface.face_areas
     nz = surface.face_normals[:, 2]
     up = nz > NZ_TOL
@@ -123,7 +131,8 @@ def analyse(surface: Surface, zm: ZMap) -> Projectability:
         hidden_area = 0.0
     else:
         if exempt is not None and exempt.any():  # a CAD part: its near-vertical slivers neither hide nor count
-            tol = max(occlusion_tolerance(surface.vertices), CAD_LAYER_TOLERANCE * float(surface.meta["tessellation_tolerance_mm"]))
+            tol = max(occlusion_tolerance(surface.vertices),
+                      CAD_LAYER_TOLERANCE * float(surface.meta["tessellation_tolerance_mm"]), float(cad_layer_mm))
             covered, hidden = _hidden_without(surface, zm, ~exempt, tol)
         else:
             covered, hidden = hidden_faces(surface, zm)

@@ -143,9 +143,9 @@ class _Trial:
     footprint: float
 
 
-def _judge(surface: Surface, name: str, up: np.ndarray, resolution: float, margin: float) -> _Trial:
+def _judge(surface: Surface, name: str, up: np.ndarray, resolution: float, margin: float, cad_layer_mm: float) -> _Trial:
     """Rasterise the part turned so that ``up`` points to +Z and judge its projectability."""
-    from .projectability import analyse
+    from .projectability import analyse, within_tessellation_tolerance
     from .zmap import hidden_faces, image_shape, zmap
 
     s = rotated(surface, rotation_to_up(up))
@@ -156,14 +156,18 @@ def _judge(surface: Surface, name: str, up: np.ndarray, resolution: float, margi
     zm = zmap(s, res, margin)
     if not zm.mask.any():
         return _Trial(name, up, False, 1.0, math.pi, math.inf)
-    pj = analyse(s, zm)
+    pj = analyse(s, zm, cad_layer_mm=cad_layer_mm)
     covered, hidden = hidden_faces(s, zm)
     top = (covered > hidden) & (s.face_normals[:, 2] > NZ_TOL)
+    exempt = within_tessellation_tolerance(s)
+    if exempt is not None:
+        top &= ~exempt
     incl = float(np.arccos(np.clip(s.face_normals[top, 2], -1.0, 1.0)).max()) if top.any() else math.pi
     return _Trial(name, up, pj.projectable, pj.overhang_area_fraction, incl, float(zm.mask.sum()) / res**2)
 
 
-def choose(surface: Surface, mode: str, *, resolution: float, margin: float, allow_overhang: bool = False) -> Setup:
+def choose(surface: Surface, mode: str, *, resolution: float, margin: float, allow_overhang: bool = False,
+           cad_layer_mm: float = 0.0) -> Setup:
     """The setup for ``mode`` ("none", "auto" or an axis name).
 
     With "auto" and no projectable direction: the one with the smallest
@@ -176,10 +180,10 @@ def choose(surface: Surface, mode: str, *, resolution: float, margin: float, all
         return Setup(rotation_to_up(up), up, mode, mode)
     if mode != "auto":
         raise ValueError(f"setup orient: expected none, auto or one of {', '.join(AXES)}, got {mode!r}")
-    stored = _judge(surface, "+z", np.array([0.0, 0.0, 1.0]), resolution, margin)
+    stored = _judge(surface, "+z", np.array([0.0, 0.0, 1.0]), resolution, margin, cad_layer_mm)
     if stored.projectable:
         return Setup(np.eye(3), stored.up, "+z", mode, 1, stored.max_inclination, stored.footprint)
-    trials = [stored] + [_judge(surface, n, d, resolution, margin) for n, d in candidates(surface) if n != "+z"]
+    trials = [stored] + [_judge(surface, n, d, resolution, margin, cad_layer_mm) for n, d in candidates(surface) if n != "+z"]
     good = [t for t in trials if t.projectable]
     if not good:
         best = min(trials, key=lambda t: t.overhang)

@@ -222,9 +222,10 @@ def load_cad(
     good = np.sqrt(np.einsum("ij,ij->i", cross, cross)) > DEGENERATE_REL_TOL * emax2  # as validation drops them
     faces, face_of = faces[good], face_of[good]
     faces, n_flipped = _orient(verts, faces, face_of, n_cad)
-    faces, face_of, n_folded = _unfolded(verts, faces, face_of)
-    if n_folded:
-        log.warning("%s: dropped %d folded sliver triangles along open B-rep boundaries", label, n_folded)
+    faces, face_of, n_folded, n_turned = _unfolded(verts, faces, face_of)
+    if n_folded or n_turned:
+        log.info("%s: dropped %d folded sliver triangles along open B-rep boundaries, turned %d inverted ones",
+                 label, n_folded, n_turned)
     surf = Surface.from_arrays(verts, faces, name=stem, source=p, kind="mesh", max_faces=max_faces)
     surf.meta.update(
         format=suffix[1:],
@@ -238,6 +239,7 @@ def load_cad(
         n_faces_flipped_for_consistency=int(n_flipped),
         n_edges_conformed=int(n_split),
         n_folded_dropped=int(n_folded),
+        n_inverted_turned=int(n_turned),
         tessellation_s=float(seconds),
     )
     log.info("%s: %s, %d B-rep faces tessellated into %d triangles at %g mm / %g deg in %.2f s",
@@ -409,12 +411,16 @@ def _unfolded(verts: np.ndarray, faces: np.ndarray, face_of: np.ndarray, passes:
     against that of a neighbour in the same B-rep face (dot < 0 across the
     shared edge) is a fold of the tessellation, not of the face: it is
     removed (the boundary then runs along its other edges, within its
-    height -- a fraction of a mm -- of the trim curve), pass after pass.
-    Closed pieces have no open edges and are never touched. Returns faces,
-    face_of and the number of triangles dropped.
+    height -- a fraction of a mm -- of the trim curve), pass after pass. A
+    triangle inside a face that points against two or three of its
+    neighbours is inverted: its winding is turned (no smooth face bends by
+    more than 90 degrees between neighbouring triangles at a 15 degree
+    angular limit). Returns faces, face_of, the number of triangles dropped
+    and the number turned.
     """
     fm, nv = _merged_face_indices(verts, faces)
-    dropped = 0
+    faces = faces.copy()
+    dropped = turned = 0
     for _ in range(passes):
         v0, v1, v2 = verts[faces[:, 0]], verts[faces[:, 1]], verts[faces[:, 2]]
         n = np.cross(v1 - v0, v2 - v0)
@@ -433,11 +439,16 @@ def _unfolded(verts: np.ndarray, faces: np.ndarray, face_of: np.ndarray, passes:
         bad = np.zeros(faces.shape[0], dtype=bool)
         bad[t1[fold & on_boundary[t1]]] = True
         bad[t2[fold & on_boundary[t2]]] = True
-        if not bad.any():
+        folds = np.bincount(np.concatenate([t1[fold], t2[fold]]), minlength=faces.shape[0])
+        turn = ~on_boundary & (folds >= 2)  # inverted inside the face: against two or three neighbours
+        if not bad.any() and not turn.any():
             break
         dropped += int(bad.sum())
+        turned += int(turn.sum())
+        faces[turn] = faces[turn][:, ::-1]
+        fm[turn] = fm[turn][:, ::-1]
         faces, fm, face_of = faces[~bad], fm[~bad], face_of[~bad]
-    return faces, face_of, dropped
+    return faces, face_of, dropped, turned
 
 
 def _orient(verts: np.ndarray, faces: np.ndarray, face_of: np.ndarray, n_cad: int) -> tuple[np.ndarray, int]:
