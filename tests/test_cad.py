@@ -250,6 +250,11 @@ def test_cavity_opening_toward_minus_y_needs_orient_auto(cavity_step):
     # the pocket's bottom (part point (0, -12, 15)) is now the lowest point of the top skin, 3 mm below the face
     im = auto.image
     assert np.nanmax(im.zmap) - np.nanmin(im.zmap) == pytest.approx(3.0, abs=0.02)
+    from tpath.gcode import gcode_text
+    from tpath.setup import describe
+
+    text = gcode_text(auto.toolpath, cfg, part_id="cavity", header_comment=describe(auto.mesh_info))
+    assert "(note: setup -y [auto]: part direction [0 -1 0] up" in text
     explicit = plan_file(cavity_step, cfg.replace(**{"setup.orient": "-y"}))
     assert explicit.ok and np.array_equal(np.asarray(explicit.mesh_info["setup_rotation"]), R)
 

@@ -613,8 +613,8 @@ def test_scene_is_flattened_with_transforms(tmp_path):
 
 def test_supported_suffixes_constant():
     assert all(s.startswith(".") and s == s.lower() for s in SUPPORTED_SUFFIXES)
-    assert {".stl", ".obj", ".ply", ".off", ".glb", ".gltf", ".3mf", ".npy", ".tif", ".tiff", ".png"} == set(
-        SUPPORTED_SUFFIXES)
+    assert {".stl", ".obj", ".ply", ".off", ".glb", ".gltf", ".3mf", ".npy", ".tif", ".tiff", ".png",
+            ".step", ".stp", ".iges", ".igs", ".brep"} == set(SUPPORTED_SUFFIXES)
 
 
 def test_uppercase_suffix_loads(tmp_path):
