@@ -135,11 +135,11 @@ class PartSource:
 
 
 def supported_suffixes() -> tuple[str, ...]:
-    """Suffixes that make a file a part: every loadable format, and CAD B-rep files too.
+    """Suffixes that make a file a part: every loadable format (STEP/IGES/BREP included), and other CAD B-rep files too.
 
-    A STEP or IGES file in a catalogue is a part the user expects planned;
-    it is recorded as failed with the loader's reason (export it to a mesh)
-    rather than silently left out.
+    A Parasolid or ACIS file in a catalogue is a part the user expects
+    planned; it is recorded as failed with the loader's reason (export it to
+    STEP) rather than silently left out.
     """
     from .surface import CAD_SUFFIXES, SUPPORTED_SUFFIXES
 
@@ -514,9 +514,11 @@ def _plan_bytes(
         t0 = time.perf_counter()
         try:
             from .gcode import gcode_text as _gcode_text
+            from .setup import describe
 
             gcode_text = _gcode_text(result.toolpath, config, part_id=meta["part_id"],
-                                     header_comment=f"source {meta['rel_path']}")
+                                     header_comment="\n".join(filter(None, (f"source {meta['rel_path']}",
+                                                                            describe(result.mesh_info)))))
         except Exception as exc:
             gcode_error = f"G-code: {type(exc).__name__}: {' '.join(str(exc).split())}"
         timings["gcode_s"] = time.perf_counter() - t0
