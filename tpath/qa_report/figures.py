@@ -230,8 +230,10 @@ def scallop(path: Path, scallop_mm: np.ndarray, mask: np.ndarray, origin_mm, res
     n_eval = int(finite.sum())
     over = int((s[finite] > h_mm).sum()) if n_eval and np.isfinite(h_mm) else 0
     smax = float(np.nanmax(scallop_mm)) if np.isfinite(scallop_mm).any() else float("nan")
-    ax.set_title(f"Scallop of the ball sweep: max {smax:.3f} mm, {100 * over / max(n_eval, 1):.2f} % of pixels above h"
-                 f" (red)", fontsize=10, loc="left")
+    # /verify/scallop is the vertical gap over the whole mask, the outer band along the edge included;
+    # the part's max_scallop_mm is the interior's, along the normal, so the two maxima differ.
+    ax.set_title(f"Ball-sweep scallop, vertical gap incl. edge band: max {smax:.3f} mm, "
+                 f"{100 * over / max(n_eval, 1):.2f} % of pixels above h (red)", fontsize=10, loc="left")
     return _save(fig, path)
 
 
