@@ -190,3 +190,71 @@ def time_model(
             dc = s - d1 - d2
             t = 2.0 * d1 / (peak + u0) + 2.0 * d2 / (peak + u1) + dc / peak
         seg_t[i] = t
+
+
+@ti.kernel
+def parabolic_blend_times(
+    seg_len: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    seg_vel: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    seg_acc: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    seg_t: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    start_vel: ti.types.ndarray(dtype=ti.f64, ndim=1),
+):
+    """LinuxCNC's parabolic blends over M moving segments (``tpath.kinematics`` "linuxcnc" model).
+
+    seg_len (M,) > 0 planner length (mm, deg for pure rotations), seg_vel
+    (M,) > 0 velocity cap, seg_acc (M,) > 0 the acceleration a segment runs
+    at (half its axis-limited maximum). Writes seg_t (M,) s, the time each
+    segment is the planner's current one, and start_vel (M,), its speed when
+    it becomes current (the previous one has just stopped). Segment i runs a
+    trapezoid from start_vel[i] to rest; once it decelerates below its blend
+    velocity (LinuxCNC's tpComputeBlendVelocity: the triangle speed
+    sqrt(a L) or the cap, limited to a blend time that reaches at most half
+    of either segment) segment i + 1 starts under it with a target speed
+    that ramps up as segment i slows down. One serialised loop; the twin is
+    ``tpath._reference.parabolic_blend_times_reference``.
+    """
+    m = seg_len.shape[0]
+    u = ti.f64(0.0)  # speed of the segment becoming current
+    p = ti.f64(0.0)  # distance it has already covered during the blend
+    ti.loop_config(serialize=True)
+    for i in range(m):
+        a = seg_acc[i]
+        v = seg_vel[i]
+        dist = ti.max(seg_len[i] - p, 0.0)
+        start_vel[i] = u
+        peak = u
+        t = ti.f64(0.0)
+        if u * u >= 2.0 * a * dist:  # already at its stopping speed: decelerate all the way
+            t = 2.0 * dist / ti.max(u, 1e-300)
+        else:
+            peak2 = a * dist + 0.5 * u * u
+            if peak2 <= v * v:
+                peak = ti.sqrt(peak2)
+                t = (2.0 * peak - u) / a
+            else:
+                peak = v
+                d_up = (v * v - u * u) / (2.0 * a)
+                d_down = v * v / (2.0 * a)
+                t = (v - u) / a + (dist - d_up - d_down) / v + v / a
+        seg_t[i] = t
+        u = 0.0
+        p = 0.0
+        if i + 1 < m:
+            a1 = seg_acc[i + 1]
+            l0 = seg_len[i]
+            l1 = seg_len[i + 1]
+            vr0 = ti.min(ti.sqrt(a * l0), v)
+            vr1 = ti.min(ti.sqrt(a1 * l1), seg_vel[i + 1])
+            t_blend = ti.min(ti.min(l0 / vr0, l1 / vr1), ti.max(vr0 / a, vr1 / a1))
+            vb0 = ti.min(vr0, t_blend * a)
+            vb1 = ti.min(vr1, t_blend * a1)
+            vbs = ti.min(peak, vb0)  # speed of segment i when the blend starts
+            overlap = vbs / a
+            un = vb1 * vbs / vb0
+            d = 0.5 * un * overlap
+            if un > a1 * overlap:
+                un = a1 * overlap
+                d = 0.5 * a1 * overlap * overlap
+            u = ti.min(un, seg_vel[i + 1])
+            p = ti.min(d, l1)

@@ -137,11 +137,11 @@ def test_one_block_per_point_g0_or_g1_by_move(cfg):
         assert ("F" in w) == (want == "G1" and (cfg is CFG or i == 2))
 
 
-def test_inverse_time_feed_is_one_over_block_time():
+def test_inverse_time_feed_is_one_over_blended_block_time():
     tp = cap_path()
     text = gcode_text(tp, CFG, part_id="cap")
     prog = split(text, tp.n_points)
-    est = estimate_time(tp, CFG.machine)
+    est = estimate_time(tp, CFG.machine, model="blended")  # F words: the "blended" block times
     want = inverse_time_f(est.segment_s)
     g1 = 0
     for i, line in enumerate(prog.body):

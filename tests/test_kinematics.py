@@ -24,7 +24,7 @@ from tpath.kinematics import (
 from tpath.machine import tool_axis
 from tpath.toolpath import CUT, LINK, RAPID, Toolpath
 
-MACHINE = MachineConfig()
+MACHINE = MachineConfig(time_model="blended")  # these tests pin the "blended" model (tests/test_time_linuxcnc.py the default)
 F = MACHINE.feed_mm_min / 60.0  # mm/s
 A_LIN = MACHINE.max_acceleration[0]  # mm/s^2
 V_B, V_C = MACHINE.max_velocity[3] / 60.0, MACHINE.max_velocity[4] / 60.0  # deg/s

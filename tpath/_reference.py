@@ -922,3 +922,46 @@ def link_toolpath_reference(
     on_surface = is_curve | (s_kind[si] == 0)
     return finish_path(zm, config, cc=cc, normal=nrm, b=b, g=g, clear=clear, on_surface=on_surface, move=move,
                        region_id=region_id, curve_id=curve_id, curves=np.array(curve_rows, dtype=CURVE_DTYPE))
+
+
+# -- kernels/feed.py::parabolic_blend_times (tpath/kinematics.py, "linuxcnc" model) ------------
+def parabolic_blend_times_reference(
+    seg_len: np.ndarray, seg_vel: np.ndarray, seg_acc: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Twin of ``tpath.kernels.feed.parabolic_blend_times``: a Python loop, (M,) s and (M,) start speeds."""
+    L = np.asarray(seg_len, dtype=np.float64)
+    V = np.asarray(seg_vel, dtype=np.float64)
+    A = np.asarray(seg_acc, dtype=np.float64)
+    m = L.shape[0]
+    seg_t = np.zeros(m)
+    start = np.zeros(m)
+    u = p = 0.0
+    for i in range(m):
+        a, v = A[i], V[i]
+        dist = max(L[i] - p, 0.0)
+        start[i] = u
+        peak = u
+        if u * u >= 2.0 * a * dist:
+            t = 2.0 * dist / max(u, 1e-300)
+        elif a * dist + 0.5 * u * u <= v * v:
+            peak = math.sqrt(a * dist + 0.5 * u * u)
+            t = (2.0 * peak - u) / a
+        else:
+            peak = v
+            t = (v - u) / a + (dist - (v * v - u * u) / (2.0 * a) - v * v / (2.0 * a)) / v + v / a
+        seg_t[i] = t
+        u = p = 0.0
+        if i + 1 < m:
+            a1 = A[i + 1]
+            vr0 = min(math.sqrt(a * L[i]), v)
+            vr1 = min(math.sqrt(a1 * L[i + 1]), V[i + 1])
+            t_blend = min(L[i] / vr0, L[i + 1] / vr1, max(vr0 / a, vr1 / a1))
+            vb0, vb1 = min(vr0, t_blend * a), min(vr1, t_blend * a1)
+            vbs = min(peak, vb0)
+            overlap = vbs / a
+            un = vb1 * vbs / vb0
+            d = 0.5 * un * overlap
+            if un > a1 * overlap:
+                un, d = a1 * overlap, 0.5 * a1 * overlap * overlap
+            u, p = min(un, V[i + 1]), min(d, L[i + 1])
+    return seg_t, start

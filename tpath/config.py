@@ -143,6 +143,11 @@ class MachineConfig:
     max_velocity: tuple[float, float, float, float, float] = (10000.0, 10000.0, 10000.0, 1800.0, 5400.0)
     #: max acceleration per axis X, Y, Z (mm/s^2) and B, C (deg/s^2)
     max_acceleration: tuple[float, float, float, float, float] = (2000.0, 2000.0, 2000.0, 60.0, 360.0)
+    #: machining-time model: "linuxcnc" (LinuxCNC 2.9's planner: no blending through rotary moves)
+    #: or "blended" (speed carried through gentle corners; stops only at sharp ones)
+    time_model: str = "linuxcnc"
+    #: controller servo (trajectory) period, s; the "linuxcnc" model's time step
+    servo_period_s: float = 0.001
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "pivot_mm", tuple(float(v) for v in self.pivot_mm))
@@ -165,6 +170,9 @@ class MachineConfig:
                 raise ConfigError(f"machine.{name}: expected 5 numbers (X Y Z B C), got {vals!r}")
             for axis, v in zip("XYZBC", vals):
                 _positive(f"machine.{name}[{axis}]", v)
+        if self.time_model not in ("linuxcnc", "blended"):
+            raise ConfigError(f"machine.time_model: expected 'linuxcnc' or 'blended', got {self.time_model!r}")
+        _positive("machine.servo_period_s", self.servo_period_s)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -21,9 +21,11 @@ for CUT and LINK moves. The program::
 Feed words:
 
 - ``"inverse_time"`` (G93, the default): every G1 block carries
-  ``F = 1 / t`` (1/min) with t the block time of the kinematic feed model
-  (:func:`tpath.kinematics.estimate_time`), so the controller follows the
-  modelled acceleration and axis limits on five-axis moves. F is clamped to
+  ``F = 1 / t`` (1/min) with t the block time of the "blended" kinematic
+  feed model (:func:`tpath.kinematics.estimate_time` with ``model="blended"``),
+  so that no block asks for more than the feed and axis limits allow. The
+  header's estimated time is ``machine.time_model``'s (by default what
+  LinuxCNC's planner takes for these blocks). F is clamped to
   ``[10^-decimals, MAX_INVERSE_TIME]``: a zero-length block gets the maximum.
   LinuxCNC requires F on every G1 in G93 mode; G0 ignores the feed mode, so
   the program stays in G93 throughout (M2 resets it to G94).
@@ -177,10 +179,11 @@ def gcode_text(
     feed = np.full(mach.shape[0], np.nan)
     est_line = []
     if inverse:
-        est = estimate_time(toolpath, config.machine)
-        feed = inverse_time_f(est.segment_s, decimals=d)
-        est_line = [f"(estimated time: {est.total_s:.1f} s, cut {est.cut_s:.1f} s)"]
-    else:
+        blocks = estimate_time(toolpath, config.machine, model="blended")
+        feed = inverse_time_f(blocks.segment_s, decimals=d)
+    est = estimate_time(toolpath, config.machine, feed_mode=g.feed_mode, decimals=d)
+    est_line = [f"(estimated time: {est.total_s:.1f} s, cut {est.cut_s:.1f} s, {config.machine.time_model} model)"]
+    if not inverse:
         first_g1 = np.flatnonzero(move[1:] != RAPID)
         if first_g1.size:
             feed[first_g1[0] + 1] = config.machine.feed_mm_min

@@ -1,4 +1,10 @@
-"""Kinematic feed model: how long a machine needs for a tool path (SPEC 7, paper Fig. 27).
+"""Machining time of a tool path (SPEC 7, paper Fig. 27): two models.
+
+The default, ``machine.time_model = "linuxcnc"``, is LinuxCNC 2.9's planner
+running tpath's G-code (:func:`estimate_time`, :func:`linuxcnc_segments`,
+checked against the real planner by :mod:`tpath.linuxcnc`). The other,
+``"blended"``, is the kinematic feed model below; it also gives the G93
+block times that the G-code's F words carry.
 
 The path is the polyline of the machine positions ``toolpath.machine``
 (X Y Z mm, B C deg). Segment i runs from point i - 1 to point i; its move
@@ -58,6 +64,8 @@ CORNER_STOP_DEG = 90.0
 _ZERO_MM = 1e-9
 #: stands for "no limit" in the kernel (mm/s, mm/s^2), finite on purpose
 _BIG = 1e30
+#: LinuxCNC's TP_MIN_SEGMENT_CYCLES: a segment lasts at least this many servo periods
+LINUXCNC_MIN_SEGMENT_CYCLES = 1.02
 
 
 @dataclass(frozen=True)
@@ -272,7 +280,7 @@ def _time_model(
     return tuple(out)
 
 
-def estimate_time(
+def _estimate_blended(
     toolpath: Toolpath,
     machine: MachineConfig,
     *,
@@ -324,4 +332,154 @@ def estimate_time(
         c_travel_deg=float(dbc[1]),
     )
     log.debug("estimated %.3f s over %d points (%d stops)", est.total_s, toolpath.n_points, est.n_stops)
+    return est
+
+
+def linuxcnc_segments(
+    toolpath: Toolpath,
+    machine: MachineConfig,
+    block_s: np.ndarray | None,
+    *,
+    feed_mode: str = "inverse_time",
+    decimals: int = 4,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """What LinuxCNC's planner makes of each block of tpath's G-code, vectorised.
+
+    Segment i (into point i) moves the machine axes by ``dq`` (positions
+    rounded to ``decimals`` as the G-code writes them). Its planner length is
+    the X Y Z distance (mm), or the B C distance (deg) for a pure rotation;
+    its acceleration the largest that keeps every axis within its limit
+    (emccanon's ``getStraightAcceleration``), halved because it ends in a
+    parabolic blend (``tpGetScaledAccel``); its speed the least of the
+    programmed feed (G93: F = 60 / ``block_s`` per minute times the length,
+    F rounded as written; G94: ``feed_mm_min``; G0: the traverse rate
+    ``rapid_mm_min``), every axis velocity, and the length over 1.02 servo
+    periods (``TP_MIN_SEGMENT_CYCLES``).
+
+    Returns (N,) float64 arrays: length, velocity cap, acceleration (0, inf,
+    0 where nothing moves: LinuxCNC drops such blocks) and a bool "moves".
+    """
+    from .gcode import inverse_time_f
+
+    mach = np.round(np.asarray(toolpath.machine, dtype=np.float64), int(decimals))
+    n = mach.shape[0]
+    length = np.zeros(n)
+    vel = np.full(n, np.inf)
+    acc = np.zeros(n)
+    moves = np.zeros(n, dtype=bool)
+    if n < 2:
+        return length, vel, acc, moves
+    dq = np.abs(np.diff(mach, axis=0))
+    tiny = 0.5 * 10.0 ** (-int(decimals))
+    dq[dq < tiny] = 0.0
+    l_xyz = np.sqrt(dq[:, 0] ** 2 + dq[:, 1] ** 2 + dq[:, 2] ** 2)
+    l_rot = np.sqrt(dq[:, 3] ** 2 + dq[:, 4] ** 2)
+    linear = l_xyz > 0.0
+    target = np.where(linear, l_xyz, l_rot)
+    moving = target > 0.0
+    rapid = np.asarray(toolpath.move)[1:] == RAPID
+    if feed_mode == "inverse_time":
+        if block_s is None:
+            raise PlanningError("linuxcnc_segments: inverse-time feed needs the block times")
+        f = np.round(inverse_time_f(np.asarray(block_s)[1:], decimals=decimals), int(decimals))
+        v_req = target * f / 60.0
+    else:
+        v_req = np.full(n - 1, machine.feed_mm_min / 60.0)
+    v_req = np.where(rapid, machine.rapid_mm_min / 60.0, v_req)
+    v_axis = np.asarray(machine.max_velocity, dtype=np.float64) / 60.0
+    a_axis = np.asarray(machine.max_acceleration, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(dq > 0.0, target[:, None] / dq, np.inf)
+    v = np.minimum(v_req, _row_min(v_axis * ratio))
+    v = np.where(linear, np.minimum(v, machine.rapid_mm_min / 60.0), v)
+    v = np.minimum(v, target / (machine.servo_period_s * LINUXCNC_MIN_SEGMENT_CYCLES))
+    a = 0.5 * _row_min(a_axis * ratio)
+    length[1:] = np.where(moving, target, 0.0)
+    vel[1:] = np.where(moving, v, np.inf)
+    acc[1:] = np.where(moving, a, 0.0)
+    moves[1:] = moving
+    return length, vel, acc, moves
+
+
+def parabolic_blend_times(seg_len: np.ndarray, seg_vel: np.ndarray, seg_acc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The Taichi kernel ``kernels.feed.parabolic_blend_times`` on (M,) float64 arrays of moving segments."""
+    from .kernels import feed
+
+    L = np.ascontiguousarray(seg_len, dtype=np.float64)
+    V = np.ascontiguousarray(seg_vel, dtype=np.float64)
+    A = np.ascontiguousarray(seg_acc, dtype=np.float64)
+    if not (L.ndim == 1 and L.shape == V.shape == A.shape):
+        raise PlanningError(f"parabolic_blend_times: expected three (M,) arrays, got {L.shape}, {V.shape}, {A.shape}")
+    seg_t = np.zeros(L.shape[0])
+    start = np.zeros(L.shape[0])
+    if L.shape[0]:
+        runtime.ensure_init()
+        feed.parabolic_blend_times(L, V, A, seg_t, start)
+    return seg_t, start
+
+
+def estimate_time(
+    toolpath: Toolpath,
+    machine: MachineConfig,
+    *,
+    model: str | None = None,
+    feed_mode: str = "inverse_time",
+    decimals: int = 4,
+    rho_mm_per_rad: float = RHO_MM_PER_RAD,
+    corner_stop_deg: float = CORNER_STOP_DEG,
+) -> TimeEstimate:
+    """Machining time of ``toolpath`` on ``machine``.
+
+    Parameters
+    ----------
+    toolpath : Toolpath
+        Uses ``machine`` (N, 5) mm/deg, ``tip`` (N, 3) mm and ``move`` (N,).
+    machine : MachineConfig
+        Feed, rapid, per-axis velocity/acceleration limits, servo period.
+    model : str, optional
+        ``"linuxcnc"`` or ``"blended"``; default ``machine.time_model``.
+        "blended" is the kinematic feed model of the module docstring (the
+        tool carries its speed through gentle corners). "linuxcnc" is what
+        LinuxCNC 2.9's planner does with tpath's G-code (see
+        :func:`linuxcnc_segments` and ``kernels.feed.parabolic_blend_times``):
+        a segment that moves B or C is never arc-blended, so each block runs
+        its own trapezoid to rest at half the acceleration and the next one
+        starts under its final deceleration (a parabolic blend). The G93 F
+        words are the "blended" model's block times (as :mod:`tpath.gcode`
+        writes them), so that model runs first.
+    feed_mode, decimals : optional
+        As ``gcode.feed_mode`` and ``gcode.decimals`` (the "linuxcnc" model reads the program as written).
+    rho_mm_per_rad, corner_stop_deg : float, optional
+        Parameters of the "blended" model.
+    """
+    name = machine.time_model if model is None else model
+    if name not in ("linuxcnc", "blended"):
+        raise PlanningError(f"model: expected 'linuxcnc' or 'blended', got {name!r}")
+    blended = _estimate_blended(toolpath, machine, rho_mm_per_rad=rho_mm_per_rad, corner_stop_deg=corner_stop_deg)
+    if name == "blended":
+        return blended
+    length, vel, acc, moving = linuxcnc_segments(
+        toolpath, machine, blended.segment_s if feed_mode == "inverse_time" else None,
+        feed_mode=feed_mode, decimals=decimals,
+    )
+    seg_t = np.zeros(length.shape[0])
+    speed = np.zeros(length.shape[0])
+    idx = np.flatnonzero(moving)
+    if idx.size:
+        t, start = parabolic_blend_times(length[idx], vel[idx], acc[idx])
+        seg_t[idx] = t
+        speed[idx[:-1]] = start[1:]  # at the end of a segment: the next one's speed as it takes over
+    move = np.asarray(toolpath.move)
+    moved = np.arange(seg_t.shape[0]) > 0
+    est = TimeEstimate(
+        total_s=float(seg_t.sum()),
+        cut_s=float(seg_t[moved & (move == CUT)].sum()),
+        link_s=float(seg_t[moved & (move == LINK)].sum()),
+        rapid_s=float(seg_t[moved & (move == RAPID)].sum()),
+        segment_s=seg_t,
+        speed=speed,
+        b_travel_deg=blended.b_travel_deg,
+        c_travel_deg=blended.c_travel_deg,
+    )
+    log.debug("LinuxCNC model: %.3f s over %d points", est.total_s, toolpath.n_points)
     return est

@@ -87,7 +87,7 @@ def path_metrics(tp: Toolpath, config: Config) -> dict[str, Any]:
     if cut.any():
         c = np.clip(np.einsum("ij,ij->i", tp.normal[cut], tp.axis[cut]), -1.0, 1.0)
         dev = float(np.arccos(c).max())
-    est = estimate_time(tp, config.machine) if tp.n_points else None
+    est = estimate_time(tp, config.machine, feed_mode=config.gcode.feed_mode, decimals=config.gcode.decimals) if tp.n_points else None
     lengths = tp.lengths_mm()
     return {
         "path_length_mm": lengths[CUT],
