@@ -965,3 +965,39 @@ def parabolic_blend_times_reference(
                 un, d = a1 * overlap, 0.5 * a1 * overlap * overlap
             u, p = min(un, V[i + 1]), min(d, L[i + 1])
     return seg_t, start
+
+
+# -- kernels/thinning.py (tpath/thinning.py) ------------------------------------
+def thin_runs_reference(
+    pts: np.ndarray, bc: np.ndarray, start: np.ndarray, count: np.ndarray, *, tolerance_mm: float, axis_tolerance_rad: float
+) -> np.ndarray:
+    """Twin of ``tpath.kernels.thinning.thin_runs``: Python loops, (M,) bool keep."""
+    p = np.asarray(pts, dtype=np.float64)
+    q = np.asarray(bc, dtype=np.float64)
+    keep = np.zeros(p.shape[0], dtype=bool)
+
+    def axis(b, c):
+        return np.array([math.sin(b) * math.cos(c), math.sin(b) * math.sin(c), math.cos(b)])
+
+    def ok(ia, ie, i):
+        ab, ap = p[ie] - p[ia], p[i] - p[ia]
+        den = float(ab @ ab)
+        t = min(max(float(ap @ ab) / den, 0.0), 1.0) if den > 0 else 0.0
+        dv = ap - t * ab
+        if float(dv @ dv) > tolerance_mm**2:
+            return False
+        b, c = (1 - t) * q[ia] + t * q[ie]
+        return float(axis(b, c) @ axis(*q[i])) >= math.cos(axis_tolerance_rad)
+
+    for s, n in zip(np.asarray(start).tolist(), np.asarray(count).tolist()):
+        if n <= 0:
+            continue
+        keep[s] = keep[s + n - 1] = True
+        a = 0
+        while a < n - 1:
+            e = a + 1
+            while e < n - 1 and all(ok(s + a, s + e + 1, s + i) for i in range(a + 1, e + 1)):
+                e += 1
+            keep[s + e] = True
+            a = e
+    return keep

@@ -86,6 +86,8 @@ class PlannerConfig:
     #: islands smaller than this merge into a neighbour; None = tool footprint pi R^2
     min_region_area_mm2: float | None = None
     chordal_tolerance_mm: float = 0.005
+    #: a thinned point's tool axis stays this close (rad) to the axis the controller interpolates (B, C linear)
+    axis_tolerance_rad: float = 0.01
     #: feed links at most this long (mm) that stay inside the region; None = 2 ds
     max_link_mm: float | None = None
     #: retract height above the highest surface point (mm)
@@ -112,6 +114,9 @@ class PlannerConfig:
         if self.min_region_area_mm2 is not None:
             _positive("planner.min_region_area_mm2", self.min_region_area_mm2, allow_zero=True)
         _positive("planner.chordal_tolerance_mm", self.chordal_tolerance_mm)
+        _positive("planner.axis_tolerance_rad", self.axis_tolerance_rad)
+        if self.axis_tolerance_rad >= math.pi:
+            raise ConfigError(f"planner.axis_tolerance_rad: expected below pi, got {self.axis_tolerance_rad}")
         if self.max_link_mm is not None:
             _positive("planner.max_link_mm", self.max_link_mm, allow_zero=True)
         _positive("planner.clearance_mm", self.clearance_mm)

@@ -8,9 +8,9 @@ Sampling. A pass is sampled at the pixel centres along the feed direction;
 the pass position falls between two pixel rows (columns for Y passes), so
 z, gx and gy are interpolated linearly across them, and a sample exists only
 where both pixels it needs are in the mask. A pass is split where it leaves
-the mask; runs of fewer than two samples are dropped. Every pixel-spaced
-sample is kept (no chordal thinning; the benchmark is dense on purpose, like
-the Z-map it is sampled from).
+the mask; runs of fewer than two samples are dropped. The finished path is
+thinned as every tool path is (:mod:`tpath.thinning`: the planner's chordal
+and tool-axis tolerances).
 
 Pass spacing. The scallop height h holds when the 3D step across passes does
 not exceed ds = ``config.tool.step_mm``. On a surface of cross slope g
@@ -349,6 +349,9 @@ def isoplanar(
         curves=np.array(curves, dtype=CURVE_DTYPE),
     )
     tp.n_lifted = int(n_lifted)
+    from .thinning import thin_for
+
+    tp = thin_for(tp, config)  # the same chordal and tool-axis tolerances as every path
     log.info(
         "isoplanar %s: %d passes, %d segments, %d points, step %.3f mm",
         direction,

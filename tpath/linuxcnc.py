@@ -315,6 +315,7 @@ def run_program(
     speedup: float = DEFAULT_SPEEDUP,
     timeout_s: float = 900.0,
     workdir: str | Path | None = None,
+    lock_wait_s: float = 900.0,
 ) -> LinuxCNCTime:
     """Time ``gcode`` on LinuxCNC's planner for ``machine`` (see the module docstring).
 
@@ -334,10 +335,15 @@ def run_program(
         Wall-clock limit of the whole run.
     workdir : path, optional
         Folder for the generated config (default a temporary one, removed).
+    lock_wait_s : float, optional
+        How long to wait for another instance to finish (its lock file to go).
     """
     why = unavailable_reason()
     if why:
         raise LinuxCNCError(why)
+    t_lock = time.monotonic()
+    while LOCK_FILE.exists() and time.monotonic() - t_lock < lock_wait_s:
+        time.sleep(0.5)
     if LOCK_FILE.exists():
         raise LinuxCNCError(f"another LinuxCNC instance is running ({LOCK_FILE} exists); not starting a second one")
     if lines is None:

@@ -39,6 +39,7 @@ from .stepover import region_curvature, steps_for
 from .result import Benchmark, ImageResult, PartResult
 from .surface import Surface, load, orient_open_surface
 from .toolpath import CUT, LINK, RAPID, Toolpath
+from .thinning import thin_for
 from .zmap import LANE_COLUMNS, ZMap, contiguous, cropped, image_shape, zmap
 
 log = logging.getLogger(__name__)
@@ -213,6 +214,7 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
         )
     with stages("linking"):
         tp = link_toolpath(curves, gamma, regions["beta_rad"], regions["step_px"], zm, diffs, labels, config)
+        tp = thin_for(tp, config)  # every path to the same chordal and tool-axis tolerances
     if not np.any(tp.move == CUT):
         b = surface.bounds_mm
         raise PlanningError(
