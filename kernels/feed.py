@@ -197,64 +197,104 @@ def parabolic_blend_times(
     seg_len: ti.types.ndarray(dtype=ti.f64, ndim=1),
     seg_vel: ti.types.ndarray(dtype=ti.f64, ndim=1),
     seg_acc: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    corner_vel: ti.types.ndarray(dtype=ti.f64, ndim=1),
     seg_t: ti.types.ndarray(dtype=ti.f64, ndim=1),
     start_vel: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    end_vel: ti.types.ndarray(dtype=ti.f64, ndim=1),
 ):
-    """LinuxCNC's parabolic blends over M moving segments (``tpath.kinematics`` "linuxcnc" model).
+    """LinuxCNC's planner over M moving segments (``tpath.kinematics`` "linuxcnc" model).
 
     seg_len (M,) > 0 planner length (mm, deg for pure rotations), seg_vel
-    (M,) > 0 velocity cap, seg_acc (M,) > 0 the acceleration a segment runs
-    at (half its axis-limited maximum). Writes seg_t (M,) s, the time each
-    segment is the planner's current one, and start_vel (M,), its speed when
-    it becomes current (the previous one has just stopped). Segment i runs a
-    trapezoid from start_vel[i] to rest; once it decelerates below its blend
-    velocity (LinuxCNC's tpComputeBlendVelocity: the triangle speed
-    sqrt(a L) or the cap, limited to a blend time that reaches at most half
-    of either segment) segment i + 1 starts under it with a target speed
-    that ramps up as segment i slows down. One serialised loop; the twin is
+    (M,) > 0 velocity cap, seg_acc (M,) > 0 the axis-limited acceleration.
+    corner_vel (M,): the junction after segment i is tangent (LinuxCNC arc-
+    blends it: neither segment turns B or C) with this speed limit when
+    >= 0, a parabolic blend when < 0 (the last entry is ignored).
+    Writes seg_t (M,) s, the time each segment is the planner's current one,
+    start_vel (M,), its speed when it becomes current, and end_vel (M,) the
+    look-ahead's final speeds (0 before a parabolic blend).
+
+    A segment next to a parabolic blend (before or after it) runs at half
+    its acceleration (``tpGetScaledAccel``). Final speeds of tangent
+    junctions come from a backward pass (the look-ahead). Each segment runs
+    a trapezoid from its start speed to its final speed; before a parabolic
+    blend it decelerates to rest, and once below its blend velocity
+    (``tpComputeBlendVelocity``: the triangle speed sqrt(a L) or the cap,
+    within a blend time that reaches at most half of either segment) the
+    next one starts under it and accelerates towards its own cap (LinuxCNC
+    2.9 measured: segments of alternating speeds take the sum of their
+    length over speed, so the next one's target is not ramped with this
+    one's). Serialised loops; the twin is
     ``tpath._reference.parabolic_blend_times_reference``.
     """
     m = seg_len.shape[0]
+    ti.loop_config(serialize=True)
+    for j in range(m):  # backward: final speeds (end_vel) of tangent junctions
+        i = m - 1 - j
+        w = ti.f64(0.0)
+        if i < m - 1 and corner_vel[i] >= 0.0:
+            a1 = _lcnc_acc(seg_acc, corner_vel, i + 1, m)
+            reach = ti.sqrt(end_vel[i + 1] * end_vel[i + 1] + 2.0 * a1 * seg_len[i + 1])
+            w = ti.min(ti.min(corner_vel[i], reach), ti.min(seg_vel[i], seg_vel[i + 1]))
+        end_vel[i] = w
     u = ti.f64(0.0)  # speed of the segment becoming current
-    p = ti.f64(0.0)  # distance it has already covered during the blend
+    p = ti.f64(0.0)  # distance it has already covered during a parabolic blend
     ti.loop_config(serialize=True)
     for i in range(m):
-        a = seg_acc[i]
+        a = _lcnc_acc(seg_acc, corner_vel, i, m)
         v = seg_vel[i]
         dist = ti.max(seg_len[i] - p, 0.0)
         start_vel[i] = u
+        w = ti.min(end_vel[i], ti.sqrt(u * u + 2.0 * a * dist))
         peak = u
         t = ti.f64(0.0)
-        if u * u >= 2.0 * a * dist:  # already at its stopping speed: decelerate all the way
-            t = 2.0 * dist / ti.max(u, 1e-300)
+        if u * u >= w * w + 2.0 * a * dist:  # at its stopping speed already: decelerate all the way
+            t = 2.0 * dist / ti.max(u + w, 1e-300)
+            w = ti.min(w, u)
         else:
-            peak2 = a * dist + 0.5 * u * u
+            peak2 = a * dist + 0.5 * (u * u + w * w)
             if peak2 <= v * v:
                 peak = ti.sqrt(peak2)
-                t = (2.0 * peak - u) / a
+                t = (2.0 * peak - u - w) / a
             else:
                 peak = v
                 d_up = (v * v - u * u) / (2.0 * a)
-                d_down = v * v / (2.0 * a)
-                t = (v - u) / a + (dist - d_up - d_down) / v + v / a
+                d_down = (v * v - w * w) / (2.0 * a)
+                t = (v - u) / a + (dist - d_up - d_down) / v + (v - w) / a
         seg_t[i] = t
         u = 0.0
         p = 0.0
         if i + 1 < m:
-            a1 = seg_acc[i + 1]
-            l0 = seg_len[i]
-            l1 = seg_len[i + 1]
-            vr0 = ti.min(ti.sqrt(a * l0), v)
-            vr1 = ti.min(ti.sqrt(a1 * l1), seg_vel[i + 1])
-            t_blend = ti.min(ti.min(l0 / vr0, l1 / vr1), ti.max(vr0 / a, vr1 / a1))
-            vb0 = ti.min(vr0, t_blend * a)
-            vb1 = ti.min(vr1, t_blend * a1)
-            vbs = ti.min(peak, vb0)  # speed of segment i when the blend starts
-            overlap = vbs / a
-            un = vb1 * vbs / vb0
-            d = 0.5 * un * overlap
-            if un > a1 * overlap:
+            if corner_vel[i] >= 0.0:  # tangent: the speed carries over
+                u = w
+            else:
+                a1 = _lcnc_acc(seg_acc, corner_vel, i + 1, m)
+                l0 = seg_len[i]
+                l1 = seg_len[i + 1]
+                vr0 = ti.min(ti.sqrt(a * l0), v)
+                vr1 = ti.min(ti.sqrt(a1 * l1), seg_vel[i + 1])
+                t_blend = ti.min(ti.min(l0 / vr0, l1 / vr1), ti.max(vr0 / a, vr1 / a1))
+                vb0 = ti.min(vr0, t_blend * a)
+                vbs = ti.min(peak, vb0)  # speed of segment i when the blend starts
+                overlap = vbs / a  # segment i decelerates to rest meanwhile
+                # segment i + 1 accelerates from rest towards its own cap (or its triangle peak)
+                cap = ti.min(seg_vel[i + 1], ti.sqrt(a1 * l1))
                 un = a1 * overlap
                 d = 0.5 * a1 * overlap * overlap
-            u = ti.min(un, seg_vel[i + 1])
-            p = ti.min(d, l1)
+                if un > cap:
+                    un = cap
+                    d = cap * overlap - 0.5 * cap * cap / a1
+                u = un
+                p = ti.min(d, l1)
+
+
+@ti.func
+def _lcnc_acc(seg_acc: ti.template(), corner_vel: ti.template(), i: ti.i32, m: ti.i32) -> ti.f64:
+    """Acceleration segment i runs at: half next to a parabolic blend (its end, its start, or the program's end)."""
+    half = (i == m - 1) | (corner_vel[i] < 0.0)
+    if i > 0:
+        if corner_vel[i - 1] < 0.0:
+            half = True
+    a = seg_acc[i]
+    if half:
+        a = 0.5 * a
+    return a

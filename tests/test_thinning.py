@@ -50,8 +50,8 @@ def check_dropped_within(tp: Toolpath, keep: np.ndarray, tol_mm: float, tol_rad:
     interp = (1 - t)[:, None] * bc[a] + t[:, None] * bc[e]
     got = np.einsum("ij,ij->i", tool_axis(interp[:, 0], interp[:, 1]), tool_axis(bc[dropped, 0], bc[dropped, 1]))
     assert (np.arccos(np.clip(got, -1, 1)) <= tol_rad + 1e-9).all()
-    # and only CUT points between two CUT moves were dropped
-    assert (tp.move[dropped] == CUT).all() and (tp.move[dropped + 1] == CUT).all()
+    # and only points between two feed moves of one kind were dropped
+    assert (tp.move[dropped] != RAPID).all() and (tp.move[dropped + 1] == tp.move[dropped]).all()
     return dropped.size
 
 

@@ -74,12 +74,12 @@ def test_inverse_time_speeds_are_the_blended_block_times():
     mach = np.c_[x, np.zeros(n + 1), np.zeros(n + 1), np.linspace(0.0, 8.0, n + 1), np.zeros(n + 1)]
     tp = machine_path(mach, [RAPID] + [CUT] * n)
     blended = estimate_time(tp, M, model="blended")
-    length, vel, acc, moving = linuxcnc_segments(tp, M, blended.segment_s)
+    length, vel, acc, moving, _dir, _rot = linuxcnc_segments(tp, M, blended.segment_s)
     f = np.round(inverse_time_f(blended.segment_s), 4)
     np.testing.assert_allclose(vel[1:], np.minimum(length[1:] * f[1:] / 60.0, length[1:] / 1.02e-3), rtol=1e-12)
     assert moving[1:].all() and not moving[0]
-    # acceleration: the binding axis (B here) over its share of the planner length, halved
-    np.testing.assert_allclose(acc[1:], 0.5 * M.max_acceleration[3] * 1.5 / (8.0 / n), rtol=1e-9)
+    # acceleration: the binding axis (B here) over its share of the planner length
+    np.testing.assert_allclose(acc[1:], M.max_acceleration[3] * 1.5 / (8.0 / n), rtol=1e-9)
 
 
 def test_kernel_matches_twin_on_random_segments():
@@ -88,13 +88,25 @@ def test_kernel_matches_twin_on_random_segments():
         L = rng.uniform(0.001, 5.0, m)
         V = rng.uniform(0.5, 40.0, m)
         A = rng.uniform(5.0, 1500.0, m)
-        got_t, got_u = parabolic_blend_times(L, V, A)
-        want_t, want_u = parabolic_blend_times_reference(L, V, A)
-        np.testing.assert_allclose(got_t, want_t, rtol=1e-12, atol=1e-15)
-        np.testing.assert_allclose(got_u, want_u, rtol=1e-12, atol=1e-15)
-        assert (got_t > 0).all() and (got_u <= V + 1e-12).all()
-        # no blend makes a segment faster than its cap allows
-        assert got_t.sum() >= (L / V).sum() * (1 - 1e-12)
+        corner = np.where(rng.random(m) < 0.4, rng.uniform(0.0, 60.0, m), -1.0)  # tangent and parabolic mixed
+        got = parabolic_blend_times(L, V, A, corner)
+        want = parabolic_blend_times_reference(L, V, A, corner)
+        for g, w in zip(got, want):
+            np.testing.assert_allclose(g, w, rtol=1e-12, atol=1e-15)
+        seg_t, start, end = got
+        assert (seg_t > 0).all() and (start <= V + 1e-12).all() and (end[corner < 0] == 0).all()
+        assert seg_t.sum() >= (L / V).sum() * (1 - 1e-12)  # no segment beats its cap
+
+
+def test_tangent_chain_is_one_trapezoid():
+    """Collinear X Y Z segments (no rotation) are tangent: one ramp up at full acceleration, cruise, and the
+    last segment's ramp down at half (it ends the program in a parabolic blend)."""
+    n, step = 50, 2.0
+    mach = np.c_[np.arange(n + 1) * step, np.zeros((n + 1, 2)), np.full(n + 1, 10.0), np.zeros(n + 1)]
+    tp = machine_path(mach, [RAPID] + [CUT] * n)
+    a = M.max_acceleration[0]
+    want = (n * step - F * F / (2 * a) - F * F / a) / F + F / a + 2 * F / a  # up at a, cruise, down at a / 2
+    assert g94(tp) == pytest.approx(want, rel=1e-9)
 
 
 def test_default_model_is_linuxcnc_and_blended_stays_selectable():

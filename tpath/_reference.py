@@ -926,13 +926,22 @@ def link_toolpath_reference(
 
 # -- kernels/feed.py::parabolic_blend_times (tpath/kinematics.py, "linuxcnc" model) ------------
 def parabolic_blend_times_reference(
-    seg_len: np.ndarray, seg_vel: np.ndarray, seg_acc: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Twin of ``tpath.kernels.feed.parabolic_blend_times``: a Python loop, (M,) s and (M,) start speeds."""
+    seg_len: np.ndarray, seg_vel: np.ndarray, seg_acc: np.ndarray, corner_vel: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Twin of ``tpath.kernels.feed.parabolic_blend_times``: Python loops, (M,) s, start and final speeds."""
     L = np.asarray(seg_len, dtype=np.float64)
     V = np.asarray(seg_vel, dtype=np.float64)
-    A = np.asarray(seg_acc, dtype=np.float64)
+    A0 = np.asarray(seg_acc, dtype=np.float64)
     m = L.shape[0]
+    cv = np.full(m, -1.0) if corner_vel is None else np.asarray(corner_vel, dtype=np.float64)
+    tangent = cv >= 0.0
+    tangent[-1:] = False
+    half = ~tangent | np.r_[False, ~tangent[:-1]]
+    A = np.where(half, 0.5 * A0, A0)
+    end = np.zeros(m)
+    for i in range(m - 2, -1, -1):
+        if tangent[i]:
+            end[i] = min(cv[i], math.sqrt(end[i + 1] ** 2 + 2.0 * A[i + 1] * L[i + 1]), V[i], V[i + 1])
     seg_t = np.zeros(m)
     start = np.zeros(m)
     u = p = 0.0
@@ -940,31 +949,36 @@ def parabolic_blend_times_reference(
         a, v = A[i], V[i]
         dist = max(L[i] - p, 0.0)
         start[i] = u
+        w = min(end[i], math.sqrt(u * u + 2.0 * a * dist))
         peak = u
-        if u * u >= 2.0 * a * dist:
-            t = 2.0 * dist / max(u, 1e-300)
-        elif a * dist + 0.5 * u * u <= v * v:
-            peak = math.sqrt(a * dist + 0.5 * u * u)
-            t = (2.0 * peak - u) / a
+        if u * u >= w * w + 2.0 * a * dist:
+            t = 2.0 * dist / max(u + w, 1e-300)
+            w = min(w, u)
+        elif a * dist + 0.5 * (u * u + w * w) <= v * v:
+            peak = math.sqrt(a * dist + 0.5 * (u * u + w * w))
+            t = (2.0 * peak - u - w) / a
         else:
             peak = v
-            t = (v - u) / a + (dist - (v * v - u * u) / (2.0 * a) - v * v / (2.0 * a)) / v + v / a
+            t = (v - u) / a + (dist - (v * v - u * u) / (2.0 * a) - (v * v - w * w) / (2.0 * a)) / v + (v - w) / a
         seg_t[i] = t
         u = p = 0.0
         if i + 1 < m:
+            if tangent[i]:
+                u = w
+                continue
             a1 = A[i + 1]
             vr0 = min(math.sqrt(a * L[i]), v)
             vr1 = min(math.sqrt(a1 * L[i + 1]), V[i + 1])
             t_blend = min(L[i] / vr0, L[i + 1] / vr1, max(vr0 / a, vr1 / a1))
-            vb0, vb1 = min(vr0, t_blend * a), min(vr1, t_blend * a1)
+            vb0 = min(vr0, t_blend * a)
             vbs = min(peak, vb0)
             overlap = vbs / a
-            un = vb1 * vbs / vb0
-            d = 0.5 * un * overlap
-            if un > a1 * overlap:
-                un, d = a1 * overlap, 0.5 * a1 * overlap * overlap
-            u, p = min(un, V[i + 1]), min(d, L[i + 1])
-    return seg_t, start
+            cap = min(V[i + 1], math.sqrt(a1 * L[i + 1]))
+            un, d = a1 * overlap, 0.5 * a1 * overlap * overlap
+            if un > cap:
+                un, d = cap, cap * overlap - 0.5 * cap * cap / a1
+            u, p = un, min(d, L[i + 1])
+    return seg_t, start, end
 
 
 # -- kernels/thinning.py (tpath/thinning.py) ------------------------------------

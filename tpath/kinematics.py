@@ -349,15 +349,17 @@ def linuxcnc_segments(
     rounded to ``decimals`` as the G-code writes them). Its planner length is
     the X Y Z distance (mm), or the B C distance (deg) for a pure rotation;
     its acceleration the largest that keeps every axis within its limit
-    (emccanon's ``getStraightAcceleration``), halved because it ends in a
-    parabolic blend (``tpGetScaledAccel``); its speed the least of the
+    (emccanon's ``getStraightAcceleration``; the planner halves it next to a
+    parabolic blend); its speed the least of the
     programmed feed (G93: F = 60 / ``block_s`` per minute times the length,
     F rounded as written; G94: ``feed_mm_min``; G0: the traverse rate
     ``rapid_mm_min``), every axis velocity, and the length over 1.02 servo
     periods (``TP_MIN_SEGMENT_CYCLES``).
 
     Returns (N,) float64 arrays: length, velocity cap, acceleration (0, inf,
-    0 where nothing moves: LinuxCNC drops such blocks) and a bool "moves".
+    0 where nothing moves: LinuxCNC drops such blocks), a bool "moves", the
+    (N, 3) unit X Y Z direction (0 for pure rotations) and a bool "turns B
+    or C" (such segments are never arc-blended: ``tcRotaryMotionCheck``).
     """
     from .gcode import inverse_time_f
 
@@ -367,8 +369,10 @@ def linuxcnc_segments(
     vel = np.full(n, np.inf)
     acc = np.zeros(n)
     moves = np.zeros(n, dtype=bool)
+    direction = np.zeros((n, 3))
+    rotary = np.zeros(n, dtype=bool)
     if n < 2:
-        return length, vel, acc, moves
+        return length, vel, acc, moves, direction, rotary
     dq = np.abs(np.diff(mach, axis=0))
     tiny = 0.5 * 10.0 ** (-int(decimals))
     dq[dq < tiny] = 0.0
@@ -393,29 +397,71 @@ def linuxcnc_segments(
     v = np.minimum(v_req, _row_min(v_axis * ratio))
     v = np.where(linear, np.minimum(v, machine.rapid_mm_min / 60.0), v)
     v = np.minimum(v, target / (machine.servo_period_s * LINUXCNC_MIN_SEGMENT_CYCLES))
-    a = 0.5 * _row_min(a_axis * ratio)
+    a = _row_min(a_axis * ratio)
     length[1:] = np.where(moving, target, 0.0)
     vel[1:] = np.where(moving, v, np.inf)
     acc[1:] = np.where(moving, a, 0.0)
     moves[1:] = moving
-    return length, vel, acc, moves
+    with np.errstate(divide="ignore", invalid="ignore"):
+        direction[1:] = np.where(linear[:, None], np.diff(mach[:, :3], axis=0) / l_xyz[:, None], 0.0)
+    rotary[1:] = l_rot > 0.0
+    return length, vel, acc, moves, direction, rotary
 
 
-def parabolic_blend_times(seg_len: np.ndarray, seg_vel: np.ndarray, seg_acc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The Taichi kernel ``kernels.feed.parabolic_blend_times`` on (M,) float64 arrays of moving segments."""
+def linuxcnc_corners(length: np.ndarray, acc: np.ndarray, direction: np.ndarray, rotary: np.ndarray) -> np.ndarray:
+    """Speed limit (M,) of the junction after each of M consecutive moving segments; -1 for a parabolic blend.
+
+    A junction is arc-blended (tangent, the speed carries on) when neither
+    segment turns B or C and both move X Y Z; the arc's radius is the
+    largest that keeps within the blend tolerance (a quarter of the shorter
+    segment, G64 without P) and uses at most half of either segment, and it
+    is taken at the normal share of the acceleration (sqrt(3) / 2,
+    ``BLEND_ACC_RATIO_NORMAL``): ``v = sqrt(a_n R)``. ``acc`` is the
+    axis-limited acceleration (before halving).
+    """
+    m = length.shape[0]
+    out = np.full(m, -1.0)
+    if m < 2:
+        return out
+    l0, l1 = length[:-1], length[1:]
+    tangent = ~rotary[:-1] & ~rotary[1:] & (np.abs(direction[:-1]).sum(axis=1) > 0) & (np.abs(direction[1:]).sum(axis=1) > 0)
+    cos_phi = np.clip(np.einsum("ij,ij->i", direction[:-1], direction[1:]), -1.0, 1.0)
+    half = 0.5 * np.arccos(cos_phi)  # half the turn angle
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r_geom = 0.5 * np.minimum(l0, l1) / np.tan(half)
+        r_tol = 0.25 * np.minimum(l0, l1) / (1.0 / np.cos(half) - 1.0)
+        radius = np.where(half > 1e-12, np.minimum(r_geom, r_tol), np.inf)
+    a_n = math.sqrt(0.75) * np.minimum(acc[:-1], acc[1:])
+    v = np.where(half < 0.5 * math.pi - 1e-9, np.sqrt(a_n * radius), 0.0)
+    out[:-1] = np.where(tangent, np.minimum(v, _BIG), -1.0)
+    return out
+
+
+def parabolic_blend_times(
+    seg_len: np.ndarray, seg_vel: np.ndarray, seg_acc: np.ndarray, corner_vel: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The Taichi kernel ``kernels.feed.parabolic_blend_times`` on (M,) float64 arrays of moving segments.
+
+    ``corner_vel`` (M,) as :func:`linuxcnc_corners` returns it (default: every
+    junction a parabolic blend). Returns segment times (s), start and final speeds.
+    """
     from .kernels import feed
 
     L = np.ascontiguousarray(seg_len, dtype=np.float64)
     V = np.ascontiguousarray(seg_vel, dtype=np.float64)
     A = np.ascontiguousarray(seg_acc, dtype=np.float64)
-    if not (L.ndim == 1 and L.shape == V.shape == A.shape):
-        raise PlanningError(f"parabolic_blend_times: expected three (M,) arrays, got {L.shape}, {V.shape}, {A.shape}")
+    C = np.full(L.shape, -1.0) if corner_vel is None else np.ascontiguousarray(corner_vel, dtype=np.float64)
+    if not (L.ndim == 1 and L.shape == V.shape == A.shape == C.shape):
+        raise PlanningError(
+            f"parabolic_blend_times: expected four (M,) arrays, got {L.shape}, {V.shape}, {A.shape}, {C.shape}"
+        )
     seg_t = np.zeros(L.shape[0])
     start = np.zeros(L.shape[0])
+    end = np.zeros(L.shape[0])
     if L.shape[0]:
         runtime.ensure_init()
-        feed.parabolic_blend_times(L, V, A, seg_t, start)
-    return seg_t, start
+        feed.parabolic_blend_times(L, V, A, C, seg_t, start, end)
+    return seg_t, start, end
 
 
 def estimate_time(
@@ -441,10 +487,12 @@ def estimate_time(
         "blended" is the kinematic feed model of the module docstring (the
         tool carries its speed through gentle corners). "linuxcnc" is what
         LinuxCNC 2.9's planner does with tpath's G-code (see
-        :func:`linuxcnc_segments` and ``kernels.feed.parabolic_blend_times``):
-        a segment that moves B or C is never arc-blended, so each block runs
-        its own trapezoid to rest at half the acceleration and the next one
-        starts under its final deceleration (a parabolic blend). The G93 F
+        :func:`linuxcnc_segments`, :func:`linuxcnc_corners` and
+        ``kernels.feed.parabolic_blend_times``): a segment that moves B or C
+        is never arc-blended, so it runs its own trapezoid to rest at half
+        the acceleration and the next one starts under its final
+        deceleration (a parabolic blend); junctions of X Y Z moves are
+        arc-blended, with look-ahead, and keep their speed. The G93 F
         words are the "blended" model's block times (as :mod:`tpath.gcode`
         writes them), so that model runs first.
     feed_mode, decimals : optional
@@ -458,7 +506,7 @@ def estimate_time(
     blended = _estimate_blended(toolpath, machine, rho_mm_per_rad=rho_mm_per_rad, corner_stop_deg=corner_stop_deg)
     if name == "blended":
         return blended
-    length, vel, acc, moving = linuxcnc_segments(
+    length, vel, acc, moving, direction, rotary = linuxcnc_segments(
         toolpath, machine, blended.segment_s if feed_mode == "inverse_time" else None,
         feed_mode=feed_mode, decimals=decimals,
     )
@@ -466,7 +514,8 @@ def estimate_time(
     speed = np.zeros(length.shape[0])
     idx = np.flatnonzero(moving)
     if idx.size:
-        t, start = parabolic_blend_times(length[idx], vel[idx], acc[idx])
+        corner = linuxcnc_corners(length[idx], acc[idx], direction[idx], rotary[idx])
+        t, start, _end = parabolic_blend_times(length[idx], vel[idx], acc[idx], corner)
         seg_t[idx] = t
         speed[idx[:-1]] = start[1:]  # at the end of a segment: the next one's speed as it takes over
     move = np.asarray(toolpath.move)

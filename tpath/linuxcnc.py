@@ -241,10 +241,18 @@ limit = float(os.environ.get("TPATH_LCNC_TIMEOUT", "600"))
 res = {"ok": False, "errors": []}
 try:
     s = linuxcnc.stat(); c = linuxcnc.command(); e = linuxcnc.error_channel()
+    def poll():
+        for _ in range(100):  # the status buffer can be briefly invalid under load
+            try:
+                s.poll()
+                return
+            except linuxcnc.error:
+                time.sleep(0.02)
+        s.poll()
     def wait(pred, what, t=30.0):
         t0 = time.time()
         while time.time() - t0 < t:
-            s.poll()
+            poll()
             if pred():
                 return
             time.sleep(0.01)
@@ -263,7 +271,7 @@ try:
     wait(lambda: s.interp_state != linuxcnc.INTERP_IDLE, "program start", 10.0)
     t0 = time.time()
     while True:
-        s.poll()
+        poll()
         err = e.poll()
         if err:
             res["errors"].append(str(err[1]))

@@ -1,15 +1,16 @@
 """Thinning of finished tool paths: every path to the same chordal and tool-axis tolerances.
 
-A tool path's cutting runs (maximal stretches of consecutive CUT moves, with
-the point each starts from) are polylines of contact points ``cc`` (mm) and
+A tool path's feed runs (maximal stretches of consecutive CUT moves, or of
+LINK moves, with the point each starts from) are polylines of contact points ``cc`` (mm) and
 machine angles B, C (rad, C continuous). A point inside a run is dropped
 when it lies within ``planner.chordal_tolerance_mm`` of the chord between
 the kept points around it *and* its tool axis lies within
 ``planner.axis_tolerance_rad`` of the axis the controller passes through
 there (it interpolates B and C linearly between the kept blocks); the
 greedy walk is :mod:`tpath.kernels.thinning`. Points that are not inside a
-run (links, rapids, the ends of every run and of every curve) are kept, so
-links and retracts stay as planned.
+run (rapids, the ends of every run and of every curve, where a link meets
+a cut) are kept, so retracts and plunges stay as planned; a feed link's
+drop-cutter samples are thinned as a cut is.
 
 The iso-planar benchmarks sample every pixel of a pass, the region path's
 curves are already thinned to the chordal tolerance; thinning both here
@@ -26,7 +27,7 @@ import numpy as np
 
 from . import runtime
 from .errors import PlanningError
-from .toolpath import CUT, Toolpath
+from .toolpath import RAPID, Toolpath
 
 log = logging.getLogger(__name__)
 
@@ -35,7 +36,8 @@ def cut_runs(toolpath: Toolpath) -> tuple[np.ndarray, np.ndarray]:
     """(start, count) int64 arrays of the runs thinning may shorten.
 
     A point is inside a run when the moves into it and out of it are both
-    CUT and no curve of ``toolpath.curves`` starts or ends there; a run goes
+    CUT or both LINK (feed moves of one kind) and no curve of
+    ``toolpath.curves`` starts or ends there; a run goes
     from one point that is not inside to the next, both included, and has
     at least one point inside.
     """
@@ -43,7 +45,7 @@ def cut_runs(toolpath: Toolpath) -> tuple[np.ndarray, np.ndarray]:
     move = np.asarray(toolpath.move)
     inside = np.zeros(n, dtype=bool)
     if n >= 3:
-        inside[1:-1] = (move[1:-1] == CUT) & (move[2:] == CUT)
+        inside[1:-1] = (move[1:-1] == move[2:]) & (move[1:-1] != RAPID)
     cv = np.asarray(toolpath.curves)
     if cv.size:
         s = cv["start"].astype(np.int64)

@@ -1,7 +1,7 @@
 """Command line: a thin layer over the public API (SPEC 5).
 
 One module per command (``plan``, ``run``, ``inspect``, ``compare``, ``gcode``,
-``bench``, ``datasets``), each defining a plain ``*_command`` function; the shared
+``bench``, ``datasets``, ``machine-config``), each defining a plain ``*_command`` function; the shared
 options, config building and error handling live in :mod:`tpath.cli.common`. This
 module makes the Typer app and registers the commands, in the order ``tpath --help``
 lists them. Imports run one way only: here -> command modules -> ``common``.
@@ -19,6 +19,7 @@ from .compare import compare_command
 from .datasets import datasets_command
 from .gcode import gcode_command
 from .inspect import inspect_command
+from .machine_config import machine_config_command
 from .plan import plan_command
 from .run import run_command
 
@@ -36,6 +37,7 @@ app.command("run", help="Plan every part below DIR into OUT (default DIR.tpath/)
 app.command("gcode")(gcode_command)
 app.command("compare")(compare_command)
 app.command("datasets")(datasets_command)
+app.command("machine-config")(machine_config_command)
 app.command("bench", help="Time every stage against its established peer in the same run.")(bench_command)
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -61,6 +62,10 @@ def compare_command(
     config: Annotated[Optional[Path], typer.Option(
         "--config", "-c", help="TOML whose [machine] section re-estimates the times from the stored paths."
     )] = None,
+    controller: Annotated[str, typer.Option(
+        "--controller", help="model (the time model only) or linuxcnc (also run each path's G-code on LinuxCNC's "
+        "planner in its simulator and print its time beside the model's)."
+    )] = "model",
 ) -> None:
     """The paper's comparison (Table 1, Fig. 27): region path against both iso-planar benchmarks."""
     import sys
@@ -70,6 +75,8 @@ def compare_command(
 
     from ..config import Config
 
+    if controller not in ("model", "linuxcnc"):
+        raise fail(f"--controller: expected model or linuxcnc, got {controller!r}")
     machine = None
     if config is not None:
         try:
@@ -102,12 +109,26 @@ def compare_command(
             rows.extend(got)
     if not rows:
         raise fail(f"{p}: no ok part files with metrics found", 1)
+    lcnc = False
+    if controller == "linuxcnc":
+        from ..linuxcnc import unavailable_reason
+
+        why = unavailable_reason()
+        if why:
+            typer.echo(f"tpath: LinuxCNC times skipped: {why}", err=True)
+        else:
+            lcnc = True
+            _add_linuxcnc_times(files, rows, machine)
     if as_json:
         typer.echo(json.dumps(rows, indent=1, default=float))
         return
     times_for = f"the machine in {config}" if config is not None else "the machine each part was planned for"
     t = Table(title=f"Region path vs iso-planar benchmarks (paper Table 1 and Fig. 27); times for {times_for}")
-    for col in ("part", "path", "cut length mm", "time s", "region saves", "B travel deg", "C travel deg", "scallop mm", "gouge mm"):
+    cols = ["part", "path", "cut length mm", "time s", "region saves", "B travel deg", "C travel deg", "scallop mm",
+            "gouge mm"]
+    if lcnc:
+        cols[4:4] = ["LinuxCNC s", "LinuxCNC region saves"]
+    for col in cols:
         t.add_column(col, justify="left" if col in ("part", "path") else "right")
     by_part: dict[str, dict[str, dict]] = {}
     for r in rows:
@@ -130,10 +151,14 @@ def compare_command(
             sc = r.get("max_scallop_mm")
             over = sc is not None and math.isfinite(sc) and sc > r.get("h_mm", math.nan)  # NaN h: no mark
             n_over += over
-            t.add_row(
-                part, name, f(r.get("path_length_mm")), f(tm), rel, f(r.get("b_travel_deg")), f(r.get("c_travel_deg")),
-                f(sc, 3) + (" *" if over else ""), f(r.get("max_gouge_mm"), 4),
-            )
+            cells = [part, name, f(r.get("path_length_mm")), f(tm), rel, f(r.get("b_travel_deg")),
+                     f(r.get("c_travel_deg")), f(sc, 3) + (" *" if over else ""), f(r.get("max_gouge_mm"), 4)]
+            if lcnc:
+                lt, lbase = r.get("linuxcnc_time_s"), paths.get("region", {}).get("linuxcnc_time_s")
+                totals["lcnc_" + name] = totals.get("lcnc_" + name, 0.0) + (lt or 0.0)
+                lrel = "" if name == "region" or not lbase or not lt else f"{100 * (1 - lbase / lt):+.0f} %"
+                cells[4:4] = [f(lt), lrel]
+            t.add_row(*cells)
     console = Console(width=None if sys.stdout.isatty() else 140)
     console.print(t)
     console.print("cut length: cutting moves only; region saves: machining time the region path saves against that path "
@@ -151,3 +176,39 @@ def compare_command(
                 console.print(
                     f"all parts: region path {totals['region']:.0f} s against {name} {totals[name]:.0f} s: {verdict}"
                 )
+            if lcnc and totals.get("lcnc_" + name) and totals.get("lcnc_region"):
+                gain = 100 * (1 - totals["lcnc_region"] / totals["lcnc_" + name])
+                console.print(f"all parts on LinuxCNC: region path {totals['lcnc_region']:.0f} s against {name} "
+                              f"{totals['lcnc_' + name]:.0f} s: {gain:+.0f} % saved")
+
+
+def _add_linuxcnc_times(files: list[Path], rows: list[dict], machine=None) -> None:
+    """Run every stored path's G-code on LinuxCNC's planner (:mod:`tpath.linuxcnc`); adds ``linuxcnc_time_s``
+    to each row (NaN where the run failed, with a one-line warning)."""
+    from ..config import Config
+    from ..gcode import gcode_text
+    from ..io import read_part
+    from ..linuxcnc import run_program
+
+    by_key = {(r["part"], r["path"]): r for r in rows}
+    for f in files:
+        try:
+            part = read_part(f)
+        except (OSError, TpathError):
+            continue
+        if not part.ok:
+            continue
+        cfg = Config.from_json(part.provenance.get("config_json", "{}"))
+        if machine is not None:
+            cfg = dataclasses.replace(cfg, machine=machine)
+        paths = [("region", part.toolpath)] + [(k, b.toolpath) for k, b in part.benchmarks.items()]
+        for name, tp in paths:
+            row = by_key.get((part.part_id, name))
+            if row is None:
+                continue
+            try:
+                got = run_program(gcode_text(tp, cfg, part_id=part.part_id, check_limits=False), cfg.machine)
+                row["linuxcnc_time_s"] = got.motion_s
+            except TpathError as exc:
+                typer.echo(f"tpath: warning: {f} {name}: LinuxCNC run failed ({exc})", err=True)
+                row["linuxcnc_time_s"] = math.nan
