@@ -1,4 +1,5 @@
-"""Knot speeds of the kinematic feed model (SPEC 7, machining time).
+"""Machining-time kernels (SPEC 7): the "blended" feed model's knot speeds and whole model,
+and the "linuxcnc" model's planner pass (``parabolic_blend_times``, at the end).
 
 A path of N points is parametrised by a length s; segment i (into point i,
 i >= 1) has length ``seg_len[i]`` and tangential acceleration limit
@@ -298,3 +299,117 @@ def _lcnc_acc(seg_acc: ti.template(), corner_vel: ti.template(), i: ti.i32, m: t
     if half:
         a = 0.5 * a
     return a
+
+
+@ti.kernel
+def linuxcnc_blocks(
+    mach: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    feed: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    move: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    limits: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    seg_len: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    seg_vel: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    seg_acc: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    direction: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    rotary: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    index: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    corner_vel: ti.types.ndarray(dtype=ti.f64, ndim=1),
+) -> ti.i32:
+    """The blocks of the "linuxcnc" model (``tpath.kinematics.estimate_time``), N >= 2 points, on the CPU.
+
+    mach (N, 5) X Y Z mm, B C deg, rounded as the G-code writes them; feed
+    (N,) the G93 F words (1/min; unused in G94); move (N,) codes (2 = RAPID);
+    limits (15,): feed and rapid (mm/s), five axis velocities, five axis
+    accelerations, 1.02 servo periods (s), the zero axis delta, 1 for G93
+    (0 for G94). Fills seg_len, seg_vel, seg_acc (N,) compacted to the M
+    moving blocks (what ``linuxcnc_segments`` gives at ``index``), direction
+    (N, 3), rotary (N,), index (N,) (the point each moving block goes to)
+    and corner_vel (N,) (``linuxcnc_corners``); returns M, for
+    ``parabolic_blend_times`` on the first M entries. Same formulas as the
+    numpy functions (their twins), to the last bits of sqrt and trig.
+    """
+    n = mach.shape[0]
+    tiny = limits[13]
+    m = 0
+    ti.loop_config(serialize=True)
+    for i in range(1, n):
+        dx = mach[i, 0] - mach[i - 1, 0]
+        dy = mach[i, 1] - mach[i - 1, 1]
+        dz = mach[i, 2] - mach[i - 1, 2]
+        db = mach[i, 3] - mach[i - 1, 3]
+        dc = mach[i, 4] - mach[i - 1, 4]
+        if ti.abs(dx) < tiny:
+            dx = 0.0
+        if ti.abs(dy) < tiny:
+            dy = 0.0
+        if ti.abs(dz) < tiny:
+            dz = 0.0
+        if ti.abs(db) < tiny:
+            db = 0.0
+        if ti.abs(dc) < tiny:
+            dc = 0.0
+        l_xyz = ti.sqrt(dx * dx + dy * dy + dz * dz)
+        l_rot = ti.sqrt(db * db + dc * dc)
+        target = l_rot
+        if l_xyz > 0.0:
+            target = l_xyz
+        if target > 0.0:
+            v = limits[0]
+            if limits[14] != 0.0:
+                v = target * feed[i] / 60.0
+            if move[i] == 2:
+                v = limits[1]
+            a = ti.f64(ti.math.inf)
+            for j in ti.static(range(5)):
+                d = ti.abs(dx)
+                if j == 1:
+                    d = ti.abs(dy)
+                elif j == 2:
+                    d = ti.abs(dz)
+                elif j == 3:
+                    d = ti.abs(db)
+                elif j == 4:
+                    d = ti.abs(dc)
+                if d > 0.0:
+                    ratio = target / d
+                    v = ti.min(v, limits[2 + j] * ratio)
+                    a = ti.min(a, limits[7 + j] * ratio)
+            if l_xyz > 0.0:
+                v = ti.min(v, limits[1])
+            v = ti.min(v, target / limits[12])
+            seg_len[m] = target
+            seg_vel[m] = v
+            seg_acc[m] = a
+            rotary[m] = 0
+            if l_rot > 0.0:
+                rotary[m] = 1
+            direction[m, 0] = 0.0
+            direction[m, 1] = 0.0
+            direction[m, 2] = 0.0
+            if l_xyz > 0.0:
+                direction[m, 0] = dx / l_xyz
+                direction[m, 1] = dy / l_xyz
+                direction[m, 2] = dz / l_xyz
+            index[m] = i
+            m += 1
+    ti.loop_config(serialize=True)
+    for k in range(m):  # the junction after block k: tangent (arc blend) or parabolic
+        c = ti.f64(-1.0)
+        if k + 1 < m:
+            xyz0 = ti.abs(direction[k, 0]) + ti.abs(direction[k, 1]) + ti.abs(direction[k, 2])
+            xyz1 = ti.abs(direction[k + 1, 0]) + ti.abs(direction[k + 1, 1]) + ti.abs(direction[k + 1, 2])
+            if rotary[k] == 0 and rotary[k + 1] == 0 and xyz0 > 0.0 and xyz1 > 0.0:
+                cos_phi = (direction[k, 0] * direction[k + 1, 0] + direction[k, 1] * direction[k + 1, 1]
+                           + direction[k, 2] * direction[k + 1, 2])
+                cos_phi = ti.min(ti.max(cos_phi, -1.0), 1.0)
+                half = 0.5 * ti.acos(cos_phi)
+                l_min = ti.min(seg_len[k], seg_len[k + 1])
+                radius = ti.f64(ti.math.inf)
+                if half > 1e-12:
+                    radius = ti.min(0.5 * l_min / ti.tan(half), 0.25 * l_min / (1.0 / ti.cos(half) - 1.0))
+                v = ti.f64(0.0)
+                if half < 0.5 * 3.141592653589793 - 1e-9:
+                    v = ti.sqrt(0.8660254037844386 * ti.min(seg_acc[k], seg_acc[k + 1]) * radius)
+                c = ti.min(v, 1e30)
+        corner_vel[k] = c
+    return m

@@ -159,3 +159,30 @@ def test_linuxcnc_line_closed_form():
     got = linuxcnc.run_program(text, M, lines=(3, 3), speedup=10.0, timeout_s=120.0)
     tp = machine_path([[0, 0, 0, 0, 0], [40, 0, 0, 0, 0]], [RAPID, CUT])
     assert got.motion_s == pytest.approx(g94(tp), rel=0.02)
+
+
+@pytest.mark.parametrize("feed_mode", ["inverse_time", "mm_per_min"])
+def test_blocks_kernel_matches_numpy_twins(feed_mode):
+    from tpath.kinematics import _linuxcnc_blocks, linuxcnc_corners
+
+    rng = np.random.default_rng(11)
+    n = 300
+    steps = rng.normal(0.0, 1.0, (n, 5)) * [0.8, 0.8, 0.3, 0.4, 1.5]
+    steps[rng.random(n) < 0.3, 3:] = 0.0  # X Y Z-only blocks: tangent junctions
+    steps[rng.random(n) < 0.05] = 0.0  # repeated points: dropped blocks
+    steps[rng.random(n) < 0.05, :3] = 0.0  # pure rotations
+    mach = np.cumsum(steps, axis=0) + [0, 0, 0, 20, 0]
+    moves = np.where(rng.random(n) < 0.1, RAPID, CUT).astype(np.uint8)
+    tp = machine_path(mach, moves)
+    blended = estimate_time(tp, M, model="blended")
+    block_s = blended.segment_s if feed_mode == "inverse_time" else None
+    idx, L, V, A, C = _linuxcnc_blocks(tp, M, block_s, feed_mode=feed_mode, decimals=4)
+    length, vel, acc, moving, direction, rotary = linuxcnc_segments(tp, M, block_s, feed_mode=feed_mode)
+    np.testing.assert_array_equal(idx, np.flatnonzero(moving))
+    np.testing.assert_allclose(L, length[idx], rtol=1e-13)
+    np.testing.assert_allclose(V, vel[idx], rtol=1e-12)
+    np.testing.assert_allclose(A, acc[idx], rtol=1e-12)
+    want = linuxcnc_corners(length[idx], acc[idx], direction[idx], rotary[idx])
+    np.testing.assert_array_equal(C < 0, want < 0)
+    assert (C >= 0).sum() > 10
+    np.testing.assert_allclose(C, want, rtol=1e-6)  # acos of a cosine near 1 amplifies its last bits (FMA)

@@ -1,6 +1,6 @@
 """Plain numpy / Python twins of the Taichi kernels, used only by the tests.
 
-Each section names the kernel module it mirrors; the last one is the
+Each section names the kernel module it mirrors; one is the
 curve-by-curve form of the vectorised linking (``tpath.linking``).
 """
 

@@ -423,18 +423,56 @@ def linuxcnc_corners(length: np.ndarray, acc: np.ndarray, direction: np.ndarray,
     out = np.full(m, -1.0)
     if m < 2:
         return out
-    l0, l1 = length[:-1], length[1:]
-    tangent = ~rotary[:-1] & ~rotary[1:] & (np.abs(direction[:-1]).sum(axis=1) > 0) & (np.abs(direction[1:]).sum(axis=1) > 0)
-    cos_phi = np.clip(np.einsum("ij,ij->i", direction[:-1], direction[1:]), -1.0, 1.0)
+    moving_xyz = np.abs(direction).sum(axis=1) > 0
+    k = np.flatnonzero(~rotary[:-1] & ~rotary[1:] & moving_xyz[:-1] & moving_xyz[1:])  # the tangent junctions
+    if k.size == 0:
+        return out
+    l_min = np.minimum(length[k], length[k + 1])
+    cos_phi = np.clip(np.einsum("ij,ij->i", direction[k], direction[k + 1]), -1.0, 1.0)
     half = 0.5 * np.arccos(cos_phi)  # half the turn angle
     with np.errstate(divide="ignore", invalid="ignore"):
-        r_geom = 0.5 * np.minimum(l0, l1) / np.tan(half)
-        r_tol = 0.25 * np.minimum(l0, l1) / (1.0 / np.cos(half) - 1.0)
+        r_geom = 0.5 * l_min / np.tan(half)
+        r_tol = 0.25 * l_min / (1.0 / np.cos(half) - 1.0)
         radius = np.where(half > 1e-12, np.minimum(r_geom, r_tol), np.inf)
-    a_n = math.sqrt(0.75) * np.minimum(acc[:-1], acc[1:])
+    a_n = math.sqrt(0.75) * np.minimum(acc[k], acc[k + 1])
     v = np.where(half < 0.5 * math.pi - 1e-9, np.sqrt(a_n * radius), 0.0)
-    out[:-1] = np.where(tangent, np.minimum(v, _BIG), -1.0)
+    out[k] = np.minimum(v, _BIG)
     return out
+
+
+def _linuxcnc_blocks(
+    toolpath: Toolpath, machine: MachineConfig, block_s: np.ndarray | None, *, feed_mode: str, decimals: int
+) -> tuple[np.ndarray, ...]:
+    """The Taichi kernel ``kernels.feed.linuxcnc_blocks``: what :func:`linuxcnc_segments` and
+    :func:`linuxcnc_corners` (its numpy twins) give, compacted to the M moving blocks:
+    index (M,) int (the point each goes to), length, velocity, acceleration and corner speed (M,)."""
+    from .gcode import inverse_time_f
+    from .kernels import feed
+
+    mach = np.ascontiguousarray(np.round(np.asarray(toolpath.machine, dtype=np.float64), int(decimals)))
+    n = mach.shape[0]
+    inverse = feed_mode == "inverse_time"
+    if inverse:
+        if block_s is None:
+            raise PlanningError("linuxcnc_segments: inverse-time feed needs the block times")
+        f = np.round(inverse_time_f(np.asarray(block_s, dtype=np.float64), decimals=decimals), int(decimals))
+    else:
+        f = np.zeros(n)
+    limits = np.concatenate((
+        [machine.feed_mm_min / 60.0, machine.rapid_mm_min / 60.0],
+        np.asarray(machine.max_velocity, dtype=np.float64) / 60.0,
+        np.asarray(machine.max_acceleration, dtype=np.float64),
+        [machine.servo_period_s * LINUXCNC_MIN_SEGMENT_CYCLES, 0.5 * 10.0 ** (-int(decimals)), 1.0 if inverse else 0.0],
+    )).astype(np.float64)
+    out = [np.empty(n) for _ in range(3)]
+    direction = np.empty((n, 3))
+    rotary = np.empty(n, dtype=np.int32)
+    index = np.empty(n, dtype=np.int32)
+    corner = np.empty(n)
+    runtime.ensure_init()
+    m = int(feed.linuxcnc_blocks(mach, np.ascontiguousarray(f), np.ascontiguousarray(toolpath.move, dtype=np.int32),
+                                 limits, *out, direction, rotary, index, corner))
+    return index[:m].astype(np.int64), out[0][:m], out[1][:m], out[2][:m], corner[:m]
 
 
 def parabolic_blend_times(
@@ -506,16 +544,22 @@ def estimate_time(
     blended = _estimate_blended(toolpath, machine, rho_mm_per_rad=rho_mm_per_rad, corner_stop_deg=corner_stop_deg)
     if name == "blended":
         return blended
-    length, vel, acc, moving, direction, rotary = linuxcnc_segments(
-        toolpath, machine, blended.segment_s if feed_mode == "inverse_time" else None,
-        feed_mode=feed_mode, decimals=decimals,
-    )
-    seg_t = np.zeros(length.shape[0])
-    speed = np.zeros(length.shape[0])
-    idx = np.flatnonzero(moving)
+    block_s = blended.segment_s if feed_mode == "inverse_time" else None
+    n = toolpath.n_points
+    seg_t = np.zeros(n)
+    speed = np.zeros(n)
+    if n >= 2 and not runtime.is_gpu():  # blocks and corners in one CPU kernel launch
+        idx, length, vel, acc, corner = _linuxcnc_blocks(toolpath, machine, block_s, feed_mode=feed_mode,
+                                                         decimals=decimals)
+    else:
+        length, vel, acc, moving, direction, rotary = linuxcnc_segments(
+            toolpath, machine, block_s, feed_mode=feed_mode, decimals=decimals
+        )
+        idx = np.flatnonzero(moving)
+        length, vel, acc = length[idx], vel[idx], acc[idx]
+        corner = linuxcnc_corners(length, acc, direction[idx], rotary[idx])
     if idx.size:
-        corner = linuxcnc_corners(length[idx], acc[idx], direction[idx], rotary[idx])
-        t, start, _end = parabolic_blend_times(length[idx], vel[idx], acc[idx], corner)
+        t, start, _end = parabolic_blend_times(length, vel, acc, corner)
         seg_t[idx] = t
         speed[idx[:-1]] = start[1:]  # at the end of a segment: the next one's speed as it takes over
     move = np.asarray(toolpath.move)

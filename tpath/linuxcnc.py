@@ -33,6 +33,7 @@ never starts while ``/tmp/linuxcnc.lock`` exists (another instance is up).
 
 from __future__ import annotations
 
+import fcntl
 import json
 import logging
 import os
@@ -54,6 +55,8 @@ log = logging.getLogger(__name__)
 SYSTEM_PYTHON = "/usr/bin/python3"
 #: LinuxCNC's lock file; present while an instance runs
 LOCK_FILE = Path("/tmp/linuxcnc.lock")
+#: tpath's own advisory lock: runs from several tpath processes take turns
+RUN_GUARD = Path(tempfile.gettempdir()) / "tpath-linuxcnc.guard"
 #: how much faster than real time the simulator runs by default
 DEFAULT_SPEEDUP = 20.0
 #: servo period of the modelled machine (s), LinuxCNC's usual 1 ms
@@ -350,10 +353,28 @@ def run_program(
     if why:
         raise LinuxCNCError(why)
     t_lock = time.monotonic()
-    while LOCK_FILE.exists() and time.monotonic() - t_lock < lock_wait_s:
-        time.sleep(0.5)
-    if LOCK_FILE.exists():
-        raise LinuxCNCError(f"another LinuxCNC instance is running ({LOCK_FILE} exists); not starting a second one")
+    guard = open(RUN_GUARD, "a")  # tpath's own runs queue on this lock: no two start together
+    try:
+        while True:
+            try:
+                fcntl.flock(guard, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                if not LOCK_FILE.exists():
+                    break
+                fcntl.flock(guard, fcntl.LOCK_UN)
+            except BlockingIOError:
+                pass
+            if time.monotonic() - t_lock >= lock_wait_s:
+                raise LinuxCNCError(
+                    f"another LinuxCNC instance is running ({LOCK_FILE} exists); not starting a second one"
+                )
+            time.sleep(0.2)
+        return _run_locked(gcode, machine, lines=lines, speedup=speedup, timeout_s=timeout_s, workdir=workdir)
+    finally:
+        guard.close()  # releases the lock
+
+
+def _run_locked(gcode, machine, *, lines, speedup, timeout_s, workdir) -> LinuxCNCTime:
+    """:func:`run_program` once no other instance runs (the caller holds the run guard)."""
     if lines is None:
         first, last = body_lines(gcode)
         lines = (first + 1, last)
