@@ -87,7 +87,10 @@ def test_tilted_plane_spacing_surface_axis_and_moves(plane, direction):
         s, n = int(row["start"]), int(row["count"])
         assert np.ptp(tp.cc[s : s + n, crossc]) == 0.0
         step = np.diff(tp.cc[s : s + n, feed])
-        np.testing.assert_allclose(np.abs(step), 1.0 / RES, rtol=1e-9)
+        # a plane's pass is straight with a constant axis: thinning (tpath.thinning) keeps its two ends,
+        # which lie on pixel centres (a whole number of pixels apart)
+        assert n == 2
+        np.testing.assert_allclose(np.abs(step) * RES, np.round(np.abs(step) * RES), rtol=0, atol=1e-9)
         # zig-zag: even passes run towards +feed, odd passes towards -feed
         want = 1.0 if row["curve_id"] % 2 == 0 else -1.0
         assert (np.sign(step) == want).all()
@@ -164,11 +167,12 @@ def test_pole_holds_the_previous_c():
     tp = isoplanar(zm, diffs, cfg, direction="x")
     pole = np.hypot(tp.axis[:, 0], tp.axis[:, 1]) < cfg.planner.pole_tolerance
     first = int(np.flatnonzero(~pole)[0])
-    assert pole.sum() > 100 and pole[0] and first > 100  # the approach and the whole first pass
+    # the approach and the whole first pass (thinned to its two ends: a straight pass with a constant axis)
+    assert pole[0] and first >= 4 and pole[:first].all()
     np.testing.assert_array_equal(tp.c_rad[:first], tp.c_rad[first])  # leading poles: the first defined C
     i = np.flatnonzero(pole)
     i = i[i > first]
-    assert i.size > 100
+    assert i.size >= 2
     np.testing.assert_array_equal(tp.c_rad[i], tp.c_rad[i - 1])
     assert np.isfinite(tp.machine).all()
 
@@ -233,7 +237,9 @@ def test_dome_scallop_and_gouge(dome_paths, direction):
     bound = convex_scallop(ds, r, 25.0)
     assert h < bound < 0.275
     assert 0.9 * h < res.max_scallop_mm <= bound + 2e-3
-    assert res.max_gouge_mm <= 1e-4
+    # the thinned pass cuts chords: a chord of contact points within the chordal tolerance t of a
+    # convex surface of radius rho puts the ball centres' chord at most t (1 + R / rho) inside (+ sampling)
+    assert res.max_gouge_mm <= cfg.planner.chordal_tolerance_mm * (1 + r / 25.0) + 2e-3
     assert res.uncut_area_mm2 == 0.0
 
 
