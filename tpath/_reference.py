@@ -1,6 +1,6 @@
 """Plain numpy / Python twins of the Taichi kernels, used only by the tests.
 
-Each section names the kernel module it mirrors; the last one is the
+Each section names the kernel module it mirrors; one is the
 curve-by-curve form of the vectorised linking (``tpath.linking``).
 """
 
@@ -922,3 +922,96 @@ def link_toolpath_reference(
     on_surface = is_curve | (s_kind[si] == 0)
     return finish_path(zm, config, cc=cc, normal=nrm, b=b, g=g, clear=clear, on_surface=on_surface, move=move,
                        region_id=region_id, curve_id=curve_id, curves=np.array(curve_rows, dtype=CURVE_DTYPE))
+
+
+# -- kernels/feed.py::parabolic_blend_times (tpath/kinematics.py, "linuxcnc" model) ------------
+def parabolic_blend_times_reference(
+    seg_len: np.ndarray, seg_vel: np.ndarray, seg_acc: np.ndarray, corner_vel: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Twin of ``tpath.kernels.feed.parabolic_blend_times``: Python loops, (M,) s, start and final speeds."""
+    L = np.asarray(seg_len, dtype=np.float64)
+    V = np.asarray(seg_vel, dtype=np.float64)
+    A0 = np.asarray(seg_acc, dtype=np.float64)
+    m = L.shape[0]
+    cv = np.full(m, -1.0) if corner_vel is None else np.asarray(corner_vel, dtype=np.float64)
+    tangent = cv >= 0.0
+    tangent[-1:] = False
+    half = ~tangent | np.r_[False, ~tangent[:-1]]
+    A = np.where(half, 0.5 * A0, A0)
+    end = np.zeros(m)
+    for i in range(m - 2, -1, -1):
+        if tangent[i]:
+            end[i] = min(cv[i], math.sqrt(end[i + 1] ** 2 + 2.0 * A[i + 1] * L[i + 1]), V[i], V[i + 1])
+    seg_t = np.zeros(m)
+    start = np.zeros(m)
+    u = p = 0.0
+    for i in range(m):
+        a, v = A[i], V[i]
+        dist = max(L[i] - p, 0.0)
+        start[i] = u
+        w = min(end[i], math.sqrt(u * u + 2.0 * a * dist))
+        peak = u
+        if u * u >= w * w + 2.0 * a * dist:
+            t = 2.0 * dist / max(u + w, 1e-300)
+            w = min(w, u)
+        elif a * dist + 0.5 * (u * u + w * w) <= v * v:
+            peak = math.sqrt(a * dist + 0.5 * (u * u + w * w))
+            t = (2.0 * peak - u - w) / a
+        else:
+            peak = v
+            t = (v - u) / a + (dist - (v * v - u * u) / (2.0 * a) - (v * v - w * w) / (2.0 * a)) / v + (v - w) / a
+        seg_t[i] = t
+        u = p = 0.0
+        if i + 1 < m:
+            if tangent[i]:
+                u = w
+                continue
+            a1 = A[i + 1]
+            vr0 = min(math.sqrt(a * L[i]), v)
+            vr1 = min(math.sqrt(a1 * L[i + 1]), V[i + 1])
+            t_blend = min(L[i] / vr0, L[i + 1] / vr1, max(vr0 / a, vr1 / a1))
+            vb0 = min(vr0, t_blend * a)
+            vbs = min(peak, vb0)
+            overlap = vbs / a
+            cap = min(V[i + 1], math.sqrt(a1 * L[i + 1]))
+            un, d = a1 * overlap, 0.5 * a1 * overlap * overlap
+            if un > cap:
+                un, d = cap, cap * overlap - 0.5 * cap * cap / a1
+            u, p = un, min(d, L[i + 1])
+    return seg_t, start, end
+
+
+# -- kernels/thinning.py (tpath/thinning.py) ------------------------------------
+def thin_runs_reference(
+    pts: np.ndarray, bc: np.ndarray, start: np.ndarray, count: np.ndarray, *, tolerance_mm: float, axis_tolerance_rad: float
+) -> np.ndarray:
+    """Twin of ``tpath.kernels.thinning.thin_runs``: Python loops, (M,) bool keep."""
+    p = np.asarray(pts, dtype=np.float64)
+    q = np.asarray(bc, dtype=np.float64)
+    keep = np.zeros(p.shape[0], dtype=bool)
+
+    def axis(b, c):
+        return np.array([math.sin(b) * math.cos(c), math.sin(b) * math.sin(c), math.cos(b)])
+
+    def ok(ia, ie, i):
+        ab, ap = p[ie] - p[ia], p[i] - p[ia]
+        den = float(ab @ ab)
+        t = min(max(float(ap @ ab) / den, 0.0), 1.0) if den > 0 else 0.0
+        dv = ap - t * ab
+        if float(dv @ dv) > tolerance_mm**2:
+            return False
+        b, c = (1 - t) * q[ia] + t * q[ie]
+        return float(axis(b, c) @ axis(*q[i])) >= math.cos(axis_tolerance_rad)
+
+    for s, n in zip(np.asarray(start).tolist(), np.asarray(count).tolist()):
+        if n <= 0:
+            continue
+        keep[s] = keep[s + n - 1] = True
+        a = 0
+        while a < n - 1:
+            e = a + 1
+            while e < n - 1 and all(ok(s + a, s + e + 1, s + i) for i in range(a + 1, e + 1)):
+                e += 1
+            keep[s + e] = True
+            a = e
+    return keep

@@ -86,6 +86,8 @@ class PlannerConfig:
     #: islands smaller than this merge into a neighbour; None = tool footprint pi R^2
     min_region_area_mm2: float | None = None
     chordal_tolerance_mm: float = 0.005
+    #: a thinned point's tool axis stays this close (rad) to the axis the controller interpolates (B, C linear)
+    axis_tolerance_rad: float = 0.01
     #: feed links at most this long (mm) that stay inside the region; None = 2 ds
     max_link_mm: float | None = None
     #: retract height above the highest surface point (mm)
@@ -112,6 +114,9 @@ class PlannerConfig:
         if self.min_region_area_mm2 is not None:
             _positive("planner.min_region_area_mm2", self.min_region_area_mm2, allow_zero=True)
         _positive("planner.chordal_tolerance_mm", self.chordal_tolerance_mm)
+        _positive("planner.axis_tolerance_rad", self.axis_tolerance_rad)
+        if self.axis_tolerance_rad >= math.pi:
+            raise ConfigError(f"planner.axis_tolerance_rad: expected below pi, got {self.axis_tolerance_rad}")
         if self.max_link_mm is not None:
             _positive("planner.max_link_mm", self.max_link_mm, allow_zero=True)
         _positive("planner.clearance_mm", self.clearance_mm)
@@ -143,6 +148,11 @@ class MachineConfig:
     max_velocity: tuple[float, float, float, float, float] = (10000.0, 10000.0, 10000.0, 1800.0, 5400.0)
     #: max acceleration per axis X, Y, Z (mm/s^2) and B, C (deg/s^2)
     max_acceleration: tuple[float, float, float, float, float] = (2000.0, 2000.0, 2000.0, 60.0, 360.0)
+    #: machining-time model: "linuxcnc" (LinuxCNC 2.9's planner: no blending through rotary moves)
+    #: or "blended" (speed carried through gentle corners; stops only at sharp ones)
+    time_model: str = "linuxcnc"
+    #: controller servo (trajectory) period, s; the "linuxcnc" model's time step
+    servo_period_s: float = 0.001
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "pivot_mm", tuple(float(v) for v in self.pivot_mm))
@@ -165,6 +175,9 @@ class MachineConfig:
                 raise ConfigError(f"machine.{name}: expected 5 numbers (X Y Z B C), got {vals!r}")
             for axis, v in zip("XYZBC", vals):
                 _positive(f"machine.{name}[{axis}]", v)
+        if self.time_model not in ("linuxcnc", "blended"):
+            raise ConfigError(f"machine.time_model: expected 'linuxcnc' or 'blended', got {self.time_model!r}")
+        _positive("machine.servo_period_s", self.servo_period_s)
 
 
 @dataclass(frozen=True, kw_only=True)

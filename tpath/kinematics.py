@@ -1,4 +1,10 @@
-"""Kinematic feed model: how long a machine needs for a tool path (SPEC 7, paper Fig. 27).
+"""Machining time of a tool path (SPEC 7, paper Fig. 27): two models.
+
+The default, ``machine.time_model = "linuxcnc"``, is LinuxCNC 2.9's planner
+running tpath's G-code (:func:`estimate_time`, :func:`linuxcnc_segments`,
+checked against the real planner by :mod:`tpath.linuxcnc`). The other,
+``"blended"``, is the kinematic feed model below; it also gives the G93
+block times that the G-code's F words carry.
 
 The path is the polyline of the machine positions ``toolpath.machine``
 (X Y Z mm, B C deg). Segment i runs from point i - 1 to point i; its move
@@ -58,6 +64,8 @@ CORNER_STOP_DEG = 90.0
 _ZERO_MM = 1e-9
 #: stands for "no limit" in the kernel (mm/s, mm/s^2), finite on purpose
 _BIG = 1e30
+#: LinuxCNC's TP_MIN_SEGMENT_CYCLES: a segment lasts at least this many servo periods
+LINUXCNC_MIN_SEGMENT_CYCLES = 1.02
 
 
 @dataclass(frozen=True)
@@ -272,7 +280,7 @@ def _time_model(
     return tuple(out)
 
 
-def estimate_time(
+def _estimate_blended(
     toolpath: Toolpath,
     machine: MachineConfig,
     *,
@@ -324,4 +332,247 @@ def estimate_time(
         c_travel_deg=float(dbc[1]),
     )
     log.debug("estimated %.3f s over %d points (%d stops)", est.total_s, toolpath.n_points, est.n_stops)
+    return est
+
+
+def linuxcnc_segments(
+    toolpath: Toolpath,
+    machine: MachineConfig,
+    block_s: np.ndarray | None,
+    *,
+    feed_mode: str = "inverse_time",
+    decimals: int = 4,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """What LinuxCNC's planner makes of each block of tpath's G-code, vectorised.
+
+    Segment i (into point i) moves the machine axes by ``dq`` (positions
+    rounded to ``decimals`` as the G-code writes them). Its planner length is
+    the X Y Z distance (mm), or the B C distance (deg) for a pure rotation;
+    its acceleration the largest that keeps every axis within its limit
+    (emccanon's ``getStraightAcceleration``; the planner halves it next to a
+    parabolic blend); its speed the least of the
+    programmed feed (G93: F = 60 / ``block_s`` per minute times the length,
+    F rounded as written; G94: ``feed_mm_min``; G0: the traverse rate
+    ``rapid_mm_min``), every axis velocity, and the length over 1.02 servo
+    periods (``TP_MIN_SEGMENT_CYCLES``).
+
+    Returns (N,) float64 arrays: length, velocity cap, acceleration (0, inf,
+    0 where nothing moves: LinuxCNC drops such blocks), a bool "moves", the
+    (N, 3) unit X Y Z direction (0 for pure rotations) and a bool "turns B
+    or C" (such segments are never arc-blended: ``tcRotaryMotionCheck``).
+    """
+    from .gcode import inverse_time_f
+
+    mach = np.round(np.asarray(toolpath.machine, dtype=np.float64), int(decimals))
+    n = mach.shape[0]
+    length = np.zeros(n)
+    vel = np.full(n, np.inf)
+    acc = np.zeros(n)
+    moves = np.zeros(n, dtype=bool)
+    direction = np.zeros((n, 3))
+    rotary = np.zeros(n, dtype=bool)
+    if n < 2:
+        return length, vel, acc, moves, direction, rotary
+    dq = np.abs(np.diff(mach, axis=0))
+    tiny = 0.5 * 10.0 ** (-int(decimals))
+    dq[dq < tiny] = 0.0
+    l_xyz = np.sqrt(dq[:, 0] ** 2 + dq[:, 1] ** 2 + dq[:, 2] ** 2)
+    l_rot = np.sqrt(dq[:, 3] ** 2 + dq[:, 4] ** 2)
+    linear = l_xyz > 0.0
+    target = np.where(linear, l_xyz, l_rot)
+    moving = target > 0.0
+    rapid = np.asarray(toolpath.move)[1:] == RAPID
+    if feed_mode == "inverse_time":
+        if block_s is None:
+            raise PlanningError("linuxcnc_segments: inverse-time feed needs the block times")
+        f = np.round(inverse_time_f(np.asarray(block_s)[1:], decimals=decimals), int(decimals))
+        v_req = target * f / 60.0
+    else:
+        v_req = np.full(n - 1, machine.feed_mm_min / 60.0)
+    v_req = np.where(rapid, machine.rapid_mm_min / 60.0, v_req)
+    v_axis = np.asarray(machine.max_velocity, dtype=np.float64) / 60.0
+    a_axis = np.asarray(machine.max_acceleration, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(dq > 0.0, target[:, None] / dq, np.inf)
+    v = np.minimum(v_req, _row_min(v_axis * ratio))
+    v = np.where(linear, np.minimum(v, machine.rapid_mm_min / 60.0), v)
+    v = np.minimum(v, target / (machine.servo_period_s * LINUXCNC_MIN_SEGMENT_CYCLES))
+    a = _row_min(a_axis * ratio)
+    length[1:] = np.where(moving, target, 0.0)
+    vel[1:] = np.where(moving, v, np.inf)
+    acc[1:] = np.where(moving, a, 0.0)
+    moves[1:] = moving
+    with np.errstate(divide="ignore", invalid="ignore"):
+        direction[1:] = np.where(linear[:, None], np.diff(mach[:, :3], axis=0) / l_xyz[:, None], 0.0)
+    rotary[1:] = l_rot > 0.0
+    return length, vel, acc, moves, direction, rotary
+
+
+def linuxcnc_corners(length: np.ndarray, acc: np.ndarray, direction: np.ndarray, rotary: np.ndarray) -> np.ndarray:
+    """Speed limit (M,) of the junction after each of M consecutive moving segments; -1 for a parabolic blend.
+
+    A junction is arc-blended (tangent, the speed carries on) when neither
+    segment turns B or C and both move X Y Z; the arc's radius is the
+    largest that keeps within the blend tolerance (a quarter of the shorter
+    segment, G64 without P) and uses at most half of either segment, and it
+    is taken at the normal share of the acceleration (sqrt(3) / 2,
+    ``BLEND_ACC_RATIO_NORMAL``): ``v = sqrt(a_n R)``. ``acc`` is the
+    axis-limited acceleration (before halving).
+    """
+    m = length.shape[0]
+    out = np.full(m, -1.0)
+    if m < 2:
+        return out
+    moving_xyz = np.abs(direction).sum(axis=1) > 0
+    k = np.flatnonzero(~rotary[:-1] & ~rotary[1:] & moving_xyz[:-1] & moving_xyz[1:])  # the tangent junctions
+    if k.size == 0:
+        return out
+    l_min = np.minimum(length[k], length[k + 1])
+    cos_phi = np.clip(np.einsum("ij,ij->i", direction[k], direction[k + 1]), -1.0, 1.0)
+    half = 0.5 * np.arccos(cos_phi)  # half the turn angle
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r_geom = 0.5 * l_min / np.tan(half)
+        r_tol = 0.25 * l_min / (1.0 / np.cos(half) - 1.0)
+        radius = np.where(half > 1e-12, np.minimum(r_geom, r_tol), np.inf)
+    a_n = math.sqrt(0.75) * np.minimum(acc[k], acc[k + 1])
+    v = np.where(half < 0.5 * math.pi - 1e-9, np.sqrt(a_n * radius), 0.0)
+    out[k] = np.minimum(v, _BIG)
+    return out
+
+
+def _linuxcnc_blocks(
+    toolpath: Toolpath, machine: MachineConfig, block_s: np.ndarray | None, *, feed_mode: str, decimals: int
+) -> tuple[np.ndarray, ...]:
+    """The Taichi kernel ``kernels.feed.linuxcnc_blocks``: what :func:`linuxcnc_segments` and
+    :func:`linuxcnc_corners` (its numpy twins) give, compacted to the M moving blocks:
+    index (M,) int (the point each goes to), length, velocity, acceleration and corner speed (M,)."""
+    from .gcode import inverse_time_f
+    from .kernels import feed
+
+    mach = np.ascontiguousarray(np.round(np.asarray(toolpath.machine, dtype=np.float64), int(decimals)))
+    n = mach.shape[0]
+    inverse = feed_mode == "inverse_time"
+    if inverse:
+        if block_s is None:
+            raise PlanningError("linuxcnc_segments: inverse-time feed needs the block times")
+        f = np.round(inverse_time_f(np.asarray(block_s, dtype=np.float64), decimals=decimals), int(decimals))
+    else:
+        f = np.zeros(n)
+    limits = np.concatenate((
+        [machine.feed_mm_min / 60.0, machine.rapid_mm_min / 60.0],
+        np.asarray(machine.max_velocity, dtype=np.float64) / 60.0,
+        np.asarray(machine.max_acceleration, dtype=np.float64),
+        [machine.servo_period_s * LINUXCNC_MIN_SEGMENT_CYCLES, 0.5 * 10.0 ** (-int(decimals)), 1.0 if inverse else 0.0],
+    )).astype(np.float64)
+    out = [np.empty(n) for _ in range(3)]
+    direction = np.empty((n, 3))
+    rotary = np.empty(n, dtype=np.int32)
+    index = np.empty(n, dtype=np.int32)
+    corner = np.empty(n)
+    runtime.ensure_init()
+    m = int(feed.linuxcnc_blocks(mach, np.ascontiguousarray(f), np.ascontiguousarray(toolpath.move, dtype=np.int32),
+                                 limits, *out, direction, rotary, index, corner))
+    return index[:m].astype(np.int64), out[0][:m], out[1][:m], out[2][:m], corner[:m]
+
+
+def parabolic_blend_times(
+    seg_len: np.ndarray, seg_vel: np.ndarray, seg_acc: np.ndarray, corner_vel: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The Taichi kernel ``kernels.feed.parabolic_blend_times`` on (M,) float64 arrays of moving segments.
+
+    ``corner_vel`` (M,) as :func:`linuxcnc_corners` returns it (default: every
+    junction a parabolic blend). Returns segment times (s), start and final speeds.
+    """
+    from .kernels import feed
+
+    L = np.ascontiguousarray(seg_len, dtype=np.float64)
+    V = np.ascontiguousarray(seg_vel, dtype=np.float64)
+    A = np.ascontiguousarray(seg_acc, dtype=np.float64)
+    C = np.full(L.shape, -1.0) if corner_vel is None else np.ascontiguousarray(corner_vel, dtype=np.float64)
+    if not (L.ndim == 1 and L.shape == V.shape == A.shape == C.shape):
+        raise PlanningError(
+            f"parabolic_blend_times: expected four (M,) arrays, got {L.shape}, {V.shape}, {A.shape}, {C.shape}"
+        )
+    seg_t = np.zeros(L.shape[0])
+    start = np.zeros(L.shape[0])
+    end = np.zeros(L.shape[0])
+    if L.shape[0]:
+        runtime.ensure_init()
+        feed.parabolic_blend_times(L, V, A, C, seg_t, start, end)
+    return seg_t, start, end
+
+
+def estimate_time(
+    toolpath: Toolpath,
+    machine: MachineConfig,
+    *,
+    model: str | None = None,
+    feed_mode: str = "inverse_time",
+    decimals: int = 4,
+    rho_mm_per_rad: float = RHO_MM_PER_RAD,
+    corner_stop_deg: float = CORNER_STOP_DEG,
+) -> TimeEstimate:
+    """Machining time of ``toolpath`` on ``machine``.
+
+    Parameters
+    ----------
+    toolpath : Toolpath
+        Uses ``machine`` (N, 5) mm/deg, ``tip`` (N, 3) mm and ``move`` (N,).
+    machine : MachineConfig
+        Feed, rapid, per-axis velocity/acceleration limits, servo period.
+    model : str, optional
+        ``"linuxcnc"`` or ``"blended"``; default ``machine.time_model``.
+        "blended" is the kinematic feed model of the module docstring (the
+        tool carries its speed through gentle corners). "linuxcnc" is what
+        LinuxCNC 2.9's planner does with tpath's G-code (see
+        :func:`linuxcnc_segments`, :func:`linuxcnc_corners` and
+        ``kernels.feed.parabolic_blend_times``): a segment that moves B or C
+        is never arc-blended, so it runs its own trapezoid to rest at half
+        the acceleration and the next one starts under its final
+        deceleration (a parabolic blend); junctions of X Y Z moves are
+        arc-blended, with look-ahead, and keep their speed. The G93 F
+        words are the "blended" model's block times (as :mod:`tpath.gcode`
+        writes them), so that model runs first.
+    feed_mode, decimals : optional
+        As ``gcode.feed_mode`` and ``gcode.decimals`` (the "linuxcnc" model reads the program as written).
+    rho_mm_per_rad, corner_stop_deg : float, optional
+        Parameters of the "blended" model.
+    """
+    name = machine.time_model if model is None else model
+    if name not in ("linuxcnc", "blended"):
+        raise PlanningError(f"model: expected 'linuxcnc' or 'blended', got {name!r}")
+    blended = _estimate_blended(toolpath, machine, rho_mm_per_rad=rho_mm_per_rad, corner_stop_deg=corner_stop_deg)
+    if name == "blended":
+        return blended
+    block_s = blended.segment_s if feed_mode == "inverse_time" else None
+    n = toolpath.n_points
+    seg_t = np.zeros(n)
+    speed = np.zeros(n)
+    if n >= 2 and not runtime.is_gpu():  # blocks and corners in one CPU kernel launch
+        idx, length, vel, acc, corner = _linuxcnc_blocks(toolpath, machine, block_s, feed_mode=feed_mode,
+                                                         decimals=decimals)
+    else:
+        length, vel, acc, moving, direction, rotary = linuxcnc_segments(
+            toolpath, machine, block_s, feed_mode=feed_mode, decimals=decimals
+        )
+        idx = np.flatnonzero(moving)
+        length, vel, acc = length[idx], vel[idx], acc[idx]
+        corner = linuxcnc_corners(length, acc, direction[idx], rotary[idx])
+    if idx.size:
+        t, start, _end = parabolic_blend_times(length, vel, acc, corner)
+        seg_t[idx] = t
+        speed[idx[:-1]] = start[1:]  # at the end of a segment: the next one's speed as it takes over
+    move = np.asarray(toolpath.move)
+    moved = np.arange(seg_t.shape[0]) > 0
+    est = TimeEstimate(
+        total_s=float(seg_t.sum()),
+        cut_s=float(seg_t[moved & (move == CUT)].sum()),
+        link_s=float(seg_t[moved & (move == LINK)].sum()),
+        rapid_s=float(seg_t[moved & (move == RAPID)].sum()),
+        segment_s=seg_t,
+        speed=speed,
+        b_travel_deg=blended.b_travel_deg,
+        c_travel_deg=blended.c_travel_deg,
+    )
+    log.debug("LinuxCNC model: %.3f s over %d points", est.total_s, toolpath.n_points)
     return est

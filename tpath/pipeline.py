@@ -39,6 +39,7 @@ from .stepover import region_curvature, steps_for
 from .result import Benchmark, ImageResult, PartResult
 from .surface import Surface, load, orient_open_surface
 from .toolpath import CUT, LINK, RAPID, Toolpath
+from .thinning import thin_for
 from .zmap import LANE_COLUMNS, ZMap, contiguous, cropped, image_shape, zmap
 
 log = logging.getLogger(__name__)
@@ -92,7 +93,7 @@ def path_metrics(tp: Toolpath, config: Config) -> dict[str, Any]:
     if cut.any():
         c = np.clip(np.einsum("ij,ij->i", tp.normal[cut], tp.axis[cut]), -1.0, 1.0)
         dev = float(np.arccos(c).max())
-    est = estimate_time(tp, config.machine) if tp.n_points else None
+    est = estimate_time(tp, config.machine, feed_mode=config.gcode.feed_mode, decimals=config.gcode.decimals) if tp.n_points else None
     lengths = tp.lengths_mm()
     return {
         "path_length_mm": lengths[CUT],
@@ -229,6 +230,7 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
         )
     with stages("linking"):
         tp = link_toolpath(curves, gamma, regions["beta_rad"], regions["step_px"], zm, diffs, labels, config)
+        tp = thin_for(tp, config)  # every path to the same chordal and tool-axis tolerances
     if not np.any(tp.move == CUT):
         b = surface.bounds_mm
         raise PlanningError(
