@@ -104,9 +104,13 @@ class PlannerConfig:
     crease_angle_rad: float = 0.2618
     #: below this horizontal normal component the C angle is held (pole)
     pole_tolerance: float = 1e-6
+    #: a move whose swept ball enters the Z-map deeper than this gets points inserted (mm); a path that
+    #: still gouges deeper fails its part
+    gouge_tolerance_mm: float = 0.005
 
     def __post_init__(self) -> None:
         _positive("planner.epsilon_rad", self.epsilon_rad)
+        _positive("planner.gouge_tolerance_mm", self.gouge_tolerance_mm)
         if self.epsilon_rad > math.pi / 2:
             raise ConfigError(f"planner.epsilon_rad: expected at most pi/2, got {self.epsilon_rad}")
         if self.min_region_area_mm2 is not None:

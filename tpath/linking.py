@@ -379,4 +379,6 @@ def finish_path(zm: ZMap, config: Config, *, cc, normal, b, g, clear, on_surface
         curves=curves,
     )
     tp.n_lifted = int(n_lifted)
-    return tp
+    from .chords import refine_chords
+
+    return refine_chords(zm, tp, config)

@@ -11,7 +11,9 @@ to point i from point i - 1: 0 cut, 1 link at feed (plunges included),
 - ``machine``: X Y Z (mm) B C (deg) after the table rotation, (N, 5);
 - ``region_id``, ``curve_id``: (N,) int32, -1 on link/rapid points that belong
   to no curve (benchmarks use the pass index as curve id);
-- ``n_lifted``: how many points the gouge check raised (``tpath.gouge``).
+- ``n_lifted``: how many points the gouge check raised (``tpath.gouge``);
+  ``n_refined``, ``chord_gouge_mm``: points inserted where a move cut in, and
+  the deepest chord gouge left (``tpath.chords``).
 """
 
 from __future__ import annotations
@@ -52,6 +54,9 @@ class Toolpath:
     curve_id: np.ndarray
     curves: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=CURVE_DTYPE))
     n_lifted: int = 0
+    #: points inserted where a move gouged, and the deepest chord gouge left (mm; ``tpath.chords``)
+    n_refined: int = 0
+    chord_gouge_mm: float = 0.0
 
     @property
     def n_points(self) -> int:

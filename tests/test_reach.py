@@ -1,0 +1,98 @@
+"""The reachable surface (opening of the Z-map by the ball): kernel vs numpy twin, closed forms."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from conftest import grid_zmap
+from tpath.reach import FILL, dilate_ball, reachable
+
+
+def dilate_ball_numpy(z: np.ndarray, *, radius_mm: float, resolution: float) -> np.ndarray:
+    """Numpy twin of ``kernels.reach.dilate_ball``: one shifted copy of the image per offset in the disc."""
+    z = np.where(np.isfinite(z) & (z > -1e30), z.astype(np.float64), -np.inf)
+    h, w = z.shape
+    rp = radius_mm * resolution
+    k = int(np.floor(rp))
+    zp = np.pad(z, k, constant_values=-np.inf)
+    out = np.full((h, w), -np.inf)
+    for dy in range(-k, k + 1):  # the disc's offsets; each step is a whole-image operation
+        for dx in range(-k, k + 1):
+            q = rp * rp - dx * dx - dy * dy
+            if q >= 0:
+                out = np.maximum(out, zp[k + dy:k + dy + h, k + dx:k + dx + w] + np.sqrt(q) / resolution)
+    return np.where(np.isfinite(out), out, FILL)
+
+
+@settings(deadline=None, max_examples=12)
+@given(st.integers(0, 10_000), st.integers(1, 30), st.integers(1, 30), st.floats(0.3, 2.5))
+def test_dilate_kernel_equals_numpy_twin(seed, h, w, radius):
+    rng = np.random.default_rng(seed)
+    z = rng.normal(size=(h, w))
+    z[rng.random((h, w)) < 0.3] = np.nan  # pixels that hold nothing
+    got = dilate_ball(z, radius_mm=radius, resolution=3.0)
+    want = dilate_ball_numpy(z, radius_mm=radius, resolution=3.0)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+
+
+def test_plane_is_reachable_everywhere():
+    zm, X, Y = grid_zmap(lambda X, Y: 0.3 * X - 0.2 * Y + 5.0, xlim=(0, 12), ylim=(0, 10), resolution=10.0)
+    r = reachable(zm.z, zm.mask, radius_mm=2.0, resolution=10.0)
+    assert np.nanmax(np.abs(r.residual)) < 2e-5
+    assert r.residual_area_mm2 == 0.0 and r.max_residual_mm == 0.0
+
+
+def test_convex_sphere_is_reachable_everywhere():
+    rho = 8.0
+    zm, X, Y = grid_zmap(lambda X, Y: np.sqrt(np.maximum(rho**2 - (X - 10) ** 2 - (Y - 10) ** 2, 0.0)),
+                         xlim=(4, 16), ylim=(4, 16), resolution=10.0,
+                         mask_fn=lambda X, Y: (X - 10) ** 2 + (Y - 10) ** 2 < 5.5**2)
+    r = reachable(zm.z, zm.mask, radius_mm=2.0, resolution=10.0)
+    assert np.nanmin(r.residual) >= 0.0
+    assert np.nanmax(r.residual) <= r.tolerance_mm  # only the grid's own gap
+    assert r.residual_area_mm2 == 0.0
+
+
+def test_v_groove_leaves_the_ball_shape():
+    R, k = 2.0, 1.5  # flanks z = k |x|: the ball rests on both, centre at R sqrt(1 + k^2)
+    zm, X, Y = grid_zmap(lambda X, Y: k * np.abs(X - 5.05), xlim=(0, 10.1), ylim=(0, 6), resolution=10.0)
+    r = reachable(zm.z, zm.mask, radius_mm=R, resolution=10.0)
+    x = X[0] - 5.05
+    c = R * np.sqrt(1 + k * k)
+    xt = R * k / np.sqrt(1 + k * k)  # tangent points
+    want = np.where(np.abs(x) <= xt, c - np.sqrt(np.maximum(R * R - x * x, 0.0)), k * np.abs(x))
+    mid = slice(25, 35)  # rows away from the image's ends in y
+    assert np.max(np.abs(r.surface[mid] - want[None, :])) < 2e-3
+    assert abs(r.max_residual_mm - (c - R)) < 2e-3
+    # the residual covers the ball's footprint of the groove's bottom, 2 xt wide
+    gap = want - k * np.abs(x)  # the closed form's residual
+    clear = np.abs(gap - r.tolerance_mm) > 2e-3  # columns not within the surface's error of the threshold
+    assert np.all(((r.residual[mid] > r.tolerance_mm) == (gap > r.tolerance_mm)[None, :])[:, clear])
+
+
+def test_slot_narrower_than_the_ball_keeps_its_bottom():
+    R, a = 2.0, 1.0  # slot pixels |x| <= a, rim pixel centres at |x| = a + 0.1
+    zm, X, Y = grid_zmap(lambda X, Y: np.where(np.abs(X - 5.05) <= a + 1e-9, -5.0, 0.0),
+                         xlim=(0, 10.1), ylim=(0, 8), resolution=10.0)
+    r = reachable(zm.z, zm.mask, radius_mm=R, resolution=10.0)
+    rim = a + 0.1
+    bottom = np.sqrt(R * R - rim * rim) - R  # the ball resting on both rims
+    col = 50  # x = 5.05, the slot's centre line
+    assert np.allclose(r.surface[20:60, col], bottom, atol=1e-6)
+    assert np.all(r.surface >= zm.z - 1e-6)
+    slot = np.abs(X - 5.05) <= a + 1e-9
+    assert np.all(r.residual[20:60][slot[20:60]] > 1.0)  # far above the slot's floor everywhere
+    assert np.all(r.residual[~slot] <= r.tolerance_mm)  # the top is reached
+    # past the image's ends nothing stands, so the ball drops into the slot's ends there; the rest is residual
+    assert slot[20:60].sum() / 100.0 < r.residual_area_mm2 <= slot.sum() / 100.0
+
+
+def test_off_mask_does_not_hold_the_ball():
+    # a plateau with a drop-off outside the mask: the ball goes down past the edge, the plateau is reached
+    zm, X, Y = grid_zmap(lambda X, Y: np.full_like(X, 3.0), xlim=(0, 8), ylim=(0, 8), resolution=10.0,
+                         mask_fn=lambda X, Y: (X > 2) & (X < 6) & (Y > 2) & (Y < 6))
+    r = reachable(zm.z, zm.mask, radius_mm=2.0, resolution=10.0)
+    assert np.all(np.isnan(r.surface[~zm.mask]))
+    assert np.nanmax(np.abs(r.residual)) < 1e-6

@@ -1,0 +1,152 @@
+"""No gouge between path points: refine the chords of a tool path that cut into the Z-map.
+
+The drop-cutter (``tpath.gouge.lift_gouges``) keeps every ball of the path on
+or above the surface, but the straight move from one ball centre to the next
+can still dip into it where the surface bends up between them (a valley
+crossed, a ridge's far side, a chord over a convex bend). Every cutting or
+linking move of a path is sampled every ``spacing_px`` pixels (horizontally)
+and each sample's ball is dropped onto the Z-map with the same kernel; where
+the sample's ball centre lies more than ``tol_mm`` below its drop height the
+move gouges. Each gouging move gets one new point, at its deepest sample,
+lifted to that sample's drop height (it touches the surface there; its
+contact point and normal are the touching pixel's, as the drop-cutter's), and
+the two new moves are checked in the next round, until no move gouges or
+``rounds`` are spent. All moves of a round at once.
+
+Inserted points take their move kind, region and curve from the point they
+precede; B and C are interpolated linearly along the move (C is unwrapped)
+and their tool axis follows from them.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from .arrays import run_offsets
+from .config import Config
+from .gouge import lift_gouges
+from .machine import tool_axis
+from .toolpath import CUT, LINK, Toolpath
+from .zmap import ZMap
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class ChordCheck:
+    """The deepest sample of each checked move: seg (K,) int64 index of the move's end point,
+    depth (K,) float64 mm (> tol_mm), t (K,) float64 fraction along the move, cc and normal (K, 3) of the
+    lifted sample."""
+
+    seg: np.ndarray
+    depth: np.ndarray
+    t: np.ndarray
+    cc: np.ndarray
+    normal: np.ndarray
+
+
+def chord_gouges(zm: ZMap, center: np.ndarray, seg: np.ndarray, *, radius_mm: float, tol_mm: float,
+                 spacing_px: float = 0.5) -> ChordCheck:
+    """The moves among ``seg`` (indices of their end points, center[seg - 1] -> center[seg]) whose swept
+    ball enters the Z-map by more than ``tol_mm``, each with its deepest sample.
+
+    center : (N, 3) float64 mm ball centres. Samples lie strictly inside each
+    move, at most ``spacing_px / zm.resolution`` mm apart horizontally.
+    """
+    seg = np.asarray(seg, dtype=np.int64)
+    a, b = center[seg - 1], center[seg]
+    d = b - a
+    lxy = np.hypot(d[:, 0], d[:, 1])
+    n = np.maximum(np.ceil(lxy * zm.resolution / spacing_px).astype(np.int64) - 1, 0)
+    owner = np.repeat(np.arange(seg.size), n)
+    t = (run_offsets(n) + 1) / (n[owner] + 1.0)
+    c = a[owner] + t[:, None] * d[owner]
+    empty = ChordCheck(np.zeros(0, np.int64), np.zeros(0), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))
+    if c.shape[0] == 0:
+        return empty
+    up = np.tile([0.0, 0.0, 1.0], (c.shape[0], 1))
+    cc, nrm, k = lift_gouges(zm, c - radius_mm * up, up, np.ones(c.shape[0], dtype=bool), radius_mm=radius_mm,
+                             tol_mm=tol_mm)
+    if k == 0:
+        return empty
+    depth = (cc[:, 2] + radius_mm * nrm[:, 2]) - c[:, 2]
+    hit = depth > tol_mm
+    if not hit.any():
+        return empty
+    o, dep = owner[hit], depth[hit]
+    order = np.lexsort((-dep, o))  # per move, deepest first
+    o, idx = o[order], np.flatnonzero(hit)[order]
+    first = np.r_[True, o[1:] != o[:-1]]
+    pick = idx[first]
+    return ChordCheck(seg=seg[owner[pick]], depth=depth[pick], t=t[pick], cc=cc[pick], normal=nrm[pick])
+
+
+def refine_chords(zm: ZMap, tp: Toolpath, config: Config, *, rounds: int = 12, spacing_px: float = 0.5) -> Toolpath:
+    """``tp`` with points inserted where its moves gouge (see the module docstring); ``tp`` itself when none does.
+
+    The result carries ``n_refined`` (points inserted) and ``chord_gouge_mm``
+    (the deepest gouge left on the last round's moves, 0 when none exceeds
+    ``config.planner.gouge_tolerance_mm``).
+    """
+    R = config.tool.radius_mm
+    tol = config.planner.gouge_tolerance_mm
+    tp.n_refined = 0
+    tp.chord_gouge_mm = 0.0
+    if tp.n_points < 2:
+        return tp
+    cc, nrm = tp.cc, tp.normal
+    b, c = tp.b_rad, tp.c_rad
+    move, region, curve = tp.move, tp.region_id, tp.curve_id
+    axis = tp.axis
+    pos = np.arange(tp.n_points, dtype=np.int64)  # where each original point is now
+    swept = np.zeros(tp.n_points, dtype=bool)
+    swept[1:] = (move[1:] == CUT) | (move[1:] == LINK)
+    todo = np.flatnonzero(swept)
+    inserted = 0
+    left = 0.0
+    for r in range(rounds):
+        if todo.size == 0:
+            break
+        chk = chord_gouges(zm, cc + R * nrm, todo, radius_mm=R, tol_mm=tol, spacing_px=spacing_px)
+        if chk.seg.size == 0:
+            left = 0.0
+            break
+        left = float(chk.depth.max())
+        if r == rounds - 1:
+            break
+        at = chk.seg  # insert before these points
+        t = chk.t
+        nb = b[at - 1] + t * (b[at] - b[at - 1])
+        nc = c[at - 1] + t * (c[at] - c[at - 1])
+        cc = np.insert(cc, at, chk.cc, axis=0)
+        nrm = np.insert(nrm, at, chk.normal, axis=0)
+        axis = np.insert(axis, at, tool_axis(nb, nc), axis=0)
+        b = np.insert(b, at, nb)
+        c = np.insert(c, at, nc)
+        move = np.insert(move, at, move[at])
+        region = np.insert(region, at, region[at])
+        curve = np.insert(curve, at, curve[at])
+        shift = np.searchsorted(at, pos, side="right")
+        pos = pos + shift
+        new = at + np.arange(at.size)  # the inserted points' indices
+        todo = np.unique(np.r_[new, new + 1])  # the two moves beside each new point
+        inserted += int(at.size)
+    tp.chord_gouge_mm = left
+    if inserted == 0:
+        return tp
+    curves = tp.curves.copy()
+    if curves.size:
+        st = curves["start"].astype(np.int64)
+        last = st + curves["count"].astype(np.int64) - 1
+        curves["start"] = pos[st]
+        curves["count"] = pos[last] - pos[st] + 1
+    out = Toolpath.build(cc=cc, normal=nrm, axis=axis, move=move, radius_mm=R, machine=config.machine,
+                         b_rad=b, c_rad=c, region_id=region, curve_id=curve, curves=curves)
+    out.n_lifted = tp.n_lifted
+    out.n_refined = inserted
+    out.chord_gouge_mm = left
+    log.info("chords: %d points inserted, deepest gouge left %.5f mm", inserted, left)
+    return out

@@ -1,0 +1,107 @@
+"""What a ball can reach: the opening of the Z-map by the ball from above.
+
+A ball of radius R centred above a pixel centre q can come down to
+
+    c(q) = max over mask pixels p with d(p, q) <= R of z(p) + sqrt(R^2 - d^2)
+
+(the drop-cutter height, a grey-scale dilation of the Z-map by the ball), and
+the lowest surface that balls at all those positions leave is their lower
+envelope, the erosion of c by the same ball:
+
+    reach(p) = min over q with d(p, q) <= R of c(q) - sqrt(R^2 - d^2).
+
+``reach >= z`` on the mask; it equals z wherever the ball touches the surface
+(a plane, a convex surface, a concave bend wider than the ball) and stands
+above it in valleys, slots and corners narrower than the ball: that material,
+``residual = reach - z``, is out of the tool's reach, whatever the path.
+Both passes are ``tpath.kernels.reach.dilate_ball`` (the erosion as
+``-dilate(-c)``), on the Z-map padded by the ball's radius so that balls
+centred off the image count too. Off the mask nothing stands: the ball may go
+down past the mask's edge.
+
+On the pixel grid a pixel that no grid ball touches keeps a gap to the ball
+touching its neighbour, at most about d^2 / (2R) for a neighbour d = sqrt(2) / res
+away (the grid's own scallop): residual counts only above
+``residual_tolerance_mm`` = 1 / (res^2 R).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import runtime
+from .errors import ConfigError
+
+log = logging.getLogger(__name__)
+
+BLOCK = 8  # pixels per side of the dilation's pruning blocks
+FILL = -3.0e38  # height of pixels that hold nothing
+
+
+@dataclass
+class Reach:
+    """The reachable surface of a Z-map and what it leaves.
+
+    surface : (H, W) float32 mm, the opening of the Z-map by the ball, NaN off the mask.
+    residual : (H, W) float32 mm, surface - z (>= 0) on the mask, NaN off it.
+    residual_area_mm2 : area of mask pixels whose residual exceeds ``tolerance_mm``.
+    max_residual_mm : the largest residual (0 when none exceeds the tolerance).
+    tolerance_mm : the grid's own gap, 1 / (res^2 R), below which a residual does not count.
+    """
+
+    surface: np.ndarray
+    residual: np.ndarray
+    residual_area_mm2: float
+    max_residual_mm: float
+    tolerance_mm: float
+
+
+def dilate_ball(z: np.ndarray, *, radius_mm: float, resolution: float) -> np.ndarray:
+    """Grey-scale dilation of a height image by the ball (Taichi kernel ``kernels.reach.dilate_ball``).
+
+    z : (H, W) float mm, heights below -1e30 (or NaN) hold nothing; returns (H, W)
+    float64 mm, max over pixels within R of z + sqrt(R^2 - d^2), -3e38 where none is.
+    """
+    from .kernels import reach as kreach
+
+    if not radius_mm > 0:
+        raise ConfigError(f"tool.radius_mm: expected > 0, got {radius_mm!r}")
+    runtime.ensure_init()
+    z64 = np.asarray(z, dtype=np.float64)
+    z64 = np.ascontiguousarray(np.where(np.isfinite(z64) & (z64 > -1.0e30), z64, FILL))
+    h, w = z64.shape
+    out = np.empty((h, w), dtype=np.float64)
+    if h and w:
+        bmax = np.empty((-(-h // BLOCK), -(-w // BLOCK)), dtype=np.float64)
+        kreach.block_max(z64, BLOCK, bmax)
+        kreach.dilate_ball(z64, bmax, BLOCK, float(radius_mm) * float(resolution), float(resolution), out)
+        out[out < -1.0e30] = FILL  # the kernel's own fill literal rounds through float32
+    return out
+
+
+def reachable(z: np.ndarray, mask: np.ndarray, *, radius_mm: float, resolution: float) -> Reach:
+    """The surface a ball of radius ``radius_mm`` can reach on a Z-map, and its residual.
+
+    z : (H, W) float mm; mask : (H, W) bool; resolution : px/mm. See the module docstring.
+    """
+    mask = np.asarray(mask, dtype=bool)
+    h, w = mask.shape
+    pad = int(np.floor(float(radius_mm) * float(resolution))) + 1
+    zp = np.full((h + 2 * pad, w + 2 * pad), FILL)
+    zp[pad:pad + h, pad:pad + w] = np.where(mask, np.asarray(z, dtype=np.float64), FILL)
+    c = dilate_ball(zp, radius_mm=radius_mm, resolution=resolution)
+    neg = np.where(c > -1.0e30, -c, FILL)
+    opened = -dilate_ball(neg, radius_mm=radius_mm, resolution=resolution)[pad:pad + h, pad:pad + w]
+    zf = np.asarray(z, dtype=np.float64)
+    surface = np.where(mask, np.maximum(opened, zf), np.nan)  # >= z up to rounding
+    residual = np.where(mask, surface - zf, np.nan)
+    tol = 1.0 / (float(resolution) ** 2 * float(radius_mm))
+    over = mask & (residual > tol)
+    area = float(np.count_nonzero(over)) / float(resolution) ** 2
+    max_res = float(residual[over].max()) if over.any() else 0.0
+    log.info("reach: residual %.2f mm^2 above %.4f mm, max %.4f mm", area, tol, max_res)
+    return Reach(surface=surface.astype(np.float32), residual=residual.astype(np.float32),
+                 residual_area_mm2=area, max_residual_mm=max_res, tolerance_mm=tol)
