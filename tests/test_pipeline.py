@@ -194,7 +194,7 @@ def test_a_part_smaller_than_the_tool_fails_with_a_units_hint():
     from tpath.errors import PlanningError
 
     s = Surface.from_function(lambda x, y: 0.1 * x, (0, 0.2), (0, 0.2), 5, name="tiny")  # metres read as mm
-    with pytest.raises(PlanningError, match="no cutter-contact curve fits.*metres or inches"):
+    with pytest.raises(PlanningError, match="0.2 mm across.*metres or inches.*units_scale"):
         tpath.plan(s, cfg())
     r = tpath.plan(Surface.from_function(lambda x, y: 0.1 * x, (0, 6), (0, 6), 7), cfg())
     assert r.ok and any("4 tool radii" in w for w in r.warnings)

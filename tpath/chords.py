@@ -7,7 +7,8 @@ crossed, a ridge's far side, a chord over a convex bend). Every cutting or
 linking move of a path is sampled every ``spacing_px`` pixels (horizontally)
 and each sample's ball is dropped onto the Z-map with the same kernel; where
 the sample's ball centre lies more than ``tol_mm`` below its drop height the
-move gouges. Each gouging move gets one new point, at its deepest sample,
+move gouges (``refine_chords`` uses half of ``planner.gouge_tolerance_mm``, so
+that the ball sweep's samples, which fall between these, stay within it). Each gouging move gets one new point, at its deepest sample,
 lifted to that sample's drop height (it touches the surface there; its
 contact point and normal are the touching pixel's, as the drop-cutter's), and
 the two new moves are checked in the next round, until no move gouges or
@@ -89,10 +90,10 @@ def refine_chords(zm: ZMap, tp: Toolpath, config: Config, *, rounds: int = 12, s
 
     The result carries ``n_refined`` (points inserted) and ``chord_gouge_mm``
     (the deepest gouge left on the last round's moves, 0 when none exceeds
-    ``config.planner.gouge_tolerance_mm``).
+    half of ``config.planner.gouge_tolerance_mm``).
     """
     R = config.tool.radius_mm
-    tol = config.planner.gouge_tolerance_mm
+    tol = 0.5 * config.planner.gouge_tolerance_mm
     tp.n_refined = 0
     tp.chord_gouge_mm = 0.0
     if tp.n_points < 2:

@@ -71,9 +71,14 @@ class ImageConfig:
     margin_mm: float = 1.0
     #: refuse images larger than this many pixels (W x H)
     max_pixels: int = 64_000_000
+    #: mm per unit of the file's coordinates (1000 for metres, 25.4 for inches); None = mm, or the unit
+    #: the file states
+    units_scale: float | None = None
 
     def __post_init__(self) -> None:
         _positive("image.resolution_px_per_mm", self.resolution_px_per_mm)
+        if self.units_scale is not None:
+            _positive("image.units_scale", self.units_scale)
         _positive("image.margin_mm", self.margin_mm, allow_zero=True)
         _positive("image.max_pixels", self.max_pixels)
 

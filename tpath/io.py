@@ -167,6 +167,11 @@ def _write(f: h5py.File, r: PartResult) -> None:
         s = np.asarray(r.scallop, dtype=np.float32)
         _write_filtered(vg, "scallop", s, _image_kwargs(s.shape))
         vg["scallop"].attrs["units"] = "mm"
+    if r.residual is not None:
+        vg = f["verify"] if "verify" in f else f.create_group("verify")
+        s = np.asarray(r.residual, dtype=np.float32)
+        _write_filtered(vg, "residual", s, _image_kwargs(s.shape))
+        vg["residual"].attrs["units"] = "mm"
 
 
 def write_part(path: str | Path, result: PartResult) -> Path:
@@ -283,4 +288,6 @@ def read_part(path: str | Path) -> PartResult:
                 r.benchmarks[name] = Benchmark(_read_toolpath(g, full=False), _attrs_dict(g))
         if "verify" in f and "scallop" in f["verify"]:
             r.scallop = f["verify"]["scallop"][()]
+        if "verify" in f and "residual" in f["verify"]:
+            r.residual = f["verify"]["residual"][()]
     return r

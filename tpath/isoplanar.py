@@ -63,6 +63,7 @@ import math
 
 import numpy as np
 
+from .chords import refine_chords
 from .config import Config
 from .errors import ConfigError, PlanningError
 from .inclination import Differentials, normals
@@ -349,6 +350,7 @@ def isoplanar(
         curves=np.array(curves, dtype=CURVE_DTYPE),
     )
     tp.n_lifted = int(n_lifted)
+    tp = refine_chords(zm, tp, config)  # no move between two points cuts in (tpath.chords)
     log.info(
         "isoplanar %s: %d passes, %d segments, %d points, step %.3f mm",
         direction,

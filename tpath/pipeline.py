@@ -101,8 +101,10 @@ def path_metrics(tp: Toolpath, config: Config) -> dict[str, Any]:
     }
 
 
-def _verify(zm: ZMap, diffs: Differentials, tp: Toolpath, config: Config) -> tuple[dict[str, float], np.ndarray | None]:
-    """Ball-sweep check of a path; the interior is the mask one flat step ds away from the border."""
+def _verify(zm: ZMap, diffs: Differentials, tp: Toolpath, config: Config,
+            reference: np.ndarray | None = None) -> tuple[dict[str, float], np.ndarray | None]:
+    """Ball-sweep check of a path; the interior is the mask one flat step ds away from the border; the
+    scallop is measured against ``reference`` (the reachable surface) when given."""
     from .verify import check
 
     v = check(
@@ -113,6 +115,7 @@ def _verify(zm: ZMap, diffs: Differentials, tp: Toolpath, config: Config) -> tup
         step_mm=config.tool.step_mm,
         spacing_px=config.evaluation.sweep_spacing_px,
         gradient_xy=(diffs.gx, diffs.gy),
+        reference=reference,
     )
     return {"max_scallop_mm": float(v.max_scallop_mm), "max_gouge_mm": float(v.max_gouge_mm)}, v.scallop
 
@@ -133,6 +136,7 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
     pid = part_id or surface.name
     warnings: list[str] = []
 
+    surface = _in_mm(surface, config, label, warnings)
     with stages("zmap"):
         if not surface.watertight:
             surface = orient_open_surface(surface)
@@ -155,6 +159,10 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
             if not config.planner.allow_overhang:
                 raise ProjectabilityError(pj.reason(label), overhang_area_fraction=pj.overhang_area_fraction)
             warnings.append(f"not projectable (overhang area fraction {pj.overhang_area_fraction:.4f}); machining the visible top skin")
+    from .holes import bridge_holes
+
+    with stages("holes"):  # gaps in scanned data smaller than the ball are bridged from their rim
+        zm, bridged = bridge_holes(zm, radius_mm=config.tool.radius_mm)
     b = surface.bounds_mm
     mesh_info = {
         "n_faces": int(surface.n_faces),
@@ -163,6 +171,9 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
         "bounds_mm": np.asarray(b, dtype=np.float64),
         "projectable": bool(pj.projectable),
         "overhang_area_fraction": float(pj.overhang_area_fraction),
+        "bridged_area_mm2": float(bridged.area_mm2),
+        "n_holes_bridged": int(bridged.n_bridged),
+        "n_holes_kept": int(bridged.n_kept),
     }
     with stages("inclination"):  # the creases come from the same pass over the neighbourhoods
         zm_spec = cropped(zm, w_spec)  # views
@@ -229,6 +240,7 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
         metrics = path_metrics(tp, config)
         metrics.update(
             n_gouge_lifted=tp.n_lifted,
+            n_chord_points=tp.n_refined,
             n_regions=int(len(regions)),
             n_curves=int(curves.n_curves),
             uncovered_area_mm2=float(curves.uncovered_px) / zm.resolution**2,
@@ -238,14 +250,22 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
         warnings.extend(limit_violations(tp.machine, config.machine))
     benchmarks: dict[str, Benchmark] = {}
     scallop = None
+    residual = None
+    reach_surface = None
     if (config.evaluation.verify and tp.n_points) or config.evaluation.benchmarks:
         # the checks and the iso-planar benchmarks run on the SPEC-sized image
         zm_spec = contiguous(zm_spec)
         diffs_spec = diffs if zm is zm_spec else Differentials(
             *(np.ascontiguousarray(a[:, :w_spec]) for a in (diffs.gx, diffs.gy, diffs.theta, diffs.mean_curvature)))
     if config.evaluation.verify and tp.n_points:
+        from .reach import reachable
+
+        with stages("reach"):  # once per part: the region path and both benchmarks are measured against it
+            rc = reachable(zm_spec.z, zm_spec.mask, radius_mm=config.tool.radius_mm, resolution=zm_spec.resolution)
+            reach_surface, residual = rc.surface, rc.residual
+            metrics.update(residual_area_mm2=rc.residual_area_mm2, max_residual_mm=rc.max_residual_mm)
         with stages("verify"):
-            vm, scallop = _verify(zm_spec, diffs_spec, tp, config)
+            vm, scallop = _verify(zm_spec, diffs_spec, tp, config, reach_surface)
             metrics.update(vm)
     if config.evaluation.benchmarks:
         from .isoplanar import isoplanar
@@ -260,8 +280,9 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
                 bm["max_scallop_mm"] = math.nan
                 bm["max_gouge_mm"] = math.nan
                 if config.evaluation.verify and btp.n_points:
-                    bm.update(_verify(zm_spec, diffs_spec, btp, config)[0])
+                    bm.update(_verify(zm_spec, diffs_spec, btp, config, reach_surface)[0])
                 benchmarks[f"isoplanar_{direction}"] = Benchmark(btp, bm)
+    _check_gouge(label, tp, metrics, config)
     for w in warnings:
         log.warning("%s: %s", label, w)
     elapsed = time.perf_counter() - t_start
@@ -287,8 +308,55 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
         metrics=metrics,
         benchmarks=benchmarks,
         scallop=scallop,
+        residual=residual,
         warnings=warnings,
     )
+
+
+#: mm per unit, for the units a file may state (``Surface.meta["units"]``)
+UNIT_MM = {"mm": 1.0, "millimeter": 1.0, "millimetre": 1.0, "cm": 10.0, "m": 1000.0, "meter": 1000.0,
+           "metre": 1000.0, "in": 25.4, "inch": 25.4, "inches": 25.4, "ft": 304.8, "um": 0.001}
+
+
+def _in_mm(surface: Surface, config: Config, label: str, warnings: list[str]) -> Surface:
+    """The surface in mm: scaled by ``[image] units_scale`` when given, else by the unit its file states;
+    a surface under two tool radii across is failed with a units hint (PlanningError)."""
+    scale = config.image.units_scale
+    stated = str((getattr(surface, "meta", None) or {}).get("units", "") or "").strip().lower()
+    if scale is None and stated:
+        if stated not in UNIT_MM:
+            raise PlanningError(f"{label}: the file states its unit as {stated!r}, which tpath does not know; "
+                                f"set [image] units_scale (mm per file unit)")
+        scale = UNIT_MM[stated]
+    if scale is not None and scale != 1.0:
+        scaled = Surface.from_arrays(surface.vertices * float(scale), surface.faces, name=surface.name,
+                                     source=surface.source, kind=surface.kind)
+        scaled.meta.update(getattr(surface, "meta", None) or {}, units_scale=float(scale))
+        warnings.append(f"coordinates scaled by {float(scale):g} to mm" + (f" (the file states {stated!r})" if stated else ""))
+        surface = scaled
+    b = surface.bounds_mm
+    extent = float(np.max(b[1, :2] - b[0, :2]))
+    R = config.tool.radius_mm
+    if extent < 2.0 * R:
+        raise PlanningError(
+            f"{label}: the surface is only {extent:.3g} mm across, under 2 radii of the R {R:g} mm ball: coordinates "
+            f"are read as mm; is the file in metres or inches? Set [image] units_scale (mm per file unit, e.g. 1000 "
+            f"or 25.4)"
+        )
+    return surface
+
+
+def _check_gouge(label: str, tp: Toolpath, metrics: dict[str, Any], config: Config) -> None:
+    """Fail the part when its path gouges deeper than ``planner.gouge_tolerance_mm``: the ball sweep's figure
+    when the path was verified, else the chord refinement's (``tpath.chords``)."""
+    tol = config.planner.gouge_tolerance_mm
+    g = metrics.get("max_gouge_mm", math.nan)
+    g = float(tp.chord_gouge_mm) if not g == g else float(g)
+    if g > tol:
+        raise PlanningError(
+            f"{label}: the tool path gouges the surface by {g:.4f} mm, more than planner.gouge_tolerance_mm "
+            f"{tol:g} mm (chord refinement left {tp.chord_gouge_mm:.4f} mm after {tp.n_refined} inserted points)"
+        )
 
 
 def sha256_bytes(data: bytes) -> str:

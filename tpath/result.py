@@ -66,6 +66,8 @@ class PartResult:
     benchmarks: dict[str, Benchmark] = field(default_factory=dict)
     #: /verify: scallop map (float32 mm, NaN where not evaluated) and notes
     scallop: np.ndarray | None = None
+    #: /verify/residual: material out of the ball's reach (float32 mm, NaN off the mask; ``tpath.reach``)
+    residual: np.ndarray | None = None
     #: problems that do not fail the part (axis-limit violations...)
     warnings: list[str] = field(default_factory=list)
 

@@ -229,6 +229,7 @@ def check(
     step_mm: float,
     spacing_px: float = 0.5,
     gradient_xy: tuple[np.ndarray, np.ndarray] | None = None,
+    reference: np.ndarray | None = None,
 ) -> VerifyResult:
     """Scallop and gouge check of a path against the Z-map design surface.
 
@@ -237,7 +238,9 @@ def check(
     ``step_mm * zm.resolution`` px from the mask border, where a boundary pass
     may legitimately leave more); spacing_px : ball sample spacing (px);
     gradient_xy : the Z-map's (gx, gy), (H, W) mm/mm, when the caller has
-    them (computed here otherwise).
+    them (computed here otherwise); reference : (H, W) float mm, the surface
+    the scallop is measured against (``tpath.reach``: what the ball can
+    reach) instead of the Z-map; the gouge is always measured against the Z-map.
     """
     machined, n_balls = _sweep(zm, toolpath, radius_mm=radius_mm, spacing_px=spacing_px)
     mask = np.asarray(zm.mask, dtype=bool)
@@ -245,6 +248,9 @@ def check(
     reached = mask & np.isfinite(machined) & np.isfinite(design)
     scallop = np.full(machined.shape, np.nan, dtype=np.float32)
     scallop[reached] = machined[reached] - design[reached]
+    gouge_min = float(scallop[reached].min()) if reached.any() else 0.0
+    if reference is not None:
+        scallop[reached] = machined[reached] - np.asarray(reference, dtype=np.float32)[reached]
     interior = _interior(zm, step_mm * zm.resolution)
     inner = interior & reached
     if inner.any():
@@ -254,7 +260,7 @@ def check(
         max_scallop = float(np.max(scallop[inner] * cos_theta))
     else:
         max_scallop_v = max_scallop = float("nan")
-    max_gouge = max(0.0, float(-scallop[reached].min())) if reached.any() else 0.0
+    max_gouge = max(0.0, -gouge_min)
     uncut = float(np.count_nonzero(interior & ~np.isfinite(machined))) * zm.pixel_area_mm2
     log.info(
         "verify: max scallop %.4f mm (vertical %.4f), max gouge %.5f mm, uncut %.2f mm^2",

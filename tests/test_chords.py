@@ -1,0 +1,97 @@
+"""No gouge between path points: chord refinement on a rough, terrain-like surface."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import grid_zmap
+from tpath._reference import drop_centre_z
+from tpath.chords import chord_gouges, refine_chords
+from tpath.config import Config
+from tpath.errors import PlanningError
+from tpath.pipeline import plan
+from tpath.surface import Surface
+from tpath.toolpath import CUT, LINK, RAPID, Toolpath
+
+
+def terrain(X, Y, seed=3):
+    """Ridges and valleys narrower than a 2 mm ball: a sum of sines with a few mm wavelengths."""
+    rng = np.random.default_rng(seed)
+    z = np.zeros_like(X)
+    for _ in range(8):
+        k = rng.uniform(0.6, 2.2, 2) * rng.choice([-1, 1], 2)
+        z += rng.uniform(0.2, 0.5) * np.sin(k[0] * X + k[1] * Y + rng.uniform(0, 6.3))
+    return z + 5.0
+
+
+def terrain_surface(n=61, size=20.0):
+    x = np.linspace(0, size, n)
+    X, Y = np.meshgrid(x, x)
+    Z = terrain(X, Y)
+    v = np.c_[X.ravel(), Y.ravel(), Z.ravel()]
+    idx = np.arange(n * n).reshape(n, n)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
+    faces = np.r_[np.c_[a, b, c], np.c_[a, c, d]]
+    return Surface.from_arrays(v, faces, name="terrain")
+
+
+def _independent_chord_gouge(zm, tp, radius_mm, spacing_mm):
+    """Deepest entry of the balls on every CUT/LINK move, sampled every spacing_mm, by the numpy drop height."""
+    c = tp.center
+    seg = np.flatnonzero((tp.move[1:] == CUT) | (tp.move[1:] == LINK)) + 1
+    a, b = c[seg - 1], c[seg]
+    n = np.maximum(np.ceil(np.hypot(*(b - a)[:, :2].T) / spacing_mm).astype(int), 1)
+    owner = np.repeat(np.arange(seg.size), n + 1)
+    t = np.concatenate([np.arange(k + 1) / k for k in n])  # test code: the samples of each move
+    p = a[owner] + t[:, None] * (b - a)[owner]
+    drop = drop_centre_z(zm, p[:, 0], p[:, 1], radius_mm=radius_mm)
+    return float(np.max(drop - p[:, 2]))
+
+
+def test_straight_move_across_a_ridge_gets_points_until_no_chord_gouges():
+    zm, X, Y = grid_zmap(lambda X, Y: 2.0 * np.exp(-((X - 5.0) ** 2) / 0.5), xlim=(0, 10), ylim=(0, 4),
+                         resolution=10.0)
+    R = 1.0
+    cfg = Config.from_dict({"tool": {"radius_mm": R, "scallop_mm": 0.05}})
+    # two balls on the flat either side of the ridge, at their drop height: the move between them cuts it
+    x = np.array([1.0, 9.0])
+    zc = drop_centre_z(zm, x, np.full(2, 2.0), radius_mm=R)
+    cc = np.c_[x, [2.0, 2.0], zc - R]
+    up = np.tile([0.0, 0.0, 1.0], (2, 1))
+    tp = Toolpath.build(cc=cc, normal=up, axis=up, move=np.array([RAPID, CUT], np.uint8), radius_mm=R,
+                        machine=cfg.machine, b_rad=np.zeros(2), c_rad=np.zeros(2))
+    before = chord_gouges(zm, tp.center, np.array([1]), radius_mm=R, tol_mm=0.005)
+    assert before.seg.tolist() == [1] and before.depth[0] > 1.5  # the ridge is 2 mm high
+    out = refine_chords(zm, tp, cfg)
+    assert out.n_refined > 0 and out.chord_gouge_mm == 0.0
+    assert _independent_chord_gouge(zm, out, R, 0.02) <= 0.01
+    # every inserted ball touches the surface (lifted to its drop height), none goes below it
+    drop = drop_centre_z(zm, out.center[:, 0], out.center[:, 1], radius_mm=R)
+    assert np.all(out.center[:, 2] >= drop - 1e-9)
+    assert np.allclose(out.center[1:-1, 2], drop[1:-1], atol=1e-9)
+    assert np.all(np.diff(out.center[:, 0]) > 0)  # the ball centres in order along the move
+
+
+def test_terrain_region_path_and_benchmarks_do_not_gouge():
+    cfg = Config.from_dict({"evaluation": {"benchmarks": True}})
+    r = plan(terrain_surface(), cfg)
+    assert r.status == "ok"
+    assert r.metrics["n_chord_points"] > 0  # the terrain's valleys needed them
+    assert r.metrics["max_gouge_mm"] <= 0.01
+    for b in r.benchmarks.values():
+        assert b.metrics["max_gouge_mm"] <= 0.01
+    from tpath.zmap import ZMap
+
+    im = r.image
+    zm = ZMap(z=im.zmap, mask=im.mask, origin_mm=im.origin_mm, resolution=im.resolution_px_per_mm)
+    assert _independent_chord_gouge(zm, r.toolpath, cfg.tool.radius_mm, 0.05) <= 0.01
+    # the residual is reported apart: the terrain has valleys narrower than the ball
+    assert r.metrics["residual_area_mm2"] > 0 and r.metrics["max_residual_mm"] > 0
+    assert r.residual.shape == im.zmap.shape
+
+
+def test_a_path_that_still_gouges_fails_the_part():
+    cfg = Config.from_dict({"planner": {"gouge_tolerance_mm": 1e-9}, "evaluation": {"benchmarks": False}})
+    with pytest.raises(PlanningError, match="gouges the surface"):
+        plan(terrain_surface(), cfg)
