@@ -95,3 +95,19 @@ def test_a_path_that_still_gouges_fails_the_part():
     cfg = Config.from_dict({"planner": {"gouge_tolerance_mm": 1e-9}, "evaluation": {"benchmarks": False}})
     with pytest.raises(PlanningError, match="gouges the surface"):
         plan(terrain_surface(), cfg)
+
+
+def test_a_steep_move_beside_a_cliff_is_sampled_along_its_length():
+    # a 5 mm step at x = 5; the move comes down from the air 0.04 mm across in plan, within R of the step's edge
+    zm, X, Y = grid_zmap(lambda X, Y: np.where(X < 5.0, 5.0, 0.0), xlim=(0, 10), ylim=(0, 4), resolution=10.0)
+    R = 1.0
+    cfg = Config.from_dict({"tool": {"radius_mm": R, "scallop_mm": 0.05}})
+    centre = np.array([[5.92, 2.0, 8.0], [5.96, 2.0, 1.0]])  # both clear of the surface
+    assert np.all(centre[:, 2] >= drop_centre_z(zm, centre[:, 0], centre[:, 1], radius_mm=R))
+    up = np.tile([0.0, 0.0, 1.0], (2, 1))
+    tp = Toolpath.build(cc=centre - R * up, normal=up, axis=up, move=np.array([RAPID, LINK], np.uint8), radius_mm=R,
+                        machine=cfg.machine, b_rad=np.zeros(2), c_rad=np.zeros(2))
+    assert _independent_chord_gouge(zm, tp, R, 0.001) > 0.5  # the straight move cuts the step's edge
+    out = refine_chords(zm, tp, cfg)
+    assert out.n_refined > 0 and out.chord_gouge_mm == 0.0
+    assert _independent_chord_gouge(zm, out, R, 0.001) <= 0.01

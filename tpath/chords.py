@@ -4,7 +4,7 @@ The drop-cutter (``tpath.gouge.lift_gouges``) keeps every ball of the path on
 or above the surface, but the straight move from one ball centre to the next
 can still dip into it where the surface bends up between them (a valley
 crossed, a ridge's far side, a chord over a convex bend). Every cutting or
-linking move of a path is sampled every ``spacing_px`` pixels (horizontally)
+linking move of a path is sampled every ``spacing_px`` pixels (3D distance)
 and each sample's ball is dropped onto the Z-map with the same kernel; where
 the sample's ball centre lies more than ``tol_mm`` below its drop height the
 move gouges (``refine_chords`` uses half of ``planner.gouge_tolerance_mm``, so
@@ -55,13 +55,15 @@ def chord_gouges(zm: ZMap, center: np.ndarray, seg: np.ndarray, *, radius_mm: fl
     ball enters the Z-map by more than ``tol_mm``, each with its deepest sample.
 
     center : (N, 3) float64 mm ball centres. Samples lie strictly inside each
-    move, at most ``spacing_px / zm.resolution`` mm apart horizontally.
+    move, at most ``spacing_px / zm.resolution`` mm apart (3D distance, as the
+    ball sweep's: the drop height may jump at a cliff in the Z-map, and a
+    steep move beside one must be sampled along its length, not its plan).
     """
     seg = np.asarray(seg, dtype=np.int64)
     a, b = center[seg - 1], center[seg]
     d = b - a
-    lxy = np.hypot(d[:, 0], d[:, 1])
-    n = np.maximum(np.ceil(lxy * zm.resolution / spacing_px).astype(np.int64) - 1, 0)
+    length = np.linalg.norm(d, axis=1)  # 3D, as the ball sweep samples: a steep move past a cliff gets its samples
+    n = np.maximum(np.ceil(length * zm.resolution / spacing_px).astype(np.int64) - 1, 0)
     owner = np.repeat(np.arange(seg.size), n)
     t = (run_offsets(n) + 1) / (n[owner] + 1.0)
     c = a[owner] + t[:, None] * d[owner]
