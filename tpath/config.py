@@ -71,9 +71,14 @@ class ImageConfig:
     margin_mm: float = 1.0
     #: refuse images larger than this many pixels (W x H)
     max_pixels: int = 64_000_000
+    #: mm per unit of the file's coordinates (1000 for metres, 25.4 for inches); None = mm, or the unit
+    #: the file states
+    units_scale: float | None = None
 
     def __post_init__(self) -> None:
         _positive("image.resolution_px_per_mm", self.resolution_px_per_mm)
+        if self.units_scale is not None:
+            _positive("image.units_scale", self.units_scale)
         _positive("image.margin_mm", self.margin_mm, allow_zero=True)
         _positive("image.max_pixels", self.max_pixels)
 
@@ -106,9 +111,13 @@ class PlannerConfig:
     crease_angle_rad: float = 0.2618
     #: below this horizontal normal component the C angle is held (pole)
     pole_tolerance: float = 1e-6
+    #: a move whose swept ball enters the Z-map deeper than this gets points inserted (mm); a path that
+    #: still gouges deeper fails its part
+    gouge_tolerance_mm: float = 0.005
 
     def __post_init__(self) -> None:
         _positive("planner.epsilon_rad", self.epsilon_rad)
+        _positive("planner.gouge_tolerance_mm", self.gouge_tolerance_mm)
         if self.epsilon_rad > math.pi / 2:
             raise ConfigError(f"planner.epsilon_rad: expected at most pi/2, got {self.epsilon_rad}")
         if self.min_region_area_mm2 is not None:

@@ -63,6 +63,7 @@ import math
 
 import numpy as np
 
+from .chords import thin_and_refine
 from .config import Config
 from .errors import ConfigError, PlanningError
 from .inclination import Differentials, normals
@@ -349,9 +350,7 @@ def isoplanar(
         curves=np.array(curves, dtype=CURVE_DTYPE),
     )
     tp.n_lifted = int(n_lifted)
-    from .thinning import thin_for
-
-    tp = thin_for(tp, config)  # the same chordal and tool-axis tolerances as every path
+    tp = thin_and_refine(zm, tp, config)  # thinned as every path, then no move between two points cuts in
     log.info(
         "isoplanar %s: %d passes, %d segments, %d points, step %.3f mm",
         direction,
