@@ -96,3 +96,45 @@ def test_off_mask_does_not_hold_the_ball():
     r = reachable(zm.z, zm.mask, radius_mm=2.0, resolution=10.0)
     assert np.all(np.isnan(r.surface[~zm.mask]))
     assert np.nanmax(np.abs(r.residual)) < 1e-6
+
+
+def _gradient(z, resolution):
+    gy, gx = np.gradient(np.asarray(z, dtype=np.float64), 1.0 / resolution)
+    return gx, gy
+
+
+def test_touched_prefilter_gives_the_full_opening():
+    # a wavy floor with a slot and a V-groove: the pixels the tangent ball touches have no residual, and the
+    # window opening of the others gives the whole image's metrics and, above the tolerance, its surface
+    from tpath.reach import reachable_zmap, touched
+
+    def f(X, Y):
+        z = 0.4 * np.sin(X / 1.7) * np.cos(Y / 2.3)
+        z = np.where(np.abs(X - 6.05) <= 0.8 + 1e-9, -3.0, z)  # slot narrower than the ball
+        return z + np.where((Y > 9) & (Y < 13), -1.2 * np.maximum(0, 1.0 - np.abs(X - 14.0) / 1.0), 0.0)
+
+    zm, X, Y = grid_zmap(f, xlim=(0, 20), ylim=(0, 16), resolution=10.0)
+    g = _gradient(zm.z, 10.0)
+    full = reachable(zm.z, zm.mask, radius_mm=2.0, resolution=10.0)
+    fast = reachable_zmap(zm, g, radius_mm=2.0)
+    free = touched(zm, g, radius_mm=2.0, tol_mm=full.tolerance_mm)
+    assert 0 < (~free & zm.mask).sum() < zm.mask.sum()  # the prefilter leaves some pixels, not all
+    assert np.all(full.residual[free] <= full.tolerance_mm + 1e-6)  # touched pixels: no residual, by the full opening
+    assert fast.residual_area_mm2 == full.residual_area_mm2
+    assert abs(fast.max_residual_mm - full.max_residual_mm) < 1e-6  # the fast one from the float32 surface
+    over = full.residual > full.tolerance_mm
+    np.testing.assert_array_equal(fast.surface[over], full.surface[over])
+
+
+def test_touched_prefilter_skips_the_opening_on_a_convex_cap():
+    from tpath.reach import reachable_zmap, touched
+
+    rho = 8.0
+    zm, X, Y = grid_zmap(lambda X, Y: np.sqrt(np.maximum(rho**2 - (X - 10) ** 2 - (Y - 10) ** 2, 0.0)),
+                         xlim=(4, 16), ylim=(4, 16), resolution=10.0,
+                         mask_fn=lambda X, Y: (X - 10) ** 2 + (Y - 10) ** 2 < 5.5**2)
+    zc = np.sqrt(np.maximum(rho**2 - (X - 10) ** 2 - (Y - 10) ** 2, 1.0))  # the exact gradient on the mask
+    g = tuple(np.where(zm.mask, -(a - 10) / zc, 0.0) for a in (X, Y))
+    assert touched(zm, g, radius_mm=2.0, tol_mm=0.005)[zm.mask].all()
+    r = reachable_zmap(zm, g, radius_mm=2.0)
+    assert r.residual_area_mm2 == 0.0 and np.nanmax(r.residual) == 0.0

@@ -274,10 +274,10 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
         diffs_spec = diffs if zm is zm_spec else Differentials(
             *(np.ascontiguousarray(a[:, :w_spec]) for a in (diffs.gx, diffs.gy, diffs.theta, diffs.mean_curvature)))
     if config.evaluation.verify and tp.n_points:
-        from .reach import reachable
+        from .reach import reachable_zmap
 
         with stages("reach"):  # once per part: the region path and both benchmarks are measured against it
-            rc = reachable(zm_spec.z, zm_spec.mask, radius_mm=config.tool.radius_mm, resolution=zm_spec.resolution)
+            rc = reachable_zmap(zm_spec, (diffs_spec.gx, diffs_spec.gy), radius_mm=config.tool.radius_mm)
             reach_surface, residual = rc.surface, rc.residual
             metrics.update(residual_area_mm2=rc.residual_area_mm2, max_residual_mm=rc.max_residual_mm)
         with stages("verify"):

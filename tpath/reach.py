@@ -82,6 +82,71 @@ def dilate_ball(z: np.ndarray, *, radius_mm: float, resolution: float) -> np.nda
     return out
 
 
+def touched(zm, gradient_xy: tuple[np.ndarray, np.ndarray], *, radius_mm: float, tol_mm: float) -> np.ndarray:
+    """Mask pixels that the ball tangent there touches: (H, W) bool.
+
+    The ball tangent at a pixel's surface point (centre p + R n, n from the
+    gradient) is dropped onto the Z-map by the drop-cutter kernel
+    (``tpath.gouge.lift_gouges``); where it is raised by at most ``tol_mm``,
+    the reachable surface lies within ``tol_mm`` of z there (a ball that
+    stands clear of the surface passes through the point), so the residual
+    there is below the tolerance, whatever the normal's error. Only the
+    other pixels need the opening.
+    """
+    from .gouge import lift_gouges
+
+    iy, ix = np.nonzero(zm.mask)
+    x, y = zm.xy_of(iy, ix)
+    gx = np.asarray(gradient_xy[0], dtype=np.float64)[iy, ix]
+    gy = np.asarray(gradient_xy[1], dtype=np.float64)[iy, ix]
+    cc = np.stack([x, y, np.asarray(zm.z, dtype=np.float64)[iy, ix]], 1)
+    n = np.stack([-gx, -gy, np.ones_like(gx)], 1)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    cc2, _, n_lifted = lift_gouges(zm, cc, n, np.ones(iy.size, dtype=bool), radius_mm=radius_mm, tol_mm=tol_mm)
+    out = np.zeros(zm.mask.shape, dtype=bool)
+    out[iy, ix] = True
+    if n_lifted:
+        lifted = np.any(cc2 != cc, axis=1)
+        out[iy[lifted], ix[lifted]] = False
+    return out
+
+
+def reachable_zmap(zm, gradient_xy: tuple[np.ndarray, np.ndarray], *, radius_mm: float) -> Reach:
+    """:func:`reachable` for a ZMap, computing the opening only where it can differ from z.
+
+    Pixels whose tangent ball touches (:func:`touched`, at the residual
+    tolerance) have no residual; the opening runs on the window of the others
+    grown by 2R (all that their reach depends on), or not at all when every
+    pixel is touched, as on smooth parts. The same metrics as
+    :func:`reachable`; the residual image is 0 where the tangent ball
+    touches (the full opening would give a value below the tolerance there).
+    """
+    mask = np.asarray(zm.mask, dtype=bool)
+    res = float(zm.resolution)
+    tol = 1.0 / (res ** 2 * float(radius_mm))
+    z = np.asarray(zm.z)
+    free = touched(zm, gradient_xy, radius_mm=radius_mm, tol_mm=tol)
+    todo = mask & ~free
+    surface = np.where(mask, z, np.nan).astype(np.float32)
+    if todo.any():
+        rows, cols = np.nonzero(todo.any(axis=1))[0], np.nonzero(todo.any(axis=0))[0]
+        grow = 2 * (int(np.floor(float(radius_mm) * res)) + 1)
+        r0, r1 = max(rows[0] - grow, 0), min(rows[-1] + grow + 1, mask.shape[0])
+        c0, c1 = max(cols[0] - grow, 0), min(cols[-1] + grow + 1, mask.shape[1])
+        win = reachable(z[r0:r1, c0:c1], mask[r0:r1, c0:c1], radius_mm=radius_mm, resolution=res)
+        sub = surface[r0:r1, c0:c1]
+        t = todo[r0:r1, c0:c1]
+        sub[t] = win.surface[t]
+    residual = np.where(mask, surface.astype(np.float64) - z, np.nan)
+    over = mask & (residual > tol)
+    area = float(np.count_nonzero(over)) / res ** 2
+    max_res = float(residual[over].max()) if over.any() else 0.0
+    log.info("reach: %d of %d pixels need the opening; residual %.2f mm^2 above %.4f mm, max %.4f mm",
+             int(todo.sum()), int(mask.sum()), area, tol, max_res)
+    return Reach(surface=surface, residual=residual.astype(np.float32),
+                 residual_area_mm2=area, max_residual_mm=max_res, tolerance_mm=tol)
+
+
 def reachable(z: np.ndarray, mask: np.ndarray, *, radius_mm: float, resolution: float) -> Reach:
     """The surface a ball of radius ``radius_mm`` can reach on a Z-map, and its residual.
 
