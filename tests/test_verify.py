@@ -70,7 +70,7 @@ def test_sweep_kernel_equals_numpy_twin(case):
     normal = np.tile([0.0, 0.0, 1.0], (pts.shape[0], 1))
     tp = path(pts - radius * normal, normal, move, radius)
     zm = ZMap(z=np.zeros(shape, np.float32), mask=np.ones(shape, bool), origin_mm=origin, resolution=res)
-    got = sweep(zm, tp, radius_mm=radius, spacing_px=spacing)
+    got = sweep(zm, tp, radius_mm=radius, spacing_px=spacing, method="balls")
 
     step = spacing / res
     cen = ref.ball_centres_reference(tp.center, tp.move, max_step_mm=step)
@@ -84,6 +84,100 @@ def test_sweep_kernel_equals_numpy_twin(case):
     for i in ends:
         for j in (i - 1, i):
             assert np.min(np.linalg.norm(cen - tp.center[j], axis=1)) < 1e-12
+
+
+@st.composite
+def capsule_paths(draw):
+    """Small paths with straight runs, sharp turns, plunges, repeated points and rapids."""
+    n = draw(st.integers(2, 9))
+    coord = st.floats(-2.0, 8.0, allow_nan=False, width=32)
+    pts = np.array([[draw(coord), draw(coord), draw(st.floats(-3.0, 3.0, width=32))] for _ in range(n)])
+    kind = draw(st.sampled_from(["free", "walk", "plunge", "repeat"]))
+    if kind == "walk":  # a smooth wandering pass: small turns, the gates at their narrowest
+        step = np.array([draw(st.floats(-0.4, 0.4)), draw(st.floats(-0.4, 0.4)), draw(st.floats(-0.3, 0.3))])
+        bend = draw(st.floats(-0.3, 0.3))
+        pts = pts[0] + np.cumsum([step + bend * k * np.array([step[1], -step[0], 0.0]) for k in range(n)], axis=0)
+    elif kind == "plunge" and n >= 3:  # a vertical and a nearly vertical segment
+        pts[1, :2] = pts[0, :2]
+        pts[2, :2] = pts[1, :2] + 1e-8
+    elif kind == "repeat":  # a zero-length segment
+        pts[1] = pts[0]
+    move = np.array([RAPID] + [draw(st.sampled_from([CUT, CUT, CUT, LINK, RAPID])) for _ in range(n - 1)], np.uint8)
+    radius = draw(st.floats(0.2, 2.5))
+    res = draw(st.sampled_from([2.0, 3.7, 5.0, 8.0]))
+    h, w = draw(st.integers(1, 40)), draw(st.integers(1, 40))
+    origin = (draw(st.floats(-1.0, 1.0)), draw(st.floats(-1.0, 1.0)))
+    return pts, move, radius, res, (h, w), origin
+
+
+@settings(deadline=None, max_examples=120)
+@given(capsule_paths())
+def test_capsule_sweep_equals_numpy_twin(case):
+    """The gated capsule kernel (each segment only where it can be lowest) gives the twin's
+    brute-force envelope over every segment and pixel, bit for bit."""
+    pts, move, radius, res, shape, origin = case
+    normal = np.tile([0.0, 0.0, 1.0], (pts.shape[0], 1))
+    tp = path(pts - radius * normal, normal, move, radius)
+    zm = ZMap(z=np.zeros(shape, np.float32), mask=np.ones(shape, bool), origin_mm=origin, resolution=res)
+    got = sweep(zm, tp, radius_mm=radius)
+    want = ref.capsule_sweep_reference(tp.center, tp.move, radius_mm=radius, origin_mm=origin, shape=shape,
+                                       resolution=res)
+    assert got.dtype == np.float32 and got.shape == shape
+    np.testing.assert_array_equal(got, want)
+
+
+@settings(deadline=None, max_examples=25)
+@given(st.integers(0, 2**32 - 1))
+def test_capsule_sweep_is_the_limit_of_dense_balls(seed):
+    """Balls sampled s apart along a path lie inside its capsules and come within about s^2 / (8 R)
+    of their envelope (the sag of the sampled envelope between two balls), never below it."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 8))
+    pts = np.c_[np.cumsum(rng.normal(scale=1.0, size=(n, 2)), axis=0) + 4.0, rng.normal(scale=0.3, size=n)]
+    move = np.r_[RAPID, np.full(n - 1, CUT)].astype(np.uint8)
+    radius, res = float(rng.uniform(0.5, 2.0)), 5.0
+    normal = np.tile([0.0, 0.0, 1.0], (n, 1))
+    tp = path(pts - radius * normal, normal, move, radius)
+    zm = ZMap(z=np.zeros((40, 40), np.float32), mask=np.ones((40, 40), bool), origin_mm=(0.0, 0.0), resolution=res)
+    exact = sweep(zm, tp, radius_mm=radius)
+    spacing_px = 0.05
+    balls = sweep(zm, tp, radius_mm=radius, spacing_px=spacing_px, method="balls")
+    s = spacing_px / res
+    assert not (np.isfinite(balls) & np.isnan(exact)).any()  # the balls reach no further
+    both = np.isfinite(balls)
+    gap = balls.astype(np.float64) - exact
+    assert np.nanmin(gap[both]) >= -2 * EPS32 * 4.0
+    # within R/2 of the path (in xy) the ball bottoms curve at most as 1 / (R cos^3 30 deg) and the
+    # path climbs gently: the sag between two balls stays under 2 s^2 / (8 R)
+    px = (np.arange(40) + 0.5) / res
+    X, Y = np.meshgrid(px, px)
+    near = np.full(X.shape, np.inf)
+    for a, b in zip(pts[:-1, :2], pts[1:, :2]):
+        ab = b - a
+        t = np.clip(((X - a[0]) * ab[0] + (Y - a[1]) * ab[1]) / max(ab @ ab, 1e-30), 0.0, 1.0)
+        near = np.minimum(near, np.hypot(X - a[0] - t * ab[0], Y - a[1] - t * ab[1]))
+    inner = both & (near <= radius / 2)
+    assert inner.any()
+    assert gap[inner].max() <= 2 * s * s / (8 * radius) + 2 * EPS32 * 4.0
+
+
+def test_sweep_into_lowers_an_earlier_image():
+    """Sweeping a path in two parts (the second into the first's image) gives the whole path's image."""
+    zm, tp, _, _ = flat_plane_case()
+    whole = sweep(zm, tp, radius_mm=R)
+    half = tp.n_points // 2
+    first = Toolpath.build(cc=tp.cc[:half], normal=tp.normal[:half], axis=tp.axis[:half], move=tp.move[:half],
+                           radius_mm=R, machine=MachineConfig())
+    mv2 = tp.move[half - 1:].copy()
+    mv2[0] = RAPID
+    second = Toolpath.build(cc=tp.cc[half - 1:], normal=tp.normal[half - 1:], axis=tp.axis[half - 1:], move=mv2,
+                            radius_mm=R, machine=MachineConfig())
+    img = sweep(zm, second, radius_mm=R, into=sweep(zm, first, radius_mm=R))
+    np.testing.assert_array_equal(img, whole)
+    with pytest.raises(ConfigError, match="capsules"):
+        sweep(zm, tp, radius_mm=R, method="balls", into=whole)
+    with pytest.raises(ConfigError, match="method"):
+        sweep(zm, tp, radius_mm=R, method="cones")
 
 
 def test_ball_centres_split_moves_evenly_and_skip_rapids():
@@ -141,7 +235,7 @@ def test_bad_spacing_is_a_config_error():
     zm = ZMap(z=np.zeros((3, 3), np.float32), mask=np.ones((3, 3), bool), origin_mm=(0.0, 0.0), resolution=1.0)
     tp = path(np.zeros((2, 3)), np.tile([0.0, 0.0, 1.0], (2, 1)), np.array([RAPID, CUT], np.uint8), 1.0)
     with pytest.raises(ConfigError, match="sweep_spacing_px"):
-        sweep(zm, tp, radius_mm=1.0, spacing_px=0.0)
+        sweep(zm, tp, radius_mm=1.0, spacing_px=0.0, method="balls")
 
 
 # -- analytic cases ----------------------------------------------------------------
@@ -166,20 +260,26 @@ def flat_plane_case(*, radius=R, n_passes_cut=None):
     return zm, tp, ds, rows
 
 
-def test_flat_plane_scallop_is_the_formula():
+@pytest.mark.parametrize("method", ["capsules", "balls"])
+def test_flat_plane_scallop_is_the_formula(method):
     zm, tp, ds, _ = flat_plane_case()
     spacing_px = 0.5
-    res = check(zm, tp, radius_mm=R, scallop_mm=0.1, step_mm=ds, spacing_px=spacing_px)
+    res = check(zm, tp, radius_mm=R, scallop_mm=0.1, step_mm=ds, spacing_px=spacing_px, method=method)
     want = R - math.sqrt(R * R - (ds / 2) ** 2)  # 0.063508 mm
-    # the cusps lie on pixel-centre rows; ball samples s = 0.025 mm apart along a
-    # pass leave the envelope at most (s/2)^2 / (2 sqrt(R^2 - (ds/2)^2)) = 4.0e-5 mm high
-    s = spacing_px / RES
-    tol = (s / 2) ** 2 / (2 * math.sqrt(R * R - (ds / 2) ** 2)) + 1e-6
+    if method == "balls":
+        # the cusps lie on pixel-centre rows; ball samples s = 0.025 mm apart along a
+        # pass leave the envelope at most (s/2)^2 / (2 sqrt(R^2 - (ds/2)^2)) = 4.0e-5 mm high
+        s = spacing_px / RES
+        tol = (s / 2) ** 2 / (2 * math.sqrt(R * R - (ds / 2) ** 2)) + 1e-6
+        row_tol = (s / 2) ** 2 / (2 * R)
+    else:  # the exact sweep: float32 rounding of heights under 2 mm
+        tol = row_tol = 4 * EPS32 * 2.0
     assert res.max_scallop_mm == pytest.approx(want, abs=tol)
     assert res.max_scallop_vertical_mm == pytest.approx(res.max_scallop_mm, abs=1e-7)  # level: cos(theta) = 1
-    assert res.max_gouge_mm <= 1e-4
+    assert res.max_gouge_mm <= (1e-4 if method == "balls" else tol)
     assert res.uncut_area_mm2 == 0.0
     assert res.within_scallop and res.n_balls > 0
+    assert res.n_segments == (0 if method == "balls" else int(np.count_nonzero(tp.move == CUT)))
     # the whole image is cut: machined is finite everywhere and never below the plane
     assert np.isfinite(res.machined).all()
     assert np.nanmin(res.scallop) >= -1e-7
@@ -187,7 +287,7 @@ def test_flat_plane_scallop_is_the_formula():
     prof = res.scallop[res.interior.any(axis=1)]
     assert np.ptp(prof, axis=1).max() <= tol
     assert np.nanmax(res.scallop[20]) == pytest.approx(want, abs=tol)  # row 20 is mid-way between passes
-    assert np.nanmax(np.abs(res.scallop[10])) <= (s / 2) ** 2 / (2 * R)  # row 10 is a pass
+    assert np.nanmax(np.abs(res.scallop[10])) <= row_tol  # row 10 is a pass
 
 
 def test_flat_plane_interior_and_uncut_area():

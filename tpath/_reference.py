@@ -65,6 +65,68 @@ def sweep_balls_reference(
     return out
 
 
+def capsule_sweep_reference(
+    center: np.ndarray, move: np.ndarray, *, radius_mm: float, origin_mm: tuple[float, float],
+    shape: tuple[int, int], resolution: float,
+) -> np.ndarray:
+    """Twin of ``tpath.kernels.sweep.sweep_capsule_bands`` (``tpath.verify.sweep``): float64 numpy.
+
+    Every CUT or LINK move (a Python loop over them) lowers every pixel by its capsule, the
+    ball swept from centre i - 1 to centre i: min of the two end balls and of the cylinder's
+    lower surface where the lowest point's foot lies on the segment (the lower root of
+    |X - A|^2 - ((X - A).u)^2 = R^2 on the vertical through the pixel centre); no gate.
+    A segment with cos(elevation) under ``kernels.sweep.CMIN`` is its two balls. Returns (H, W)
+    float32 mm, NaN where nothing reaches. Each segment is evaluated on its bounding box widened
+    by R (the pixels it can reach).
+    """
+    cmin = 1.0e-7
+    c = np.asarray(center, dtype=np.float64).reshape(-1, 3)
+    h, w = int(shape[0]), int(shape[1])
+    px = (origin_mm[0] + (np.arange(w, dtype=np.float64) + 0.5) / resolution)[None, :]
+    py = (origin_mm[1] + (np.arange(h, dtype=np.float64) + 0.5) / resolution)[:, None]
+    r2 = float(radius_mm) ** 2
+    best = np.full((h, w), np.inf)
+
+    for i in range(1, c.shape[0]):
+        if int(move[i]) not in (0, 1) or not (np.isfinite(c[i]).all() and np.isfinite(c[i - 1]).all()):
+            continue
+        a, b = c[i - 1], c[i]
+        # the pixels of the segment's bounding box widened by R (nothing outside it is reached)
+        c0 = int(np.clip(np.floor((min(a[0], b[0]) - radius_mm - origin_mm[0]) * resolution) - 1, 0, w))
+        c1 = int(np.clip(np.ceil((max(a[0], b[0]) + radius_mm - origin_mm[0]) * resolution) + 1, 0, w))
+        r0 = int(np.clip(np.floor((min(a[1], b[1]) - radius_mm - origin_mm[1]) * resolution) - 1, 0, h))
+        r1 = int(np.clip(np.ceil((max(a[1], b[1]) + radius_mm - origin_mm[1]) * resolution) + 1, 0, h))
+        if c0 >= c1 or r0 >= r1:
+            continue
+        x, y = px[:, c0:c1], py[r0:r1]
+
+        def ball(p):
+            q = (x - p[0]) ** 2 + (y - p[1]) ** 2
+            inside = q <= r2
+            return np.where(inside, p[2] - np.sqrt(np.where(inside, r2 - q, 0.0)), np.inf)
+
+        v = np.minimum(ball(a), ball(b))
+        d = b - a
+        length = float(np.linalg.norm(d))
+        lxy = math.hypot(d[0], d[1])
+        cs = lxy / length if length > 0 else 0.0
+        if cs >= cmin:
+            ux, uy = d[0] / lxy, d[1] / lxy
+            sn = d[2] / length
+            dx, dy = x - a[0], y - a[1]
+            s = dx * ux + dy * uy
+            dd = dy * ux - dx * uy
+            q = r2 - dd * dd
+            root = np.sqrt(np.where(q >= 0, q, 0.0))
+            wv = s - root * sn
+            on = (q >= 0) & (wv >= 0) & (wv <= lxy)
+            v = np.minimum(v, np.where(on, a[2] + sn * wv / cs - root * cs, np.inf))
+        np.minimum(best[r0:r1, c0:c1], v, out=best[r0:r1, c0:c1])
+    out = best.astype(np.float32)
+    out[~np.isfinite(best)] = np.nan
+    return out
+
+
 # --------------------------------------------------------------------------- raster (Z-map)
 def rasterise_reference(vertices, faces, *, origin_mm, shape, resolution):
     """Numpy twin of kernels/raster.py: same fill rule (canonical edges, top-left), float64.

@@ -36,6 +36,7 @@ measures, nothing is clipped away except negative gouge.
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -68,7 +69,9 @@ class VerifyResult:
         pixels), vertical (an upper bound of the gouge along the normal).
     uncut_area_mm2 : area (mm^2) of interior pixels that no ball reaches.
     scallop_limit_mm : the scallop height h the path was planned for.
-    n_balls : number of ball positions swept.
+    n_balls : number of ball positions swept (the sampled balls, or the path points at the ends
+        of the capsules of the exact sweep).
+    n_segments : number of segments swept as capsules (0 for the sampled sweep).
     """
 
     machined: np.ndarray
@@ -80,6 +83,7 @@ class VerifyResult:
     uncut_area_mm2: float
     scallop_limit_mm: float
     n_balls: int
+    n_segments: int = 0
 
     @property
     def within_scallop(self) -> bool:
@@ -157,41 +161,175 @@ def sweep_balls(
 def _bands(cen: np.ndarray, radius: float, y0: float, res: float, h: int) -> tuple[np.ndarray, np.ndarray]:
     """The balls that may reach each band of ``kernels.sweep.BAND_ROWS`` rows: (band_start (n_bands + 1,) int64,
     band_balls int32), band by band, each ball's rows as the kernel bounds them, one row wider each side."""
+    return _bands_of(cen[:, 1] - radius, cen[:, 1] + radius, y0, res, h)
+
+
+def _bands_of(ylo: np.ndarray, yhi: np.ndarray, y0: float, res: float, h: int) -> tuple[np.ndarray, np.ndarray]:
+    """The items (rows of a table) whose y range [ylo, yhi] (mm) may reach each band of ``BAND_ROWS`` rows:
+    (band_start (n_bands + 1,) int64, band_items int32), one row wider each side than the kernels' bounds."""
     from .kernels import sweep as ksweep
 
     band = ksweep.BAND_ROWS
     n_bands = -(-h // band)
-    cy = cen[:, 1]
-    flo = np.clip(np.floor((cy - radius - y0) * res - 0.5) - 2.0, -1.0, float(h))
-    fhi = np.clip(np.ceil((cy + radius - y0) * res - 0.5) + 2.0, -1.0, float(h))
+    flo = np.clip(np.floor((ylo - y0) * res - 0.5) - 2.0, -1.0, float(h))
+    fhi = np.clip(np.ceil((yhi - y0) * res - 0.5) + 2.0, -1.0, float(h))
     r_lo = np.maximum(flo.astype(np.int64), 0)
     r_hi = np.minimum(fhi.astype(np.int64), h - 1)
     b_lo = r_lo // band
     count = np.where(r_hi >= r_lo, r_hi // band - b_lo + 1, 0)
     pair_band = concat_ranges(b_lo, count)
-    pair_ball = np.repeat(np.arange(cen.shape[0], dtype=np.int32), count)
+    pair_item = np.repeat(np.arange(ylo.shape[0], dtype=np.int32), count)
     order = np.argsort(pair_band.astype(np.uint32 if n_bands > 65535 else np.uint16), kind="stable")  # radix sort
     start = np.zeros(n_bands + 1, dtype=np.int64)
     np.cumsum(np.bincount(pair_band, minlength=n_bands), out=start[1:])
-    return start, np.ascontiguousarray(pair_ball[order])
+    return start, np.ascontiguousarray(pair_item[order])
 
 
-def sweep(zm: ZMap, toolpath: Toolpath, *, radius_mm: float, spacing_px: float = 0.5) -> np.ndarray:
+def segments(center: np.ndarray, move: np.ndarray, *, radius_mm: float) -> np.ndarray:
+    """The swept segments of a path as the capsule kernels read them (``kernels.sweep.SEG_COLUMNS``).
+
+    center : (N, 3) float64 mm; move : (N,) uint8. One row per CUT or LINK move into point i
+    (i >= 1), from ball centre i - 1 (A) to ball centre i (B); rapids are not swept. Returns
+    (M, 13) float64: A, B, the unit xy direction (ux, uy; (1, 0) without xy length), the xy
+    length, sin and cos of the elevation, and the gate's reach E_A, E_B past each end.
+
+    The gate of a segment is where its capsule can be the lowest of the whole path's. Take a
+    pixel, X the lowest swept point above it, and s, d the pixel's coordinates from A along and
+    across the segment's xy direction, a = sqrt(R^2 - d^2), w = s - a sin. If X's nearest path
+    point is inside segment k, X lies on k's cylinder with its foot at t = w / cos: w in
+    [0, L_xy]. If it is a vertex V between segments "in" and "out", q = X - V has |q| = R and
+    q.u_in >= 0 >= q.u_out, so -R |u_out - u_in| <= q.u_out <= 0; with s = a sin(psi) along
+    u_out from V (q_z = -a cos(psi)), q.u_out = a sin(psi - elevation), hence
+    |w| <= sqrt(2) R |u_out - u_in| =: E. The gate is d^2 <= R^2 and w in [-E_A, L_xy + E_B]
+    (E at both ends of a joined vertex). A path's first and last ball, ends next to a rapid,
+    a zero-length or a vertical segment (cos < ``CMIN``: its capsule is its two balls), get
+    E = 2 R: their whole ball.
+    """
+    from .kernels import sweep as ksweep
+
+    if not radius_mm > 0:
+        raise ConfigError(f"tool.radius_mm: expected > 0, got {radius_mm!r}")
+    c = np.ascontiguousarray(center, dtype=np.float64).reshape(-1, 3)
+    mv = np.asarray(move).reshape(-1)
+    if mv.shape[0] != c.shape[0]:
+        raise ValueError(f"center and move: expected the same length, got {c.shape[0]} and {mv.shape[0]}")
+    n_pts = c.shape[0]
+    swept = np.zeros(n_pts, dtype=bool)
+    if n_pts > 1:
+        swept[1:] = (mv[1:] == CUT) | (mv[1:] == LINK)
+    swept[1:] &= np.isfinite(c[1:]).all(axis=1) & np.isfinite(c[:-1]).all(axis=1)
+    seg = np.flatnonzero(swept)
+    out = np.zeros((seg.size, ksweep.SEG_COLUMNS))
+    if seg.size == 0:
+        return out
+    r = float(radius_mm)
+    a, b = c[seg - 1], c[seg]
+    d = b - a
+    length = np.linalg.norm(d, axis=1)
+    lxy = np.hypot(d[:, 0], d[:, 1])
+    flat = lxy > 0.0
+    ux = np.where(flat, d[:, 0] / np.where(flat, lxy, 1.0), 1.0)
+    uy = np.where(flat, d[:, 1] / np.where(flat, lxy, 1.0), 0.0)
+    real = length > 0.0
+    u = np.where(real[:, None], d / np.where(real, length, 1.0)[:, None], 0.0)
+    cs = np.where(real, lxy / np.where(real, length, 1.0), 0.0)
+    steady = real & (cs >= ksweep.CMIN)  # a capsule with its cylinder
+    # the vertex between segment j and j + 1 (consecutive points, both with their cylinder)
+    joined = (seg[1:] == seg[:-1] + 1) & steady[1:] & steady[:-1]
+    du = np.linalg.norm(u[1:] - u[:-1], axis=1)
+    e_v = np.where(joined, np.minimum(2.0 * r, math.sqrt(2.0) * r * du), 2.0 * r)
+    e_a = np.full(seg.size, 2.0 * r)
+    e_b = np.full(seg.size, 2.0 * r)
+    e_a[1:] = e_v
+    e_b[:-1] = e_v
+    out[:, 0:3] = a
+    out[:, 3:6] = b
+    out[:, 6] = ux
+    out[:, 7] = uy
+    out[:, 8] = lxy
+    out[:, 9] = u[:, 2]
+    out[:, 10] = cs
+    out[:, 11] = e_a
+    out[:, 12] = e_b
+    return out
+
+
+def sweep_segments(
+    seg: np.ndarray, *, radius_mm: float, origin_mm: tuple[float, float], shape: tuple[int, int], resolution: float,
+    into: np.ndarray | None = None,
+) -> np.ndarray:
+    """Exact lower envelope of the capsules of ``seg`` (:func:`segments`) on a pixel grid (Taichi kernel).
+
+    Returns (H, W) float32 mm, NaN where no capsule reaches. ``into``: an earlier result on the
+    same grid (float32, NaN where unreached), lowered by these segments instead of starting empty
+    (adding a few curves to a swept path costs only their own segments).
+    """
+    from .kernels import sweep as ksweep
+
+    if not radius_mm > 0:
+        raise ConfigError(f"tool.radius_mm: expected > 0, got {radius_mm!r}")
+    runtime.ensure_init()
+    seg = np.ascontiguousarray(seg, dtype=np.float64).reshape(-1, ksweep.SEG_COLUMNS)
+    h, w = int(shape[0]), int(shape[1])
+    if into is None:
+        out = np.full((h, w), ksweep.EMPTY, dtype=np.float32)
+    else:
+        if into.shape != (h, w):
+            raise ValueError(f"into: expected shape {(h, w)}, got {into.shape}")
+        out = np.where(np.isnan(into), np.float32(ksweep.EMPTY), into).astype(np.float32)
+    if seg.shape[0] and h and w:
+        args = (seg, float(radius_mm), float(origin_mm[0]), float(origin_mm[1]), float(resolution), out,
+                np.empty(w), np.empty(h))
+        with runtime.kernel_settings():  # float64 in the order written: the twin's bits
+            if runtime.is_gpu():  # a thread per segment, atomic minima
+                ksweep.sweep_capsules(*args)
+            else:  # a thread per band of rows, plain minima
+                ylo = np.minimum(seg[:, 1], seg[:, 4]) - radius_mm
+                yhi = np.maximum(seg[:, 1], seg[:, 4]) + radius_mm
+                start, items = _bands_of(ylo, yhi, float(origin_mm[1]), float(resolution), h)
+                ksweep.sweep_capsule_bands(*args, ksweep.BAND_ROWS, start, items, runtime.loop_rep())
+    out[out >= np.float32(ksweep.EMPTY)] = np.nan
+    return out
+
+
+def sweep(zm: ZMap, toolpath: Toolpath, *, radius_mm: float, spacing_px: float = 0.5, method: str = "capsules",
+          into: np.ndarray | None = None) -> np.ndarray:
     """Machined height image of a path on the Z-map's pixel grid.
 
-    The ball centres (``toolpath.center``) of CUT and LINK moves are sampled
-    at most ``spacing_px / zm.resolution`` mm apart. Returns (H, W) float32 mm,
-    NaN where no ball reaches.
+    method "capsules" (the default): the exact envelope of the ball swept along every CUT and
+    LINK move (:func:`segments`, :func:`sweep_segments`); ``into`` lowers an earlier image of
+    the same grid instead of starting empty. method "balls": the ball centres sampled at most
+    ``spacing_px / zm.resolution`` mm apart (:func:`ball_centres`, :func:`sweep_balls`; no
+    ``into``). Returns (H, W) float32 mm, NaN where no ball reaches.
     """
-    return _sweep(zm, toolpath, radius_mm=radius_mm, spacing_px=spacing_px)[0]
+    return _sweep(zm, toolpath, radius_mm=radius_mm, spacing_px=spacing_px, method=method, into=into)[0]
 
 
-def _sweep(zm: ZMap, toolpath: Toolpath, *, radius_mm: float, spacing_px: float) -> tuple[np.ndarray, int]:
-    if not spacing_px > 0:
-        raise ConfigError(f"evaluation.sweep_spacing_px: expected > 0, got {spacing_px!r}")
-    cen = ball_centres(toolpath.center, toolpath.move, max_step_mm=spacing_px / zm.resolution)
-    img = sweep_balls(cen, radius_mm=radius_mm, origin_mm=zm.origin_mm, shape=zm.shape, resolution=zm.resolution)
-    return img, int(cen.shape[0])
+METHODS = ("capsules", "balls")
+
+
+def _sweep(zm: ZMap, toolpath: Toolpath, *, radius_mm: float, spacing_px: float, method: str = "capsules",
+           into: np.ndarray | None = None) -> tuple[np.ndarray, int, int]:
+    """(image, ball positions, segments) of a sweep (see :func:`sweep`)."""
+    if method not in METHODS:
+        raise ConfigError(f"sweep method: expected one of {', '.join(METHODS)}, got {method!r}")
+    if method == "balls":
+        if not spacing_px > 0:
+            raise ConfigError(f"evaluation.sweep_spacing_px: expected > 0, got {spacing_px!r}")
+        if into is not None:
+            raise ConfigError("sweep: into= needs method 'capsules'")
+        cen = ball_centres(toolpath.center, toolpath.move, max_step_mm=spacing_px / zm.resolution)
+        img = sweep_balls(cen, radius_mm=radius_mm, origin_mm=zm.origin_mm, shape=zm.shape,
+                          resolution=zm.resolution)
+        return img, int(cen.shape[0]), 0
+    seg = segments(toolpath.center, toolpath.move, radius_mm=radius_mm)
+    img = sweep_segments(seg, radius_mm=radius_mm, origin_mm=zm.origin_mm, shape=zm.shape, resolution=zm.resolution,
+                         into=into)
+    mv = np.asarray(toolpath.move).reshape(-1)
+    swept = np.zeros(mv.shape[0] + 1, dtype=bool)
+    swept[2:] = (mv[1:] == CUT) | (mv[1:] == LINK)
+    n_runs = int(np.count_nonzero(swept[1:] & ~swept[:-1]))  # each run of swept moves adds its first ball
+    return img, int(seg.shape[0]) + n_runs, int(seg.shape[0])
 
 
 def interior_mask(mask: np.ndarray, *, min_distance_px: float) -> np.ndarray:
@@ -229,6 +367,7 @@ def check(
     step_mm: float,
     spacing_px: float = 0.5,
     gradient_xy: tuple[np.ndarray, np.ndarray] | None = None,
+    method: str = "capsules",
 ) -> VerifyResult:
     """Scallop and gouge check of a path against the Z-map design surface.
 
@@ -237,9 +376,10 @@ def check(
     ``step_mm * zm.resolution`` px from the mask border, where a boundary pass
     may legitimately leave more); spacing_px : ball sample spacing (px);
     gradient_xy : the Z-map's (gx, gy), (H, W) mm/mm, when the caller has
-    them (computed here otherwise).
+    them (computed here otherwise); method : "capsules" (exact, the default) or "balls" (sampled
+    ``spacing_px`` apart), see :func:`sweep`.
     """
-    machined, n_balls = _sweep(zm, toolpath, radius_mm=radius_mm, spacing_px=spacing_px)
+    machined, n_balls, n_segments = _sweep(zm, toolpath, radius_mm=radius_mm, spacing_px=spacing_px, method=method)
     mask = np.asarray(zm.mask, dtype=bool)
     design = np.asarray(zm.z, dtype=np.float32)
     reached = mask & np.isfinite(machined) & np.isfinite(design)
@@ -273,4 +413,5 @@ def check(
         uncut_area_mm2=uncut,
         scallop_limit_mm=float(scallop_mm),
         n_balls=n_balls,
+        n_segments=n_segments,
     )
