@@ -140,12 +140,17 @@ def sweep_bands(
 # -- the exact sweep: capsules ---------------------------------------------------------
 #: columns of a segment row (``tpath.verify.segments``): 0-5 the two ball centres A, B (mm), 6-7 the
 #: unit xy direction (ux, uy), 8 the xy length (mm), 9-10 sin and cos of the segment's elevation,
-#: 11-12 how far (mm) the gate reaches past A and past B for the end balls
-SEG_COLUMNS = 13
+#: 11-12 how far (mm) the gate reaches past A and past B for the end balls, 13-15 and 16-18 the
+#: outer directions u_in - u_out of the turns at A and at B (zero at a free end), 19-20 1 / ux and
+#: 1 / uy (0 where |ux|, |uy| <= 1e-12)
+SEG_COLUMNS = 21
 #: below this cos(elevation) a segment is treated as vertical: its capsule is its two end balls
 CMIN = 1.0e-7
 #: the gates' slack (mm) for rounding
 GATE_SLACK = 1.0e-6
+#: a pixel whose lowest point's foot lies this far (mm, in xy) inside its segment takes the
+#: cylinder's height without the end balls (they lie at least ~1e-9 mm higher there)
+SLAB_MARGIN = 1.0e-4
 
 
 @ti.func
@@ -187,13 +192,14 @@ def capsule_value(seg: ti.template(), k: ti.i32, px: ti.f64, py: ti.f64, radius:
 
 
 @ti.func
-def _interval(lo: ti.f64, hi: ti.f64, off: ti.f64, slope: ti.f64, a: ti.f64, b: ti.f64):
-    """Cut [lo, hi] to the x with a <= off + slope * x <= b (an empty cut leaves lo > hi)."""
+def _interval(lo: ti.f64, hi: ti.f64, off: ti.f64, slope: ti.f64, inv: ti.f64, a: ti.f64, b: ti.f64):
+    """Cut [lo, hi] to the x with a <= off + slope * x <= b, inv = 1 / slope (0 when |slope| <= 1e-12);
+    an empty cut leaves lo > hi."""
     out_lo = lo
     out_hi = hi
-    if ti.abs(slope) > 1.0e-12:
-        x1 = (a - off) / slope
-        x2 = (b - off) / slope
+    if inv != 0.0:
+        x1 = (a - off) * inv
+        x2 = (b - off) * inv
         out_lo = ti.max(out_lo, ti.min(x1, x2))
         out_hi = ti.min(out_hi, ti.max(x1, x2))
     elif off < a or off > b:
@@ -215,14 +221,110 @@ def _a_range(lo: ti.f64, hi: ti.f64, off: ti.f64, slope: ti.f64, r2: ti.f64):
 
 
 @ti.func
+def _outer(seg: ti.template(), k: ti.i32, col: ti.i32, dx: ti.f64, dy: ti.f64, r2: ti.f64) -> ti.i32:
+    """1 when the lowest point q of the end ball at (dx, dy) from it lies on the outer side of its
+    turn, q . n >= 0 with n = seg[k, col:col + 3] (a rounding's width of slack)."""
+    q = r2 - dx * dx - dy * dy
+    out = 0
+    if q >= 0.0:
+        if dx * seg[k, col] + dy * seg[k, col + 1] - ti.sqrt(q) * seg[k, col + 2] >= -1.0e-9:
+            out = 1
+    return out
+
+
+@ti.func
+def _span(seg: ti.template(), k: ti.i32, radius: ti.f64, r2: ti.f64, off_s: ti.f64, slope_s: ti.f64, inv_s: ti.f64,
+          off_d: ti.f64, slope_d: ti.f64, inv_d: ti.f64, lim: ti.f64):
+    """The range of a free coordinate t (mm from A along a row or a column) where the gate of
+    segment k may hold, with s = off_s + slope_s t and d = off_d + slope_d t (inv_* their
+    reciprocals, 0 for a zero slope), with twice the slack."""
+    lxy = seg[k, 8]
+    sn = seg[k, 9]
+    v0 = -seg[k, 11] - 2.0 * GATE_SLACK
+    v1 = lxy + seg[k, 12] + 2.0 * GATE_SLACK
+    rr = radius + 2.0 * GATE_SLACK
+    lo, hi = _interval(-lim, lim, off_d, slope_d, inv_d, -rr, rr)
+    lo, hi = _interval(lo, hi, off_s, slope_s, inv_s, v0 + ti.min(0.0, radius * sn), v1 + ti.max(0.0, radius * sn))
+    if lo <= hi and radius * ti.abs(sn) > GATE_SLACK:  # a climbing segment: with the range of a over that span
+        a_lo, a_hi = _a_range(lo, hi, off_d, slope_d, r2)
+        lo, hi = _interval(lo, hi, off_s, slope_s, inv_s, v0 + ti.min(a_lo * sn, a_hi * sn),
+                           v1 + ti.max(a_lo * sn, a_hi * sn))
+    return lo, hi
+
+
+@ti.func
+def _pixel(seg: ti.template(), k: ti.i32, iy: ti.i32, ix: ti.i32, radius: ti.f64, r2: ti.f64,
+           machined: ti.template(), xs: ti.template(), ys: ti.template(), atomic: ti.template()):
+    """Lower pixel (iy, ix) by the capsule of segment k if the pixel is in its gate."""
+    ux = seg[k, 6]
+    uy = seg[k, 7]
+    lxy = seg[k, 8]
+    dx = xs[ix] - seg[k, 0]
+    dy = ys[iy] - seg[k, 1]
+    d = dy * ux - dx * uy
+    q = r2 - d * d
+    if q >= -2.0 * GATE_SLACK * radius:
+        a = ti.sqrt(ti.max(q, 0.0))
+        m = machined[iy, ix]
+        if ti.min(seg[k, 2], seg[k, 5]) - a < ti.cast(m, ti.f64):  # else the capsule lies above m here
+            ws = dx * ux + dy * uy - a * seg[k, 9]
+            inside = ws >= -GATE_SLACK and ws <= lxy + GATE_SLACK
+            if not inside:
+                if ws >= -seg[k, 11] - GATE_SLACK and ws < 0.0:
+                    inside = _outer(seg, k, 13, dx, dy, r2) == 1
+                elif ws <= lxy + seg[k, 12] + GATE_SLACK and ws > lxy:
+                    inside = _outer(seg, k, 16, xs[ix] - seg[k, 3], ys[iy] - seg[k, 4], r2) == 1
+            if inside:
+                vd = 0.0
+                c = seg[k, 10]
+                if c >= CMIN and q >= 0.0 and ws > SLAB_MARGIN and ws < lxy - SLAB_MARGIN:
+                    # the lowest point's foot is well inside: the capsule's lowest is its cylinder's,
+                    # capsule_value's expression (the end balls lie higher by more than rounding)
+                    vd = seg[k, 2] + seg[k, 9] * ws / c - a * c
+                else:
+                    vd = capsule_value(seg, k, xs[ix], ys[iy], radius, r2)
+                v = ti.cast(vd, ti.f32)
+                if v < m:
+                    if ti.static(atomic):
+                        ti.atomic_min(machined[iy, ix], v)
+                    else:
+                        machined[iy, ix] = v
+
+
+@ti.func
+def _clip_index(t: ti.f64, o: ti.f64, res: ti.f64, n: ti.i32, up: ti.i32) -> ti.i32:
+    """Index of the first (up = 1) or last (up = 0) pixel centre at or past / before coordinate t (mm)."""
+    f = (t - o) * res - 0.5
+    g = ti.floor(f)
+    if up == 1:
+        g = ti.ceil(f)
+    return ti.cast(ti.max(-1.0, ti.min(ti.cast(n, ti.f64), g)), ti.i32)
+
+
+@ti.func
+def row_major(ux: ti.f64, uy: ti.f64) -> ti.i32:
+    """1 when a segment of xy direction (ux, uy) goes by rows (it runs at least as much along x), else by columns.
+
+    ``tpath.verify`` bins the first kind by bands of rows, the second by bands of columns."""
+    out = 0
+    if ti.abs(ux) >= ti.abs(uy):
+        out = 1
+    return out
+
+
+@ti.func
 def _capsule(seg: ti.template(), k: ti.i32, radius: ti.f64, r2: ti.f64, x0: ti.f64, y0: ti.f64, res: ti.f64,
              machined: ti.template(), xs: ti.template(), ys: ti.template(), ra: ti.i32, rb: ti.i32,
-             atomic: ti.template()):
-    """Lower ``machined`` by the capsule of segment k on the pixels of its gate, rows ra..rb.
+             ca: ti.i32, cb: ti.i32, atomic: ti.template()):
+    """Lower ``machined`` by the capsule of segment k on the pixels of its gate, rows ra..rb, columns ca..cb.
 
-    The gate (``tpath.verify.segments``): |d| <= R and w = s - a sin in [-E_A, L_xy + E_B], plus
-    GATE_SLACK, the pixels where this capsule can be the lowest of the path's. Per row, the
-    columns where s = w + a sin can reach it for the range of a on the row, one pixel wider.
+    The gate (``tpath.verify.segments``): d^2 <= R^2 and w = s - a sin in [0, L_xy], or in
+    [-E_A, 0) on the outer side of the turn at A, or in (L_xy, L_xy + E_B] on the outer side of
+    the turn at B (all with GATE_SLACK): the pixels where this capsule can be the lowest of the
+    path's. The pixels go by lines along the segment's main axis (rows when it runs more along
+    x, columns otherwise), on each line only where s = w + a sin can reach the gate for the
+    range of a there; a pixel whose capsule cannot go below the image (its lowest end minus a)
+    is skipped.
     """
     h = machined.shape[0]
     w = machined.shape[1]
@@ -230,48 +332,29 @@ def _capsule(seg: ti.template(), k: ti.i32, radius: ti.f64, r2: ti.f64, x0: ti.f
     ay = seg[k, 1]
     ux = seg[k, 6]
     uy = seg[k, 7]
-    lxy = seg[k, 8]
-    sn = seg[k, 9]
-    w0 = -seg[k, 11] - GATE_SLACK
-    w1 = lxy + seg[k, 12] + GATE_SLACK
-    rr = radius + GATE_SLACK
-    lowest = ti.min(seg[k, 2], seg[k, 5]) - radius
-    ylo = ti.min(ay, seg[k, 4]) - radius
-    yhi = ti.max(ay, seg[k, 4]) + radius
-    flo_r = ti.max(-1.0, ti.min(ti.cast(h, ti.f64), ti.floor((ylo - y0) * res - 0.5) - 1.0))
-    fhi_r = ti.max(-1.0, ti.min(ti.cast(h, ti.f64), ti.ceil((yhi - y0) * res - 0.5) + 1.0))
-    r_lo = ti.max(ra, ti.cast(flo_r, ti.i32))
-    r_hi = ti.min(rb, ti.cast(fhi_r, ti.i32))
-    for iy in range(r_lo, r_hi + 1):
-        dy = ys[iy] - ay
-        # s = dx ux + dy uy, d = dy ux - dx uy: the dx of the gate on this row, a in [0, R] first
-        lo, hi = _interval(-4.0 * radius - lxy, 4.0 * radius + lxy, dy * ux, -uy, -rr, rr)
-        lo, hi = _interval(lo, hi, dy * uy, ux, w0 + ti.min(0.0, radius * sn), w1 + ti.max(0.0, radius * sn))
-        if lo <= hi:  # then with the range of a over those columns
-            a_lo, a_hi = _a_range(lo, hi, dy * ux, -uy, r2)
-            lo, hi = _interval(lo, hi, dy * uy, ux, w0 + ti.min(a_lo * sn, a_hi * sn),
-                               w1 + ti.max(a_lo * sn, a_hi * sn))
-        if lo <= hi:
-            flo_c = ti.max(-1.0, ti.min(ti.cast(w, ti.f64), ti.floor((ax + lo - x0) * res - 0.5) - 1.0))
-            fhi_c = ti.max(-1.0, ti.min(ti.cast(w, ti.f64), ti.ceil((ax + hi - x0) * res - 0.5) + 1.0))
-            c_lo = ti.max(0, ti.cast(flo_c, ti.i32))
-            c_hi = ti.min(w - 1, ti.cast(fhi_c, ti.i32))
-            for ix in range(c_lo, c_hi + 1):
-                m = machined[iy, ix]
-                if lowest < ti.cast(m, ti.f64):
-                    dx = xs[ix] - ax
-                    s = dx * ux + dy * uy
-                    d = dy * ux - dx * uy
-                    q = r2 - d * d
-                    if q >= -2.0 * GATE_SLACK * rr:
-                        ws = s - ti.sqrt(ti.max(q, 0.0)) * sn
-                        if ws >= w0 and ws <= w1:
-                            v = ti.cast(capsule_value(seg, k, xs[ix], ys[iy], radius, r2), ti.f32)
-                            if v < m:
-                                if ti.static(atomic):
-                                    ti.atomic_min(machined[iy, ix], v)
-                                else:
-                                    machined[iy, ix] = v
+    lim = 4.0 * radius + seg[k, 8]
+    r_lo = ti.max(ra, _clip_index(ti.min(ay, seg[k, 4]) - radius, y0, res, h, 1) - 1)
+    r_hi = ti.min(rb, _clip_index(ti.max(ay, seg[k, 4]) + radius, y0, res, h, 0) + 1)
+    c_lo = ti.max(ca, _clip_index(ti.min(ax, seg[k, 3]) - radius, x0, res, w, 1) - 1)
+    c_hi = ti.min(cb, _clip_index(ti.max(ax, seg[k, 3]) + radius, x0, res, w, 0) + 1)
+    if row_major(ux, uy):  # rows: dx free
+        for iy in range(r_lo, r_hi + 1):
+            dy = ys[iy] - ay
+            lo, hi = _span(seg, k, radius, r2, dy * uy, ux, seg[k, 19], dy * ux, -uy, -seg[k, 20], lim)
+            if lo <= hi:
+                i_lo = ti.max(c_lo, _clip_index(ax + lo, x0, res, w, 1))
+                i_hi = ti.min(c_hi, _clip_index(ax + hi, x0, res, w, 0))
+                for ix in range(i_lo, i_hi + 1):
+                    _pixel(seg, k, iy, ix, radius, r2, machined, xs, ys, atomic)
+    else:  # columns: dy free
+        for ix in range(c_lo, c_hi + 1):
+            dx = xs[ix] - ax
+            lo, hi = _span(seg, k, radius, r2, dx * ux, uy, seg[k, 20], -dx * uy, ux, seg[k, 19], lim)
+            if lo <= hi:
+                i_lo = ti.max(r_lo, _clip_index(ay + lo, y0, res, h, 1))
+                i_hi = ti.min(r_hi, _clip_index(ay + hi, y0, res, h, 0))
+                for iy in range(i_lo, i_hi + 1):
+                    _pixel(seg, k, iy, ix, radius, r2, machined, xs, ys, atomic)
 
 
 @ti.kernel
@@ -295,7 +378,7 @@ def sweep_capsules(
     r2 = radius * radius
     fill_centres(xs, ys, x0, y0, res)
     for k in range(seg.shape[0]):
-        _capsule(seg, k, radius, r2, x0, y0, res, machined, xs, ys, 0, h - 1, True)
+        _capsule(seg, k, radius, r2, x0, y0, res, machined, xs, ys, 0, h - 1, 0, machined.shape[1] - 1, True)
 
 
 @ti.kernel
@@ -309,25 +392,40 @@ def sweep_capsule_bands(
     xs: ti.types.ndarray(dtype=ti.f64, ndim=1),
     ys: ti.types.ndarray(dtype=ti.f64, ndim=1),
     band_rows: ti.i32,
-    band_start: ti.types.ndarray(dtype=ti.i64, ndim=1),
-    band_segs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    row_start: ti.types.ndarray(dtype=ti.i64, ndim=1),
+    row_segs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    col_start: ti.types.ndarray(dtype=ti.i64, ndim=1),
+    col_segs: ti.types.ndarray(dtype=ti.i32, ndim=1),
     rep: ti.i32,
 ):
-    """:func:`sweep_capsules` by bands of ``band_rows`` rows, each band in one thread: no atomics.
+    """:func:`sweep_capsules` by bands, each band in one thread: no atomics.
 
-    band_start (n_bands + 1,) int64 and band_segs: the segments whose rows may reach each band;
-    rep : ``tpath.runtime.loop_rep()``. The same image as :func:`sweep_capsules`.
+    First the segments that go by rows (``row_major``), a thread per band of ``band_rows`` rows
+    (row_start (n_row_bands + 1,) int64 and row_segs: the segments whose rows may reach each
+    band), then those that go by columns, a thread per band of ``band_rows`` columns (col_start,
+    col_segs). rep : ``tpath.runtime.loop_rep()``. The same image as :func:`sweep_capsules`.
     """
     h = machined.shape[0]
+    w = machined.shape[1]
     r2 = radius * radius
     fill_centres(xs, ys, x0, y0, res)
-    for t in range((band_start.shape[0] - 1) * rep):
+    for t in range((row_start.shape[0] - 1) * rep):
         if t % rep != 0:
             continue
         bnd = t // rep
         ra = bnd * band_rows
         rb = ti.min(ra + band_rows, h) - 1
-        k = band_start[bnd]
-        while k < band_start[bnd + 1]:
-            _capsule(seg, band_segs[k], radius, r2, x0, y0, res, machined, xs, ys, ra, rb, False)
+        k = row_start[bnd]
+        while k < row_start[bnd + 1]:
+            _capsule(seg, row_segs[k], radius, r2, x0, y0, res, machined, xs, ys, ra, rb, 0, w - 1, False)
+            k += 1
+    for t in range((col_start.shape[0] - 1) * rep):
+        if t % rep != 0:
+            continue
+        bnd = t // rep
+        ca = bnd * band_rows
+        cb = ti.min(ca + band_rows, w) - 1
+        k = col_start[bnd]
+        while k < col_start[bnd + 1]:
+            _capsule(seg, col_segs[k], radius, r2, x0, y0, res, machined, xs, ys, 0, h - 1, ca, cb, False)
             k += 1

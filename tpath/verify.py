@@ -190,8 +190,10 @@ def segments(center: np.ndarray, move: np.ndarray, *, radius_mm: float) -> np.nd
 
     center : (N, 3) float64 mm; move : (N,) uint8. One row per CUT or LINK move into point i
     (i >= 1), from ball centre i - 1 (A) to ball centre i (B); rapids are not swept. Returns
-    (M, 13) float64: A, B, the unit xy direction (ux, uy; (1, 0) without xy length), the xy
-    length, sin and cos of the elevation, and the gate's reach E_A, E_B past each end.
+    (M, 21) float64: A, B, the unit xy direction (ux, uy; (1, 0) without xy length), the xy
+    length, sin and cos of the elevation, the gate's reach E_A, E_B past each end, the outer
+    directions u_in - u_out of the turns at A and at B (zero at a free end), and 1 / ux, 1 / uy
+    (0 where they are within 1e-12 of zero).
 
     The gate of a segment is where its capsule can be the lowest of the whole path's. Take a
     pixel, X the lowest swept point above it, and s, d the pixel's coordinates from A along and
@@ -200,10 +202,12 @@ def segments(center: np.ndarray, move: np.ndarray, *, radius_mm: float) -> np.nd
     [0, L_xy]. If it is a vertex V between segments "in" and "out", q = X - V has |q| = R and
     q.u_in >= 0 >= q.u_out, so -R |u_out - u_in| <= q.u_out <= 0; with s = a sin(psi) along
     u_out from V (q_z = -a cos(psi)), q.u_out = a sin(psi - elevation), hence
-    |w| <= sqrt(2) R |u_out - u_in| =: E. The gate is d^2 <= R^2 and w in [-E_A, L_xy + E_B]
-    (E at both ends of a joined vertex). A path's first and last ball, ends next to a rapid,
-    a zero-length or a vertical segment (cos < ``CMIN``: its capsule is its two balls), get
-    E = 2 R: their whole ball.
+    |w| <= sqrt(2) R |u_out - u_in| =: E, and q.(u_in - u_out) >= 0: X is on the outer side of
+    the turn. The gate is d^2 <= R^2 and w in [0, L_xy], or w within E_A before A (E_B past B)
+    with the end ball's lowest point on the outer side of the turn there (both segments of a
+    joined vertex gate it). A path's first and last ball, ends next to a rapid, a zero-length
+    or a vertical segment (cos < ``CMIN``: its capsule is its two balls), get E = 2 R and no
+    side: their whole ball.
     """
     from .kernels import sweep as ksweep
 
@@ -242,6 +246,12 @@ def segments(center: np.ndarray, move: np.ndarray, *, radius_mm: float) -> np.nd
     e_b = np.full(seg.size, 2.0 * r)
     e_a[1:] = e_v
     e_b[:-1] = e_v
+    n_v = np.where(joined[:, None], u[:-1] - u[1:], 0.0)
+    out[1:, 13:16] = n_v
+    out[:-1, 16:19] = n_v
+    for col, comp in ((19, ux), (20, uy)):
+        big = np.abs(comp) > 1e-12
+        out[:, col] = np.where(big, 1.0 / np.where(big, comp, 1.0), 0.0)
     out[:, 0:3] = a
     out[:, 3:6] = b
     out[:, 6] = ux
@@ -283,11 +293,16 @@ def sweep_segments(
         with runtime.kernel_settings():  # float64 in the order written: the twin's bits
             if runtime.is_gpu():  # a thread per segment, atomic minima
                 ksweep.sweep_capsules(*args)
-            else:  # a thread per band of rows, plain minima
-                ylo = np.minimum(seg[:, 1], seg[:, 4]) - radius_mm
-                yhi = np.maximum(seg[:, 1], seg[:, 4]) + radius_mm
-                start, items = _bands_of(ylo, yhi, float(origin_mm[1]), float(resolution), h)
-                ksweep.sweep_capsule_bands(*args, ksweep.BAND_ROWS, start, items, runtime.loop_rep())
+            else:  # a thread per band of rows (or columns), plain minima
+                by_rows = np.abs(seg[:, 6]) >= np.abs(seg[:, 7])  # kernels.sweep.row_major
+                bands = []
+                for pick, lo_col, o, n in ((by_rows, 1, origin_mm[1], h), (~by_rows, 0, origin_mm[0], w)):
+                    idx = np.flatnonzero(pick).astype(np.int32)
+                    lo = np.minimum(seg[idx, lo_col], seg[idx, lo_col + 3]) - radius_mm
+                    hi = np.maximum(seg[idx, lo_col], seg[idx, lo_col + 3]) + radius_mm
+                    start, items = _bands_of(lo, hi, float(o), float(resolution), n)
+                    bands += [start, np.ascontiguousarray(idx[items])]
+                ksweep.sweep_capsule_bands(*args, ksweep.BAND_ROWS, *bands, runtime.loop_rep())
     out[out >= np.float32(ksweep.EMPTY)] = np.nan
     return out
 
