@@ -90,3 +90,43 @@ def test_run_offsets_and_concat_ranges():
     assert run_offsets([2, 0, 3]).tolist() == [0, 1, 0, 1, 2]
     assert concat_ranges([5, 9, 0], [2, 0, 3]).tolist() == [5, 6, 0, 1, 2]
     assert run_offsets([]).tolist() == [] and concat_ranges([], []).dtype == np.int64
+
+
+_PLAN_IN_A_CLI_LIKE_PROCESS = """
+import sys
+import numpy as np
+import tpath
+from tpath import runtime
+runtime.init("cpu", freeze_gc=True)  # as the CLI and the batch workers start
+s = tpath.Surface.from_function(lambda x, y: 0.02 * (x * x + y * y), (-8, 8), (-8, 8), 33)
+r = tpath.plan(s, tpath.Config())
+print(r.status, r.metrics["max_scallop_mm"] > 0)
+"""
+
+
+def _cache_files(folder):
+    return {p.name: (p.stat().st_size, p.stat().st_mtime_ns) for p in folder.glob("*.tic")}
+
+
+def test_a_second_process_with_the_same_cache_dir_compiles_no_kernel(tmp_path):
+    """TPATH_CACHE_DIR is created, the first process leaves its kernels there, the second adds none."""
+    folder = tmp_path / "new" / "kernels"
+    env = dict(os.environ, TPATH_CACHE_DIR=str(folder))
+    first = subprocess.run([sys.executable, "-c", _PLAN_IN_A_CLI_LIKE_PROCESS], capture_output=True, text=True,
+                           env=env, check=True)
+    assert first.stdout.split() == ["ok", "True"]
+    after_first = _cache_files(folder)
+    assert len(after_first) >= 10  # every kernel of a default plan
+    second = subprocess.run([sys.executable, "-c", _PLAN_IN_A_CLI_LIKE_PROCESS], capture_output=True, text=True,
+                            env=env, check=True)
+    assert second.stdout == first.stdout
+    assert _cache_files(folder) == after_first  # nothing compiled, so nothing new written
+
+
+def test_an_unusable_cache_dir_is_a_config_error(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    code = "from tpath import runtime\ntry:\n    runtime.cache_dir()\nexcept Exception as e:\n    print(type(e).__name__, e)"
+    env = dict(os.environ, TPATH_CACHE_DIR=str(blocker / "sub"))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True).stdout
+    assert out.startswith("ConfigError TPATH_CACHE_DIR") and "cannot create" in out

@@ -17,16 +17,24 @@ Environment:
 - ``TPATH_ARCH``: default arch when ``init`` is called without one.
 - ``TPATH_THREADS``: CPU threads per process (default: all cores); batch
   workers set it so that workers x threads never exceed the cores.
-- ``TPATH_CACHE_DIR``: the offline kernel cache folder (default
-  ``~/.cache/taichi/tpath-<CACHE_TAG>``: Taichi 1.7's cache key leaves out the
-  CPU scheduling settings below, so kernels compiled under other settings
-  must not be picked up from Taichi's shared folder).
+- ``TPATH_CACHE_DIR``: the offline kernel cache folder, created if missing
+  (default ``~/.cache/taichi/tpath-<CACHE_TAG>``: Taichi 1.7's cache key leaves
+  out the CPU scheduling settings below, so kernels compiled under other
+  settings must not be picked up from Taichi's shared folder).
+
+Taichi 1.7 writes the kernels it compiled to the offline cache only when its
+program is finalised (``ti.reset()``, or the program object's destructor). A
+process whose objects were moved out of the garbage collector's reach
+(``gc.freeze``, see :func:`init`) never ran that destructor at exit, so the
+CLI and the batch workers compiled every new kernel again in every process:
+:func:`init` registers an exit hook that finalises the program.
 - ``TPATH_MALLOC``: ``0`` leaves glibc's allocator settings alone (see
   :func:`_keep_freed_memory`).
 """
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import gc
 import functools
@@ -189,8 +197,7 @@ def init(arch: str | None = None, *, threads: int | None = None, freeze_gc: bool
         cpu_block_dim_adaptive=False,
         default_cpu_block_dim=CPU_BLOCK_DIM,
     )
-    kwargs["offline_cache_file_path"] = os.environ.get("TPATH_CACHE_DIR") or os.path.join(
-        os.path.expanduser("~"), ".cache", "taichi", f"tpath-{CACHE_TAG}")
+    kwargs["offline_cache_file_path"] = cache_dir()
     candidates = {"auto": ["cuda", "vulkan", "cpu"]}.get(want, [want])
     last_error: Exception | None = None
     for name in candidates:
@@ -209,11 +216,37 @@ def init(arch: str | None = None, *, threads: int | None = None, freeze_gc: bool
             raise ConfigError(f"arch: {want} was asked for but Taichi could only start {chosen}")
         _state["arch"] = chosen
         _state["threads"] = threads
+        atexit.register(_write_cache)
         if freeze_gc:
             gc.freeze()
         log.info("taichi initialised on %s with %d CPU threads", chosen, threads)
         return chosen
     raise ConfigError(f"arch: could not initialise Taichi on {want}: {last_error}")
+
+
+def cache_dir() -> str:
+    """The offline kernel cache folder (``$TPATH_CACHE_DIR`` or the default, see the module doc), created here."""
+    path = os.path.abspath(os.path.expanduser(os.environ.get("TPATH_CACHE_DIR") or os.path.join(
+        "~", ".cache", "taichi", f"tpath-{CACHE_TAG}")))
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"TPATH_CACHE_DIR {path}: cannot create the kernel cache folder ({exc.strerror})") from exc
+    return path
+
+
+def _write_cache() -> None:
+    """At exit: finalise Taichi's program, which writes the kernels compiled in this process to the offline cache."""
+    if _state["arch"] is None:
+        return
+    try:
+        import taichi as ti
+
+        ti.reset()
+    except Exception as exc:  # at exit: a cache not written only costs the next process a compile
+        log.debug("offline cache not written: %s", exc)
+    _state["arch"] = None
+    _state["threads"] = None
 
 
 def _matches(want: str, chosen: str) -> bool:
