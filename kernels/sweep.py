@@ -154,40 +154,40 @@ SLAB_MARGIN = 1.0e-4
 
 
 @ti.func
-def capsule_value(seg: ti.template(), k: ti.i32, px: ti.f64, py: ti.f64, radius: ti.f64, r2: ti.f64) -> ti.f64:
-    """Lowest point (mm) of the capsule of segment k (the ball swept along it) at (px, py); EMPTY if it misses.
+def capsule_value(g: ti.template(), px: ti.f64, py: ti.f64, radius: ti.f64, r2: ti.f64) -> ti.f64:
+    """Lowest point (mm) of the capsule of a segment (its row g, the ball swept along it) at (px, py); 2 EMPTY if it misses.
 
     min(ball A, ball B, the cylinder's lower surface where the foot of its lowest point lies on
     the segment): with s, d the coordinates of (px, py) - A along and across the xy direction,
     a = sqrt(R^2 - d^2), the lowest cylinder point is A_z + sin * w / cos - a cos with
     w = s - a sin in [0, L_xy] (its foot t = w / cos).
     """
-    ax = seg[k, 0]
-    ay = seg[k, 1]
+    ax = g[0]
+    ay = g[1]
     dx = px - ax
     dy = py - ay
     v = ti.cast(EMPTY, ti.f64) * 2.0
     qa = dx * dx + dy * dy
     if qa <= r2:
-        v = seg[k, 2] - ti.sqrt(r2 - qa)
-    dxb = px - seg[k, 3]
-    dyb = py - seg[k, 4]
+        v = g[2] - ti.sqrt(r2 - qa)
+    dxb = px - g[3]
+    dyb = py - g[4]
     qb = dxb * dxb + dyb * dyb
     if qb <= r2:
-        v = ti.min(v, seg[k, 5] - ti.sqrt(r2 - qb))
-    c = seg[k, 10]
+        v = ti.min(v, g[5] - ti.sqrt(r2 - qb))
+    c = g[10]
     if c >= CMIN:
-        ux = seg[k, 6]
-        uy = seg[k, 7]
+        ux = g[6]
+        uy = g[7]
         s = dx * ux + dy * uy
         d = dy * ux - dx * uy
         q = r2 - d * d
         if q >= 0.0:
             a = ti.sqrt(q)
-            sn = seg[k, 9]
+            sn = g[9]
             w = s - a * sn
-            if w >= 0.0 and w <= seg[k, 8]:
-                v = ti.min(v, seg[k, 2] + sn * w / c - a * c)
+            if w >= 0.0 and w <= g[8]:
+                v = ti.min(v, g[2] + sn * w / c - a * c)
     return v
 
 
@@ -221,27 +221,27 @@ def _a_range(lo: ti.f64, hi: ti.f64, off: ti.f64, slope: ti.f64, r2: ti.f64):
 
 
 @ti.func
-def _outer(seg: ti.template(), k: ti.i32, col: ti.i32, dx: ti.f64, dy: ti.f64, r2: ti.f64) -> ti.i32:
+def _outer(g: ti.template(), col: ti.template(), dx: ti.f64, dy: ti.f64, r2: ti.f64) -> ti.i32:
     """1 when the lowest point q of the end ball at (dx, dy) from it lies on the outer side of its
-    turn, q . n >= 0 with n = seg[k, col:col + 3] (a rounding's width of slack)."""
+    turn, q . n >= 0 with n = g[col:col + 3], g a segment row (a rounding's width of slack)."""
     q = r2 - dx * dx - dy * dy
     out = 0
     if q >= 0.0:
-        if dx * seg[k, col] + dy * seg[k, col + 1] - ti.sqrt(q) * seg[k, col + 2] >= -1.0e-9:
+        if dx * g[col] + dy * g[col + 1] - ti.sqrt(q) * g[col + 2] >= -1.0e-9:
             out = 1
     return out
 
 
 @ti.func
-def _span(seg: ti.template(), k: ti.i32, radius: ti.f64, r2: ti.f64, off_s: ti.f64, slope_s: ti.f64, inv_s: ti.f64,
+def _span(g: ti.template(), radius: ti.f64, r2: ti.f64, off_s: ti.f64, slope_s: ti.f64, inv_s: ti.f64,
           off_d: ti.f64, slope_d: ti.f64, inv_d: ti.f64, lim: ti.f64):
     """The range of a free coordinate t (mm from A along a row or a column) where the gate of
     segment k may hold, with s = off_s + slope_s t and d = off_d + slope_d t (inv_* their
     reciprocals, 0 for a zero slope), with twice the slack."""
-    lxy = seg[k, 8]
-    sn = seg[k, 9]
-    v0 = -seg[k, 11] - 2.0 * GATE_SLACK
-    v1 = lxy + seg[k, 12] + 2.0 * GATE_SLACK
+    lxy = g[8]
+    sn = g[9]
+    v0 = -g[11] - 2.0 * GATE_SLACK
+    v1 = lxy + g[12] + 2.0 * GATE_SLACK
     rr = radius + 2.0 * GATE_SLACK
     lo, hi = _interval(-lim, lim, off_d, slope_d, inv_d, -rr, rr)
     lo, hi = _interval(lo, hi, off_s, slope_s, inv_s, v0 + ti.min(0.0, radius * sn), v1 + ti.max(0.0, radius * sn))
@@ -253,36 +253,36 @@ def _span(seg: ti.template(), k: ti.i32, radius: ti.f64, r2: ti.f64, off_s: ti.f
 
 
 @ti.func
-def _pixel(seg: ti.template(), k: ti.i32, iy: ti.i32, ix: ti.i32, radius: ti.f64, r2: ti.f64,
+def _pixel(g: ti.template(), iy: ti.i32, ix: ti.i32, radius: ti.f64, r2: ti.f64,
            machined: ti.template(), xs: ti.template(), ys: ti.template(), atomic: ti.template()):
     """Lower pixel (iy, ix) by the capsule of segment k if the pixel is in its gate."""
-    ux = seg[k, 6]
-    uy = seg[k, 7]
-    lxy = seg[k, 8]
-    dx = xs[ix] - seg[k, 0]
-    dy = ys[iy] - seg[k, 1]
+    ux = g[6]
+    uy = g[7]
+    lxy = g[8]
+    dx = xs[ix] - g[0]
+    dy = ys[iy] - g[1]
     d = dy * ux - dx * uy
     q = r2 - d * d
     if q >= -2.0 * GATE_SLACK * radius:
         a = ti.sqrt(ti.max(q, 0.0))
         m = machined[iy, ix]
-        if ti.min(seg[k, 2], seg[k, 5]) - a < ti.cast(m, ti.f64):  # else the capsule lies above m here
-            ws = dx * ux + dy * uy - a * seg[k, 9]
+        if ti.min(g[2], g[5]) - a < ti.cast(m, ti.f64):  # else the capsule lies above m here
+            ws = dx * ux + dy * uy - a * g[9]
             inside = ws >= -GATE_SLACK and ws <= lxy + GATE_SLACK
             if not inside:
-                if ws >= -seg[k, 11] - GATE_SLACK and ws < 0.0:
-                    inside = _outer(seg, k, 13, dx, dy, r2) == 1
-                elif ws <= lxy + seg[k, 12] + GATE_SLACK and ws > lxy:
-                    inside = _outer(seg, k, 16, xs[ix] - seg[k, 3], ys[iy] - seg[k, 4], r2) == 1
+                if ws >= -g[11] - GATE_SLACK and ws < 0.0:
+                    inside = _outer(g, 13, dx, dy, r2) == 1
+                elif ws <= lxy + g[12] + GATE_SLACK and ws > lxy:
+                    inside = _outer(g, 16, xs[ix] - g[3], ys[iy] - g[4], r2) == 1
             if inside:
                 vd = 0.0
-                c = seg[k, 10]
+                c = g[10]
                 if c >= CMIN and q >= 0.0 and ws > SLAB_MARGIN and ws < lxy - SLAB_MARGIN:
                     # the lowest point's foot is well inside: the capsule's lowest is its cylinder's,
                     # capsule_value's expression (the end balls lie higher by more than rounding)
-                    vd = seg[k, 2] + seg[k, 9] * ws / c - a * c
+                    vd = g[2] + g[9] * ws / c - a * c
                 else:
-                    vd = capsule_value(seg, k, xs[ix], ys[iy], radius, r2)
+                    vd = capsule_value(g, xs[ix], ys[iy], radius, r2)
                 v = ti.cast(vd, ti.f32)
                 if v < m:
                     if ti.static(atomic):
@@ -328,33 +328,34 @@ def _capsule(seg: ti.template(), k: ti.i32, radius: ti.f64, r2: ti.f64, x0: ti.f
     """
     h = machined.shape[0]
     w = machined.shape[1]
-    ax = seg[k, 0]
-    ay = seg[k, 1]
-    ux = seg[k, 6]
-    uy = seg[k, 7]
-    lim = 4.0 * radius + seg[k, 8]
-    r_lo = ti.max(ra, _clip_index(ti.min(ay, seg[k, 4]) - radius, y0, res, h, 1) - 1)
-    r_hi = ti.min(rb, _clip_index(ti.max(ay, seg[k, 4]) + radius, y0, res, h, 0) + 1)
-    c_lo = ti.max(ca, _clip_index(ti.min(ax, seg[k, 3]) - radius, x0, res, w, 1) - 1)
-    c_hi = ti.min(cb, _clip_index(ti.max(ax, seg[k, 3]) + radius, x0, res, w, 0) + 1)
+    g = ti.Vector([seg[k, j] for j in ti.static(range(SEG_COLUMNS))], dt=ti.f64)  # the segment's row, in registers
+    ax = g[0]
+    ay = g[1]
+    ux = g[6]
+    uy = g[7]
+    lim = 4.0 * radius + g[8]
+    r_lo = ti.max(ra, _clip_index(ti.min(ay, g[4]) - radius, y0, res, h, 1) - 1)
+    r_hi = ti.min(rb, _clip_index(ti.max(ay, g[4]) + radius, y0, res, h, 0) + 1)
+    c_lo = ti.max(ca, _clip_index(ti.min(ax, g[3]) - radius, x0, res, w, 1) - 1)
+    c_hi = ti.min(cb, _clip_index(ti.max(ax, g[3]) + radius, x0, res, w, 0) + 1)
     if row_major(ux, uy):  # rows: dx free
         for iy in range(r_lo, r_hi + 1):
             dy = ys[iy] - ay
-            lo, hi = _span(seg, k, radius, r2, dy * uy, ux, seg[k, 19], dy * ux, -uy, -seg[k, 20], lim)
+            lo, hi = _span(g, radius, r2, dy * uy, ux, g[19], dy * ux, -uy, -g[20], lim)
             if lo <= hi:
                 i_lo = ti.max(c_lo, _clip_index(ax + lo, x0, res, w, 1))
                 i_hi = ti.min(c_hi, _clip_index(ax + hi, x0, res, w, 0))
                 for ix in range(i_lo, i_hi + 1):
-                    _pixel(seg, k, iy, ix, radius, r2, machined, xs, ys, atomic)
+                    _pixel(g, iy, ix, radius, r2, machined, xs, ys, atomic)
     else:  # columns: dy free
         for ix in range(c_lo, c_hi + 1):
             dx = xs[ix] - ax
-            lo, hi = _span(seg, k, radius, r2, dx * ux, uy, seg[k, 20], -dx * uy, ux, seg[k, 19], lim)
+            lo, hi = _span(g, radius, r2, dx * ux, uy, g[20], -dx * uy, ux, g[19], lim)
             if lo <= hi:
                 i_lo = ti.max(r_lo, _clip_index(ay + lo, y0, res, h, 1))
                 i_hi = ti.min(r_hi, _clip_index(ay + hi, y0, res, h, 0))
                 for iy in range(i_lo, i_hi + 1):
-                    _pixel(seg, k, iy, ix, radius, r2, machined, xs, ys, atomic)
+                    _pixel(g, iy, ix, radius, r2, machined, xs, ys, atomic)
 
 
 @ti.kernel

@@ -17,6 +17,10 @@ inclination   ``tpath.inclination.differentials`` (gradient,    OpenCV Sobel x, 
               inclination and curvature in one pass)            magnitude
 contours      ``tpath.contours.extract_levels``, all levels in  ``skimage.measure.
               one pass                                          find_contours``, per level
+evaluation    the exact ball sweep (``tpath.verify.check``) of  the sampled-ball sweep (the
+              the region path and both iso-planar paths; each   previous self), the numpy
+              benchmark built and checked; the default plan     twin on a window; the
+                                                                region path alone
 plan          ``tpath.plan`` of a paper-sized part; a fresh     the paper's 15 s (MATLAB)
               ``tpath plan`` process; peak memory at 4096^2
 catalogue     ``tpath.batch.run_catalogue`` in parts per hour   the paper's 15 s per part
@@ -31,7 +35,9 @@ Exactness: the Z-map against the float64 height of the mesh at every pixel
 centre (computed in numpy from the grid, independent of both tools) and
 against Embree; distances against scipy's exact EDT (px); gradients against
 OpenCV on pixels whose 3 x 3 neighbourhood lies inside the mask (mm/mm);
-contour vertices against ``find_contours`` (count and largest distance, px).
+contour vertices against ``find_contours`` (count and largest distance, px);
+the exact sweep against its float64 numpy twin on a window of the image (mm),
+and its scallop and gouge against the sampled sweep's.
 """
 
 from __future__ import annotations
@@ -57,7 +63,7 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
-STAGES = ("zmap", "distance", "inclination", "contours", "plan", "catalogue")
+STAGES = ("zmap", "distance", "inclination", "contours", "evaluation", "plan", "catalogue")
 SKIP_NOTE = "skipped: pip install tpath[bench]"
 PAPER_PLAN_S = 15.0  # Xu & Li 2019: ~10 s image + ~5 s tool path for 5,000 facets (MATLAB, i7-7700)
 PART_MM = 100.0
@@ -574,6 +580,96 @@ def bench_contours(side: int, *, n_levels: int = 50, repeats: int) -> list[Row]:
                        "per_level_skimage_s": b.median_s / n_levels})]
 
 
+EVAL_PLAN_TARGET_S = 0.5  #: the default plan of a paper-sized part, warm
+EVAL_PLAN_TARGET_RATIO = 3.0  #: ... and at most this many times the region path alone
+TWIN_WINDOW_PX = 160  #: side of the window where the sweep is held to its numpy twin
+
+
+def _twin_error(zm, tp, radius: float) -> float:
+    """Largest |kernel - twin| (mm) of the exact sweep on a TWIN_WINDOW_PX² window at the image centre."""
+    from ._reference import capsule_sweep_reference
+    from .verify import segments, sweep_segments
+
+    h, w = zm.shape
+    n = min(TWIN_WINDOW_PX, h, w)
+    r0, c0 = (h - n) // 2, (w - n) // 2
+    origin = (zm.origin_mm[0] + c0 / zm.resolution, zm.origin_mm[1] + r0 / zm.resolution)
+    got = sweep_segments(segments(tp.center, tp.move, radius_mm=radius), radius_mm=radius, origin_mm=origin,
+                         shape=(n, n), resolution=zm.resolution)
+    want = capsule_sweep_reference(tp.center, tp.move, radius_mm=radius, origin_mm=origin, shape=(n, n),
+                                   resolution=zm.resolution)
+    if not np.array_equal(np.isnan(got), np.isnan(want)):
+        return math.inf
+    return float(np.nanmax(np.abs(got.astype(np.float64) - want), initial=0.0))
+
+
+def bench_evaluation(*, repeats: int) -> list[Row]:
+    """The evaluation of the default plan on a paper-sized part: the ball sweep of each path (exact
+    capsules vs the sampled balls, the previous self), each iso-planar benchmark built and checked,
+    and the whole default plan against the region path alone and against itself with the sampled sweep."""
+    from .config import Config
+    from .inclination import differentials
+    from .isoplanar import isoplanar
+    from .pipeline import plan
+    from .verify import check
+
+    rows: list[Row] = []
+    s = paper_part(0)
+    cfg = Config()
+    balls_cfg = cfg.replace(**{"evaluation.sweep_method": "balls"})
+    ref = plan(s, cfg)
+    from .zmap import zmap
+
+    zm = zmap(s, cfg.image.resolution_px_per_mm, cfg.image.margin_mm)
+    diffs = differentials(zm.z, zm.mask, resolution=zm.resolution, crease_angle_rad=cfg.planner.crease_angle_rad)
+    radius, h, step = cfg.tool.radius_mm, cfg.tool.scallop_mm, cfg.tool.step_mm
+    paths = {"region path": ref.toolpath, **{f"iso-planar {k[-1].upper()}": b.toolpath for k, b in ref.benchmarks.items()}}
+    for name, tp in paths.items():
+        def run(method, tp=tp):
+            return check(zm, tp, radius_mm=radius, scallop_mm=h, step_mm=step, gradient_xy=(diffs.gx, diffs.gy),
+                         method=method)
+
+        a, b = paired(lambda: run("capsules"), lambda: run("balls"), repeats=repeats)
+        va, vb = a.result, b.result
+        err = _twin_error(zm, tp, radius)
+        rows.append(Row("verify", f"{name}: exact ball sweep, {va.n_segments:,} segments", a.median_s,
+                        "balls 0.5 px apart (previous self)", b.median_s, _ratio(b.median_s, a.median_s),
+                        target="<= 1e-4 mm vs the numpy twin", met=bool(err <= 1e-4), error=err, error_unit="mm",
+                        compile_s=a.compile_s,
+                        exact=f"scallop {va.max_scallop_mm:.5f} (balls {vb.max_scallop_mm:.5f}), gouge "
+                              f"{va.max_gouge_mm:.5f} (balls {vb.max_gouge_mm:.5f}) mm; twin on a "
+                              f"{min(TWIN_WINDOW_PX, *zm.shape)}² window",
+                        extra={"scallop_mm": va.max_scallop_mm, "scallop_balls_mm": vb.max_scallop_mm,
+                               "gouge_mm": va.max_gouge_mm, "gouge_balls_mm": vb.max_gouge_mm,
+                               "n_balls_sampled": vb.n_balls}))
+    step_all = float(np.min(ref.regions["step_mm"])) if len(ref.regions) else step
+    for direction in ("x", "y"):
+        def build(method, direction=direction):
+            btp = isoplanar(zm, diffs, cfg, direction=direction, step_mm=step_all)
+            return check(zm, btp, radius_mm=radius, scallop_mm=h, step_mm=step, gradient_xy=(diffs.gx, diffs.gy),
+                         method=method)
+
+        a, b = paired(lambda: build("capsules"), lambda: build("balls"), repeats=repeats)
+        rows.append(Row("isoplanar", f"iso-planar {direction.upper()} built and checked", a.median_s,
+                        "built, checked with balls (previous self)", b.median_s, _ratio(b.median_s, a.median_s),
+                        compile_s=a.compile_s, exact=f"scallop {a.result.max_scallop_mm:.5f} mm"))
+    region_cfg = region_only_config()
+    n = max(repeats, 7)
+    a, r = paired(lambda: plan(s, cfg), lambda: plan(s, region_cfg), repeats=n)
+    _, b = paired(lambda: None, lambda: plan(s, balls_cfg), repeats=max(1, repeats))
+    times_ratio = a.median_s / r.median_s if r.median_s > 0 else math.inf
+    stages_warm = json.loads(plan(s, cfg).provenance["stage_seconds_json"])
+    rows.append(Row("plan", "default plan (region path, verification, both benchmarks with their checks)", a.median_s,
+                    "the same with the sampled sweep (previous self)", b.median_s, _ratio(b.median_s, a.median_s),
+                    target=f"<= {EVAL_PLAN_TARGET_S} s and <= {EVAL_PLAN_TARGET_RATIO:g}x the region path",
+                    met=bool(a.median_s <= EVAL_PLAN_TARGET_S and times_ratio <= EVAL_PLAN_TARGET_RATIO),
+                    compile_s=a.compile_s,
+                    exact=f"{times_ratio:.2f}x the region path alone ({r.median_s * 1e3:.0f} ms, same run)",
+                    extra={"region_only_s": r.median_s, "ratio_to_region": times_ratio,
+                           "stage_seconds_warm": stages_warm}))
+    return rows
+
+
 def _write_stl(surface, path: Path) -> None:
     surface.mesh.export(str(path), file_type="stl")
 
@@ -712,8 +808,8 @@ def bench_catalogue(n_parts: int, *, arch: str) -> list[Row]:
                 _write_stl(paper_part(i + 1), root / f"part{i:03d}.stl")
         for label, n, cfg, target in (
             ("region path only", n_parts, region_only_config(), CATALOGUE_TARGET_PPH),
-            ("with iso-planar benchmarks and verification", n_full,
-             region_only_config(**{"evaluation.benchmarks": True, "evaluation.verify": True}), None),
+            ("with the defaults (iso-planar benchmarks and verification)", n_full,
+             region_only_config(**{"evaluation.benchmarks": True, "evaluation.verify": True}), CATALOGUE_TARGET_PPH),
         ):
             out = Path(tmp) / f"out-{len(rows)}"
             summary = run_catalogue(roots[n], out, cfg, arch=arch, run_log=False, force=True, command="tpath bench")
@@ -818,6 +914,8 @@ def run_bench(
             rows += bench_inclination(cfg["incl_sides"], repeats=max(rep, 5))
         elif st == "contours":
             rows += bench_contours(int(cfg["contour_side"]), n_levels=contour_levels, repeats=rep)
+        elif st == "evaluation":
+            rows += bench_evaluation(repeats=rep)
         elif st == "plan":
             rows += bench_plan(repeats=rep, arch=arch, process_runs=int(cfg["process_runs"]),
                                memory_side=cfg["memory_side"])

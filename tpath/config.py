@@ -197,13 +197,17 @@ class EvaluationConfig:
     #: constant lead angle of the iso-planar benchmarks along the feed (deg);
     #: 10 deg keeps the ball's dead centre (zero cutting speed) off the surface
     lead_angle_deg: float = 10.0
-    #: ball positions are sampled along each move at most this far apart (px)
+    #: ball positions are sampled along each move at most this far apart (px; sweep_method "balls")
     sweep_spacing_px: float = 0.5
+    #: "capsules": the exact sweep of the ball along every move; "balls": balls sampled sweep_spacing_px apart
+    sweep_method: str = "capsules"
 
     def __post_init__(self) -> None:
         if not -60.0 <= self.lead_angle_deg <= 60.0:
             raise ConfigError(f"evaluation.lead_angle_deg: expected -60..60, got {self.lead_angle_deg}")
         _positive("evaluation.sweep_spacing_px", self.sweep_spacing_px)
+        if self.sweep_method not in ("capsules", "balls"):
+            raise ConfigError(f"evaluation.sweep_method: expected 'capsules' or 'balls', got {self.sweep_method!r}")
 
 
 _SECTIONS = {

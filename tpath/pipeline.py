@@ -113,6 +113,7 @@ def _verify(zm: ZMap, diffs: Differentials, tp: Toolpath, config: Config) -> tup
         step_mm=config.tool.step_mm,
         spacing_px=config.evaluation.sweep_spacing_px,
         gradient_xy=(diffs.gx, diffs.gy),
+        method=config.evaluation.sweep_method,
     )
     return {"max_scallop_mm": float(v.max_scallop_mm), "max_gouge_mm": float(v.max_gouge_mm)}, v.scallop
 
