@@ -129,14 +129,18 @@ def test_capsule_sweep_equals_numpy_twin(case):
 @settings(deadline=None, max_examples=25)
 @given(st.integers(0, 2**32 - 1))
 def test_capsule_sweep_is_the_limit_of_dense_balls(seed):
-    """Balls sampled s apart along a path lie inside its capsules and come within about s^2 / (8 R)
-    of their envelope (the sag of the sampled envelope between two balls), never below it."""
+    """Balls sampled s apart along a segment lie inside its capsule and come within
+    s^2 / (8 a cos(elevation)) of its envelope, never below it: the envelope's curvature along the
+    segment at its lowest point is 1 / (a cos), a = sqrt(R^2 - d^2) at lateral distance d."""
     rng = np.random.default_rng(seed)
-    n = int(rng.integers(2, 8))
-    pts = np.c_[np.cumsum(rng.normal(scale=1.0, size=(n, 2)), axis=0) + 4.0, rng.normal(scale=0.3, size=n)]
-    move = np.r_[RAPID, np.full(n - 1, CUT)].astype(np.uint8)
+    a_xy = rng.uniform(1.0, 7.0, 2)
+    b_xy = rng.uniform(1.0, 7.0, 2)
+    length_xy = float(np.hypot(*(b_xy - a_xy)))
+    slope = float(rng.uniform(-0.5, 0.5))  # tan(elevation)
+    pts = np.array([[*a_xy, 0.0], [*b_xy, slope * length_xy]])
+    move = np.array([RAPID, CUT], np.uint8)
     radius, res = float(rng.uniform(0.5, 2.0)), 5.0
-    normal = np.tile([0.0, 0.0, 1.0], (n, 1))
+    normal = np.tile([0.0, 0.0, 1.0], (2, 1))
     tp = path(pts - radius * normal, normal, move, radius)
     zm = ZMap(z=np.zeros((40, 40), np.float32), mask=np.ones((40, 40), bool), origin_mm=(0.0, 0.0), resolution=res)
     exact = sweep(zm, tp, radius_mm=radius)
@@ -147,18 +151,15 @@ def test_capsule_sweep_is_the_limit_of_dense_balls(seed):
     both = np.isfinite(balls)
     gap = balls.astype(np.float64) - exact
     assert np.nanmin(gap[both]) >= -2 * EPS32 * 4.0
-    # within R/2 of the path (in xy) the ball bottoms curve at most as 1 / (R cos^3 30 deg) and the
-    # path climbs gently: the sag between two balls stays under 2 s^2 / (8 R)
     px = (np.arange(40) + 0.5) / res
     X, Y = np.meshgrid(px, px)
-    near = np.full(X.shape, np.inf)
-    for a, b in zip(pts[:-1, :2], pts[1:, :2]):
-        ab = b - a
-        t = np.clip(((X - a[0]) * ab[0] + (Y - a[1]) * ab[1]) / max(ab @ ab, 1e-30), 0.0, 1.0)
-        near = np.minimum(near, np.hypot(X - a[0] - t * ab[0], Y - a[1] - t * ab[1]))
-    inner = both & (near <= radius / 2)
+    u = (b_xy - a_xy) / length_xy
+    lateral = np.abs((Y - a_xy[1]) * u[0] - (X - a_xy[0]) * u[1])
+    inner = both & (lateral <= radius / 2)
     assert inner.any()
-    assert gap[inner].max() <= 2 * s * s / (8 * radius) + 2 * EPS32 * 4.0
+    cos = 1.0 / math.sqrt(1.0 + slope * slope)
+    a_min = math.sqrt(radius**2 - (radius / 2) ** 2)
+    assert gap[inner].max() <= 1.01 * s * s / (8 * a_min * cos) + 2 * EPS32 * 4.0
 
 
 def test_sweep_into_lowers_an_earlier_image():
