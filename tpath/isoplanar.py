@@ -100,13 +100,13 @@ class _Frame:
             self.o_feed, self.o_cross = float(zm.origin_mm[1]), float(zm.origin_mm[0])
         self.n_cross, self.n_feed = self.z.shape
         self.u = self.o_feed + (np.arange(self.n_feed) + 0.5) / self.res
+        # a pixel can be sampled where it is in the mask with a finite height and slopes (once per frame)
+        self.ok = self.m & np.isfinite(self.z) & np.isfinite(self.g_feed) & np.isfinite(self.g_cross)
+        self._cos: dict[float, float | None] = {}
 
-    def px(self, v: float) -> float:
-        """Fractional row of cross position v (mm)."""
-        return (v - self.o_cross) * self.res - 0.5
-
-    def sample(self, v: float):
-        """(valid (Wf,) bool, z, g_feed, g_cross (Wf,) float64) of the pass at cross position v (mm)."""
+    def _rows(self, v: float):
+        """(i0, f) of cross position v: the row below and the weight of the row above (0 on a pixel centre),
+        or None outside the image."""
         r = self.px(v)
         i0 = math.floor(r)
         f = r - i0
@@ -114,22 +114,32 @@ class _Frame:
             f = 0.0
         elif f > 1.0 - _SNAP:
             i0, f = i0 + 1, 0.0
-        nan = np.full(self.n_feed, np.nan)
         if i0 < 0 or i0 >= self.n_cross or (f > 0.0 and i0 + 1 >= self.n_cross):
+            return None
+        return i0, f
+
+    def px(self, v: float) -> float:
+        """Fractional row of cross position v (mm)."""
+        return (v - self.o_cross) * self.res - 0.5
+
+    def sample(self, v: float):
+        """(valid (Wf,) bool, z, g_feed, g_cross (Wf,) float64) of the pass at cross position v (mm)."""
+        rf = self._rows(v)
+        nan = np.full(self.n_feed, np.nan)
+        if rf is None:
             return np.zeros(self.n_feed, dtype=bool), nan, nan, nan
-        if f == 0.0:
-            valid = self.m[i0].copy()
+        i0, f = rf
+        if f == 0.0:  # a NaN height or slope inside the mask is no sample either (``ok``)
+            valid = self.ok[i0].copy()
             rows = [(self.z[i0], self.g_feed[i0], self.g_cross[i0])]
             weights = [1.0]
         else:
-            valid = self.m[i0] & self.m[i0 + 1]
+            valid = self.ok[i0] & self.ok[i0 + 1]
             rows = [
                 (self.z[i0], self.g_feed[i0], self.g_cross[i0]),
                 (self.z[i0 + 1], self.g_feed[i0 + 1], self.g_cross[i0 + 1]),
             ]
             weights = [1.0 - f, f]
-        for row in rows:  # a NaN height or slope inside the mask is no sample either
-            valid &= np.isfinite(row[0]) & np.isfinite(row[1]) & np.isfinite(row[2])
         out = []
         for q in range(3):
             acc = np.zeros(self.n_feed)
@@ -139,11 +149,26 @@ class _Frame:
         return valid, out[0], out[1], out[2]
 
     def cos_min(self, v: float) -> float | None:
-        """min over the valid samples of pass v of cos(atan |cross slope|), None without samples."""
-        valid, _, _, gc = self.sample(v)
-        if not valid.any():
-            return None
-        return float(np.min(1.0 / np.sqrt(1.0 + gc[valid] ** 2)))
+        """min over the valid samples of pass v of cos(atan |cross slope|), None without samples.
+
+        The cross slope only, interpolated as :meth:`sample` does (the same values), remembered per v.
+        """
+        if v in self._cos:
+            return self._cos[v]
+        rf = self._rows(v)
+        out = None
+        if rf is not None:
+            i0, f = rf
+            if f == 0.0:
+                valid = self.ok[i0]
+                gc = 0.0 + self.g_cross[i0][valid]
+            else:
+                valid = self.ok[i0] & self.ok[i0 + 1]
+                gc = (0.0 + (1.0 - f) * self.g_cross[i0][valid]) + f * self.g_cross[i0 + 1][valid]
+            if gc.size:
+                out = float(np.min(1.0 / np.sqrt(1.0 + gc**2)))
+        self._cos[v] = out
+        return out
 
     def to_xyz(self, a_feed: np.ndarray, a_cross: np.ndarray, a_z: np.ndarray) -> np.ndarray:
         """(N, 3) WCS vectors (or points, mm) from their feed, cross and z components."""
@@ -238,7 +263,7 @@ def isoplanar(
     z_clear = float(np.max(np.asarray(zm.z, dtype=np.float64)[mask])) + config.planner.clearance_mm + radius
 
     # -- segments: pass by pass ------------------------------------------------
-    segments = []  # (pass index, level_px, cc, normal, axis)
+    runs_of = []  # (pass index, level_px, v, sign, u, z, g_feed, g_cross) of every run, in path order
     n_pass = 0
     for v in pass_positions(frame, ds):
         valid, z, gf, gc = frame.sample(v)
@@ -250,19 +275,27 @@ def isoplanar(
             runs = runs[::-1]
         for a, b in runs:
             sl = slice(a, b) if sign > 0 else slice(b - 1, (a - 1) if a > 0 else None, -1)
-            u = frame.u[sl]
-            zz, gfs, gcs = z[sl], gf[sl], gc[sl]
-            ones = np.ones_like(u)
-            cc = frame.to_xyz(u, v * ones, zz)
-            gx, gy = (gfs, gcs) if direction == "x" else (gcs, gfs)
-            n = normals(gx, gy)
-            t = frame.to_xyz(sign * ones, 0.0 * ones, sign * gfs)
-            t = t - np.sum(t * n, axis=1, keepdims=True) * n
-            t = _unit(t)
-            ax = math.cos(lam) * n + math.sin(lam) * t
-            ax = _unit(ax)
-            segments.append((n_pass, frame.px(v), cc, n, ax))
+            runs_of.append((n_pass, frame.px(v), v, sign, frame.u[sl], z[sl], gf[sl], gc[sl]))
         n_pass += 1
+    segments = []  # (pass index, level_px, cc, normal, axis)
+    if runs_of:
+        # the contact points, normals and axes of all runs at once (elementwise: the same values run by run)
+        counts = [r[4].shape[0] for r in runs_of]
+        u = np.concatenate([r[4] for r in runs_of])
+        zz, gfs, gcs = (np.concatenate([r[i] for r in runs_of]) for i in (5, 6, 7))
+        vv = np.repeat([r[2] for r in runs_of], counts)
+        sg = np.repeat([r[3] for r in runs_of], counts)
+        ones = np.ones_like(u)
+        cc_all = frame.to_xyz(u, vv * ones, zz)
+        gx, gy = (gfs, gcs) if direction == "x" else (gcs, gfs)
+        n_all = normals(gx, gy)
+        t = frame.to_xyz(sg * ones, 0.0 * ones, sg * gfs)
+        t = t - np.sum(t * n_all, axis=1, keepdims=True) * n_all
+        t = _unit(t)
+        ax_all = _unit(math.cos(lam) * n_all + math.sin(lam) * t)
+        cuts = np.cumsum(counts)[:-1]
+        for r, cc, n, ax in zip(runs_of, np.split(cc_all, cuts), np.split(n_all, cuts), np.split(ax_all, cuts)):
+            segments.append((r[0], r[1], cc, n, ax))
     if not segments:
         raise PlanningError(
             f"isoplanar: no pass of direction {direction!r} has two samples inside the mask "
