@@ -240,8 +240,9 @@ def _span(g: ti.template(), radius: ti.f64, r2: ti.f64, off_s: ti.f64, slope_s: 
     reciprocals, 0 for a zero slope), with twice the slack."""
     lxy = g[8]
     sn = g[9]
-    v0 = -g[11] - 2.0 * GATE_SLACK
-    v1 = lxy + g[12] + 2.0 * GATE_SLACK
+    e = ti.max(g[11], g[12])
+    v0 = -e - 2.0 * GATE_SLACK
+    v1 = lxy + e + 2.0 * GATE_SLACK
     rr = radius + 2.0 * GATE_SLACK
     lo, hi = _interval(-lim, lim, off_d, slope_d, inv_d, -rr, rr)
     lo, hi = _interval(lo, hi, off_s, slope_s, inv_s, v0 + ti.min(0.0, radius * sn), v1 + ti.max(0.0, radius * sn))
@@ -270,10 +271,9 @@ def _pixel(g: ti.template(), iy: ti.i32, ix: ti.i32, radius: ti.f64, r2: ti.f64,
             ws = dx * ux + dy * uy - a * g[9]
             inside = ws >= -GATE_SLACK and ws <= lxy + GATE_SLACK
             if not inside:
-                if ws >= -g[11] - GATE_SLACK and ws < 0.0:
-                    inside = _outer(g, 13, dx, dy, r2) == 1
-                elif ws <= lxy + g[12] + GATE_SLACK and ws > lxy:
-                    inside = _outer(g, 16, xs[ix] - g[3], ys[iy] - g[4], r2) == 1
+                e = ti.max(g[11], g[12]) + GATE_SLACK
+                if ws >= -e and ws <= lxy + e:
+                    inside = _outer(g, 13, dx, dy, r2) == 1 or _outer(g, 16, xs[ix] - g[3], ys[iy] - g[4], r2) == 1
             if inside:
                 vd = 0.0
                 c = g[10]
@@ -319,8 +319,8 @@ def _capsule(seg: ti.template(), k: ti.i32, radius: ti.f64, r2: ti.f64, x0: ti.f
     """Lower ``machined`` by the capsule of segment k on the pixels of its gate, rows ra..rb, columns ca..cb.
 
     The gate (``tpath.verify.segments``): d^2 <= R^2 and w = s - a sin in [0, L_xy], or in
-    [-E_A, 0) on the outer side of the turn at A, or in (L_xy, L_xy + E_B] on the outer side of
-    the turn at B (all with GATE_SLACK): the pixels where this capsule can be the lowest of the
+    [-E, L_xy + E], E = max(E_A, E_B), with the lowest point of an end ball on the outer side of
+    that end's turn (all with GATE_SLACK): the pixels where this capsule can be the lowest of the
     path's. The pixels go by lines along the segment's main axis (rows when it runs more along
     x, columns otherwise), on each line only where s = w + a sin can reach the gate for the
     range of a there; a pixel whose capsule cannot go below the image (its lowest end minus a)

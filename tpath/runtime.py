@@ -41,6 +41,7 @@ import functools
 import io
 import logging
 import os
+import sys
 
 from .errors import ConfigError
 
@@ -198,7 +199,7 @@ def init(arch: str | None = None, *, threads: int | None = None, freeze_gc: bool
         default_cpu_block_dim=CPU_BLOCK_DIM,
     )
     kwargs["offline_cache_file_path"] = cache_dir()
-    candidates = {"auto": ["cuda", "vulkan", "cpu"]}.get(want, [want])
+    candidates = {"auto": [c for c in ("cuda", "vulkan") if _driver_present(c)] + ["cpu"]}.get(want, [want])
     last_error: Exception | None = None
     for name in candidates:
         try:
@@ -247,6 +248,25 @@ def _write_cache() -> None:
         log.debug("offline cache not written: %s", exc)
     _state["arch"] = None
     _state["threads"] = None
+
+
+#: the driver library each GPU backend loads (Linux); "auto" skips a backend whose library is missing
+_DRIVERS = {"cuda": "libcuda.so.1", "vulkan": "libvulkan.so.1"}
+
+
+def _driver_present(backend: str) -> bool:
+    """False only when, on Linux, the backend's driver library cannot be loaded (Taichi would fail to start
+    on it after some 0.1 s of trying); True elsewhere, where Taichi itself decides."""
+    lib = _DRIVERS.get(backend)
+    if lib is None or not sys.platform.startswith("linux"):
+        return True
+    import ctypes
+
+    try:
+        ctypes.CDLL(lib)
+    except OSError:
+        return False
+    return True
 
 
 def _matches(want: str, chosen: str) -> bool:

@@ -36,7 +36,6 @@ measures, nothing is clipped away except negative gouge.
 from __future__ import annotations
 
 import logging
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -199,15 +198,17 @@ def segments(center: np.ndarray, move: np.ndarray, *, radius_mm: float) -> np.nd
     pixel, X the lowest swept point above it, and s, d the pixel's coordinates from A along and
     across the segment's xy direction, a = sqrt(R^2 - d^2), w = s - a sin. If X's nearest path
     point is inside segment k, X lies on k's cylinder with its foot at t = w / cos: w in
-    [0, L_xy]. If it is a vertex V between segments "in" and "out", q = X - V has |q| = R and
-    q.u_in >= 0 >= q.u_out, so -R |u_out - u_in| <= q.u_out <= 0; with s = a sin(psi) along
-    u_out from V (q_z = -a cos(psi)), q.u_out = a sin(psi - elevation), hence
-    |w| <= sqrt(2) R |u_out - u_in| =: E, and q.(u_in - u_out) >= 0: X is on the outer side of
-    the turn. The gate is d^2 <= R^2 and w in [0, L_xy], or w within E_A before A (E_B past B)
-    with the end ball's lowest point on the outer side of the turn there (both segments of a
-    joined vertex gate it). A path's first and last ball, ends next to a rapid, a zero-length
-    or a vertical segment (cos < ``CMIN``: its capsule is its two balls), get E = 2 R and no
-    side: their whole ball.
+    [0, L_xy]. If it is a vertex V between segments "in" and "out", q = X - V has |q| = R,
+    q.u_in >= 0 >= q.u_out, so q.(u_in - u_out) >= 0 (X is on the outer side of the turn) and
+    eta = q.u in [-R |du|, R |du|] along either segment (du = u_out - u_in). Along a segment of
+    elevation phi, with s - s_V = a sin(psi) (q_z = -a cos(psi)), eta = a sin(psi - phi), so
+    |w - w_V| = a |sin(psi) - sin(phi)| <= |eta| (1 + |sin|) / cos =: E (for |psi - phi| <= pi/2
+    it is at most |eta| (1 + |sin|); beyond, a <= |eta| / cos and it is at most a (1 + |sin|)).
+    The gate is d^2 <= R^2 and w in [0, L_xy], or w in [-E, L_xy + E] with E = max(E_A, E_B)
+    and an end ball's lowest point on the outer side of that end's turn: V's zone then lies in
+    the gate of the segment before V (and of the one after). A path's first and last ball,
+    ends next to a rapid, a zero-length or a vertical segment (cos < ``CMIN``: its capsule is
+    its two balls), get E = 2 R and no side: their whole ball.
     """
     from .kernels import sweep as ksweep
 
@@ -241,11 +242,11 @@ def segments(center: np.ndarray, move: np.ndarray, *, radius_mm: float) -> np.nd
     # the vertex between segment j and j + 1 (consecutive points, both with their cylinder)
     joined = (seg[1:] == seg[:-1] + 1) & steady[1:] & steady[:-1]
     du = np.linalg.norm(u[1:] - u[:-1], axis=1)
-    e_v = np.where(joined, np.minimum(2.0 * r, math.sqrt(2.0) * r * du), 2.0 * r)
+    tilt = (1.0 + np.abs(u[:, 2])) / np.where(steady, cs, 1.0)  # (1 + |sin|) / cos of each segment
     e_a = np.full(seg.size, 2.0 * r)
     e_b = np.full(seg.size, 2.0 * r)
-    e_a[1:] = e_v
-    e_b[:-1] = e_v
+    e_a[1:] = np.where(joined, np.minimum(2.0 * r, r * du * tilt[1:]), 2.0 * r)
+    e_b[:-1] = np.where(joined, np.minimum(2.0 * r, r * du * tilt[:-1]), 2.0 * r)
     n_v = np.where(joined[:, None], u[:-1] - u[1:], 0.0)
     out[1:, 13:16] = n_v
     out[:-1, 16:19] = n_v
