@@ -104,6 +104,11 @@ class PlannerConfig:
     crease_angle_rad: float = 0.2618
     #: below this horizontal normal component the C angle is held (pole)
     pole_tolerance: float = 1e-6
+    #: side step between CC curves: "paper" (Eq. 8, each region's steepest inclination) or
+    #: "iso-scallop" (level sets of the surface eikonal field of the local scallop-limited step)
+    spacing: str = "paper"
+    #: rounds of supplementary curves where the ball sweep finds a scallop above h (iso-scallop; 0 = off)
+    scallop_rounds: int = 3
 
     def __post_init__(self) -> None:
         _positive("planner.epsilon_rad", self.epsilon_rad)
@@ -123,6 +128,10 @@ class PlannerConfig:
         if self.crease_angle_rad >= math.pi / 2:
             raise ConfigError(f"planner.crease_angle_rad: expected below pi/2, got {self.crease_angle_rad}")
         _positive("planner.smooth_theta_mm", self.smooth_theta_mm, allow_zero=True)
+        if self.spacing not in ("paper", "iso-scallop"):
+            raise ConfigError(f"planner.spacing: expected 'paper' or 'iso-scallop', got {self.spacing!r}")
+        if isinstance(self.scallop_rounds, bool) or not isinstance(self.scallop_rounds, int) or self.scallop_rounds < 0:
+            raise ConfigError(f"planner.scallop_rounds: expected an integer >= 0, got {self.scallop_rounds!r}")
 
 
 @dataclass(frozen=True, kw_only=True)

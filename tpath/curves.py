@@ -97,6 +97,31 @@ def region_field(labels: np.ndarray) -> np.ndarray:
     return d
 
 
+def spacing_field(zm: ZMap, diffs: Differentials, labels: np.ndarray, step_px: np.ndarray, *, spacing: str,
+                  radius_mm: float, scallop_mm: float) -> tuple[np.ndarray, np.ndarray]:
+    """The field whose levels (i + 1/2) s_r are the CC curves, and s_r (px) per region.
+
+    ``spacing = "paper"``: the distance field Id (:func:`region_field`) and each region's projected
+    step ds' (``step_px``, Eq. 8). ``"iso-scallop"``: the surface eikonal field of the local step
+    (``tpath.eikonal.scallop_field``, the local convex curvature counted away from the creases), in
+    units of the flat step s, which every region then shares.
+    """
+    step_px = np.asarray(step_px, dtype=np.float64)
+    if spacing == "paper":
+        return region_field(labels), step_px
+    from .eikonal import scallop_field
+    from .stepover import convex_curvature
+
+    res = zm.resolution
+    kappa = convex_curvature(diffs.gx, diffs.gy, zm.mask, resolution=res, scale_mm=radius_mm)
+    if diffs.crease is not None and diffs.crease.any():
+        reach = radius_mm * res
+        kappa[distance_field(diffs.crease, within=reach + 1.0) <= reach] = 0.0
+    sf = scallop_field(zm.z, diffs.gx, diffs.gy, labels, step_px.shape[0], kappa, resolution=res,
+                       radius_mm=radius_mm, scallop_mm=scallop_mm)
+    return sf.field, np.full(step_px.shape[0], sf.step_px)
+
+
 def _d2_limits(t: np.ndarray, *, f32_dist: bool) -> np.ndarray:
     """Largest integer squared distance d2 with dist(d2) <= t, per entry of t (px; -1 when none).
 

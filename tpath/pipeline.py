@@ -26,7 +26,7 @@ import numpy as np
 from . import runtime
 from .runtime import utc_now
 from .config import Config
-from .curves import cc_curves, region_field
+from .curves import cc_curves, spacing_field
 from .distance import distance_field
 from .errors import PlanningError, ProjectabilityError, TpathError
 from .inclination import Differentials, differentials
@@ -194,7 +194,8 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
             regions["step_px"] = projected_step_px(steps, regions["theta_max_rad"], zm.resolution)
             step_all = float(steps.min())
     with stages("distance"):
-        field = region_field(labels)
+        field, regions["step_px"] = spacing_field(zm, diffs, labels, regions["step_px"], spacing=config.planner.spacing,
+                                                  radius_mm=config.tool.radius_mm, scallop_mm=config.tool.scallop_mm)
     with stages("contours"):
         curves = cc_curves(
             zm,
