@@ -148,8 +148,9 @@ def chord_field(
     res: ti.f64,
     out: ti.types.ndarray(dtype=ti.f32, ndim=2),
 ):
-    """out = |P - S| / step(P) at every region pixel P with a nearest seed S (near: its flat index, -1 for none),
-    the 3D chord (mm) over the local step (mm); inf where there is no seed, -1 outside the regions."""
+    """out = (|P - S| + 1 / (2 res)) / step(P) at every region pixel P with a nearest seed S (near: its flat
+    index, -1 for none): the 3D chord (mm) to the region's edge half a pixel beyond the seed's centre,
+    over the local step (mm); inf where there is no seed, -1 outside the regions."""
     w = labels.shape[1]
     for i, j in labels:
         v = -1.0
@@ -162,7 +163,7 @@ def chord_field(
                 dr = ti.cast(i - si, ti.f64) / res
                 dc = ti.cast(j - sj, ti.f64) / res
                 dz = ti.cast(z[i, j], ti.f64) - ti.cast(z[si, sj], ti.f64)
-                v = ti.sqrt(dr * dr + dc * dc + dz * dz) / ti.cast(step[i, j], ti.f64)
+                v = (ti.sqrt(dr * dr + dc * dc + dz * dz) + 0.5 / res) / ti.cast(step[i, j], ti.f64)
         out[i, j] = ti.cast(v, ti.f32)
 
 

@@ -169,8 +169,10 @@ def compare_command(
             sc = r.get("max_scallop_mm")
             over = sc is not None and math.isfinite(sc) and sc > r.get("h_mm", math.nan)  # NaN h: no mark
             n_over += over
+            sp = r.get("spacing")
+            sp = sp.decode() if isinstance(sp, bytes) else sp
             t.add_row(
-                part, name, f(r.get("path_length_mm")), f(tm), rel, f(r.get("b_travel_deg")), f(r.get("c_travel_deg")),
+                part, f"{name} ({sp})" if name == "region" and sp else name, f(r.get("path_length_mm")), f(tm), rel, f(r.get("b_travel_deg")), f(r.get("c_travel_deg")),
                 f(sc, 3) + (" *" if over else ""), f(r.get("max_gouge_mm"), 4),
             )
     console = Console(width=None if sys.stdout.isatty() else 140)

@@ -297,6 +297,15 @@ def cc_curves(
     if n_uncovered:
         log.debug("%d region pixels remain uncovered after %d rounds", n_uncovered, max_rounds)
 
+    return lift_curves(zm, diffs, parts, chordal_tolerance_mm=chordal_tolerance_mm, uncovered_px=n_uncovered)
+
+
+def lift_curves(zm: ZMap, diffs: Differentials, parts, *, chordal_tolerance_mm: float, uncovered_px: int = 0) -> CCCurves:
+    """CC curves from planar level sets: ``parts`` a list of (Polylines, region (K,) int, extra (K,) bool).
+
+    The curves of all parts are sorted by (region, level) = nesting order, lifted to 3D (z and the
+    normal by bilinear interpolation of the Z-map and its gradient) and thinned to the chordal tolerance.
+    """
     # concatenate all curves, then sort by (region, level) = nesting order
     pts, start, count, closed, level, region, extra = [], [], [], [], [], [], []
     off = 0
@@ -346,5 +355,5 @@ def cc_curves(
         level_px=level[order],
         region=region[order],
         extra=extra[order],
-        uncovered_px=n_uncovered,
+        uncovered_px=uncovered_px,
     )

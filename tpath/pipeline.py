@@ -36,6 +36,7 @@ from .orientation import orient_curves
 from .projectability import analyse
 from .regions import partition, projected_step_px, smooth_theta
 from .stepover import region_curvature, steps_for
+from .scallop import close_scallop
 from .result import Benchmark, ImageResult, PartResult
 from .surface import Surface, load, orient_open_surface
 from .toolpath import CUT, LINK, RAPID, Toolpath
@@ -214,6 +215,14 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
         )
     with stages("linking"):
         tp = link_toolpath(curves, gamma, regions["beta_rad"], regions["step_px"], zm, diffs, labels, config)
+    with stages("scallop"):
+        loop = close_scallop(curves, tp, field, regions, zm, diffs, labels, config)
+        curves, tp = loop.curves, loop.toolpath
+        if loop.supplementary_curves:
+            regions["n_curves"] = np.bincount(curves.region, minlength=len(regions))[: len(regions)]
+        if loop.max_scallop_mm > config.tool.scallop_mm:
+            warnings.append(f"a scallop of {loop.max_scallop_mm:.3f} mm above h = {config.tool.scallop_mm:g} mm remains "
+                            f"after {loop.rounds} rounds of supplementary curves")
     if not np.any(tp.move == CUT):
         b = surface.bounds_mm
         raise PlanningError(
@@ -235,6 +244,9 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
             uncovered_area_mm2=float(curves.uncovered_px) / zm.resolution**2,
             max_scallop_mm=math.nan,
             max_gouge_mm=math.nan,
+            spacing=config.planner.spacing,
+            scallop_rounds=int(loop.rounds),
+            supplementary_curves=int(loop.supplementary_curves),
         )
         warnings.extend(limit_violations(tp.machine, config.machine))
     benchmarks: dict[str, Benchmark] = {}
