@@ -120,8 +120,8 @@ def test_scallop_field_tilted_plane_counts_steps_along_the_surface():
     lab[:, [0, -1]] = -1
     sf = eikonal.scallop_field(z, gx, gy, lab, 1, np.zeros((n, n), np.float32), resolution=res, radius_mm=2.0,
                                scallop_mm=0.25)
-    w = step_mm(2.0, 0.25)
-    assert sf.step_px == pytest.approx(w * res)
+    assert sf.step_px == pytest.approx(step_mm(2.0, 0.25) * res)
+    w = eikonal.STEP_MARGIN * step_mm(2.0, 0.25)
     u = sf.field / sf.step_px
     # the edge lies half a pixel beyond the outermost region pixels
     ex = np.minimum.reduce([np.sqrt(1 + a * a) * (cols - 0.5), np.sqrt(1 + a * a) * (n - 1.5 - cols),
@@ -156,7 +156,7 @@ def test_scallop_field_spherical_cap_is_the_geodesic_arc():
     lab = np.where(inside, 0, -1).astype(np.int32)
     sf = eikonal.scallop_field(z, gx, gy, lab, 1, np.zeros((n, n), np.float32), resolution=res, radius_mm=2.0,
                                scallop_mm=0.25)
-    w = step_mm(2.0, 0.25)
+    w = eikonal.STEP_MARGIN * step_mm(2.0, 0.25)
     u = sf.field / sf.step_px
     # geodesic from the rim: rho (asin(r_cap / rho) - asin(r / rho)); the rim of the pixel mask is within a pixel
     arc = rho * (np.arcsin(r_cap / rho) - np.arcsin(np.minimum(rr, r_cap) / rho)) / w
@@ -182,8 +182,8 @@ def test_scallop_field_cylinder_is_the_arc_and_convex_steps_are_shorter():
     lab = np.where(inside, 0, -1).astype(np.int32)
     kappa = np.full((n, n), 1.0 / rho, np.float32)
     sf = eikonal.scallop_field(z, gx, gy, lab, 1, kappa, resolution=res, radius_mm=2.0, scallop_mm=0.25)
-    w = step_mm(2.0, 0.25, 1.0 / rho)
-    assert w < step_mm(2.0, 0.25)
+    w = eikonal.STEP_MARGIN * step_mm(2.0, 0.25, 1.0 / rho)
+    assert step_mm(2.0, 0.25, 1.0 / rho) < step_mm(2.0, 0.25)
     u = sf.field / sf.step_px  # in local steps w
     x_edge = np.abs(xc[inside]).max() + 0.5 / res
     arc = rho * (np.arcsin(x_edge / rho) - np.arcsin(np.abs(xc) / rho)) / w

@@ -99,7 +99,7 @@ def test_sphere_cap_regions_fixed_b_and_on_surface():
     rs = 40.0
     f = lambda x, y: np.sqrt(rs**2 - x**2 - y**2) - 20.0  # noqa: E731
     s = Surface.from_function(f, (-25, 25), (-25, 25), 101)
-    r = tpath.plan(s, cfg(**{"image.resolution_px_per_mm": 5.0}))
+    r = tpath.plan(s, cfg(**{"image.resolution_px_per_mm": 5.0, "evaluation.verify": True}))
     tp = r.toolpath
     assert r.metrics["n_regions"] >= 2
     for reg in r.regions:
@@ -122,8 +122,13 @@ def test_sphere_cap_regions_fixed_b_and_on_surface():
     assert np.all(np.diff(b_cut) >= -1e-12)
     assert np.allclose(tp.axis, tool_axis(tp.b_rad, tp.c_rad), atol=1e-12)
     # the steep outer ring ends in slivers one or two pixels wide where it meets the square's
-    # edges; their tips (a few pixels) hold no contour, and the metric says so
-    assert r.metrics["uncovered_area_mm2"] <= 0.5
+    # edges; their tips (a few pixels) hold no contour, and the metric says so. With the iso-scallop
+    # spacing (default) the outermost pixels at those junctions (24 px at 5 px/mm, in the outer band
+    # the ball sweeps) lie a little farther in XY from the first curve than the paper's rule of half
+    # a flat step, and the closed loop holds the swept scallop within h
+    assert r.metrics["uncovered_area_mm2"] <= (0.5 if r.metrics["spacing"] == "paper" else 1.0)
+    if r.metrics["spacing"] == "iso-scallop":
+        assert r.metrics["max_scallop_mm"] <= 0.25
 
 
 def test_c0_ridge_is_never_crossed():
@@ -133,9 +138,12 @@ def test_c0_ridge_is_never_crossed():
     tp = r.toolpath
     assert r.metrics["n_regions"] >= 2
     side = np.sign(tp.cc[:, 0])
-    moving = tp.move[1:] != RAPID
+    # on the surface: the approach points in the air above a pass beside the crease (the closed loop's
+    # supplementary pass, 0.1 mm off it) may lie across x = 0 and do not count
+    on = np.abs(tp.cc[:, 2] - f(tp.cc[:, 0], tp.cc[:, 1])) < 0.5  # mm; the approach is 2 mm up
+    moving = (tp.move[1:] != RAPID) & on[1:] & on[:-1]
     crossing = moving & (side[1:] * side[:-1] < 0)
-    assert not crossing.any()  # no cut or feed link crosses x = 0
+    assert not crossing.any()  # no cut or feed link over the surface crosses x = 0
     for c in tp.curves:
         sl = slice(c["start"], c["start"] + c["count"])
         assert len(set(np.sign(tp.cc[sl, 0]))) == 1

@@ -106,7 +106,7 @@ class PlannerConfig:
     pole_tolerance: float = 1e-6
     #: side step between CC curves: "paper" (Eq. 8, each region's steepest inclination) or
     #: "iso-scallop" (level sets of the surface eikonal field of the local scallop-limited step)
-    spacing: str = "paper"
+    spacing: str = "iso-scallop"
     #: rounds of supplementary curves where the ball sweep finds a scallop above h (iso-scallop; 0 = off)
     scallop_rounds: int = 3
 

@@ -43,6 +43,11 @@ log = logging.getLogger(__name__)
 
 #: blocks of the coarse solve per flat step
 BLOCKS_PER_STEP = 5.0
+#: the levels are spaced STEP_MARGIN w apart: the field's discretisation moves a level by up to about 2 % of
+#: a step (the 99th percentile on a tilted plane), and the gaps it leaves above h would each cost a
+#: supplementary pass of the closed loop; with 0.97 the region path of every bundled part came out shorter
+#: (by 3-8 %) than with 1.0 and than with 0.94, all within h where they were before
+STEP_MARGIN = 0.97
 #: sweep cycles at most, and the change (in steps) below which a region counts as converged
 MAX_CYCLES = 40
 TOLERANCE = 1e-5
@@ -140,6 +145,7 @@ def scallop_field(
     h, w = lab.shape
     inside = lab >= 0
     step = local_steps(np.where(inside, np.nan_to_num(kappa, nan=0.0), 0.0), radius_mm=radius_mm, scallop_mm=scallop_mm)
+    step *= np.float32(STEP_MARGIN)
     flat_mm = float(local_steps(np.zeros(1), radius_mm=radius_mm, scallop_mm=scallop_mm)[0])
     s_px = flat_mm * res
     z32 = np.ascontiguousarray(np.nan_to_num(z, nan=0.0), dtype=np.float32)
