@@ -26,7 +26,7 @@ import numpy as np
 from . import runtime
 from .runtime import utc_now
 from .config import Config
-from .curves import cc_curves, region_field
+from .curves import cc_curves, spacing_field
 from .distance import distance_field
 from .errors import PlanningError, ProjectabilityError, TpathError
 from .inclination import Differentials, differentials
@@ -36,6 +36,7 @@ from .orientation import orient_curves
 from .projectability import analyse
 from .regions import partition, projected_step_px, smooth_theta
 from .stepover import region_curvature, steps_for
+from .scallop import close_scallop
 from .result import Benchmark, ImageResult, PartResult
 from .surface import Surface, load, orient_open_surface
 from .toolpath import CUT, LINK, RAPID, Toolpath
@@ -195,7 +196,8 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
             regions["step_px"] = projected_step_px(steps, regions["theta_max_rad"], zm.resolution)
             step_all = float(steps.min())
     with stages("distance"):
-        field = region_field(labels)
+        field, regions["step_px"] = spacing_field(zm, diffs, labels, regions["step_px"], spacing=config.planner.spacing,
+                                                  radius_mm=config.tool.radius_mm, scallop_mm=config.tool.scallop_mm)
     with stages("contours"):
         curves = cc_curves(
             zm,
@@ -214,6 +216,14 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
         )
     with stages("linking"):
         tp = link_toolpath(curves, gamma, regions["beta_rad"], regions["step_px"], zm, diffs, labels, config)
+    with stages("scallop"):
+        loop = close_scallop(curves, tp, field, regions, zm, diffs, labels, config)
+        curves, tp = loop.curves, loop.toolpath
+        if loop.supplementary_curves:
+            regions["n_curves"] = np.bincount(curves.region, minlength=len(regions))[: len(regions)]
+        if loop.max_scallop_mm > config.tool.scallop_mm:
+            warnings.append(f"a scallop of {loop.max_scallop_mm:.3f} mm above h = {config.tool.scallop_mm:g} mm remains "
+                            f"after {loop.rounds} rounds of supplementary curves")
     if not np.any(tp.move == CUT):
         b = surface.bounds_mm
         raise PlanningError(
@@ -235,6 +245,9 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
             uncovered_area_mm2=float(curves.uncovered_px) / zm.resolution**2,
             max_scallop_mm=math.nan,
             max_gouge_mm=math.nan,
+            spacing=config.planner.spacing,
+            scallop_rounds=int(loop.rounds),
+            supplementary_curves=int(loop.supplementary_curves),
         )
         warnings.extend(limit_violations(tp.machine, config.machine))
     benchmarks: dict[str, Benchmark] = {}
