@@ -248,3 +248,17 @@ def test_scallop_loop_brings_the_swept_scallop_within_h():
     assert m["max_scallop_mm"] <= h
     assert m["max_gouge_mm"] < 0.01
     assert not any("above h" in w for w in out[3].warnings)
+    # the verification reuses the loop's last sweep of the final path: the same image and numbers as a
+    # fresh check of that path on the part's own (SPEC-sized) Z-map
+    from tpath.inclination import differentials
+    from tpath.verify import check
+    from tpath.zmap import ZMap
+
+    im = out[3].image
+    zm = ZMap(z=im.zmap, mask=im.mask, origin_mm=im.origin_mm, resolution=im.resolution_px_per_mm,
+              margin_mm=im.margin_mm)
+    d = differentials(np.ascontiguousarray(im.zmap), np.ascontiguousarray(im.mask), resolution=zm.resolution)
+    v = check(zm, out[3].toolpath, radius_mm=c.tool.radius_mm, scallop_mm=h, step_mm=c.tool.step_mm,
+              gradient_xy=(d.gx, d.gy))
+    assert np.array_equal(v.scallop, out[3].scallop, equal_nan=True)
+    assert (v.max_scallop_mm, v.max_gouge_mm) == (m["max_scallop_mm"], m["max_gouge_mm"])

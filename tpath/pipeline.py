@@ -40,6 +40,7 @@ from .scallop import close_scallop
 from .result import Benchmark, ImageResult, PartResult
 from .surface import Surface, load, orient_open_surface
 from .toolpath import CUT, LINK, RAPID, Toolpath
+from .verify import VerifyResult
 from .zmap import LANE_COLUMNS, ZMap, contiguous, cropped, image_shape, zmap
 
 log = logging.getLogger(__name__)
@@ -102,10 +103,21 @@ def path_metrics(tp: Toolpath, config: Config) -> dict[str, Any]:
     }
 
 
-def _verify(zm: ZMap, diffs: Differentials, tp: Toolpath, config: Config) -> tuple[dict[str, float], np.ndarray | None]:
-    """Ball-sweep check of a path; the interior is the mask one flat step ds away from the border."""
-    from .verify import check
+def _verify(zm: ZMap, diffs: Differentials, tp: Toolpath, config: Config,
+            swept: VerifyResult | None = None) -> tuple[dict[str, float], np.ndarray | None]:
+    """Ball-sweep check of a path; the interior is the mask one flat step ds away from the border.
 
+    ``swept``: a check of this same path made on a grid that ``zm`` is the first columns of (the scallop
+    loop's last one, on the widened planning Z-map); with the exact sweep its machined image, cut to
+    ``zm``'s width, is assessed instead of sweeping the path again (the same pixels, the same numbers).
+    """
+    from .verify import assess, check
+
+    if swept is not None and config.evaluation.sweep_method == "capsules":
+        v = assess(zm, np.ascontiguousarray(swept.machined[:, : zm.shape[1]]), scallop_mm=config.tool.scallop_mm,
+                   step_mm=config.tool.step_mm, gradient_xy=(diffs.gx, diffs.gy), n_balls=swept.n_balls,
+                   n_segments=swept.n_segments)
+        return {"max_scallop_mm": float(v.max_scallop_mm), "max_gouge_mm": float(v.max_gouge_mm)}, v.scallop
     v = check(
         zm,
         tp,
@@ -259,7 +271,7 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
             *(np.ascontiguousarray(a[:, :w_spec]) for a in (diffs.gx, diffs.gy, diffs.theta, diffs.mean_curvature)))
     if config.evaluation.verify and tp.n_points:
         with stages("verify"):
-            vm, scallop = _verify(zm_spec, diffs_spec, tp, config)
+            vm, scallop = _verify(zm_spec, diffs_spec, tp, config, swept=loop.check)
             metrics.update(vm)
     if config.evaluation.benchmarks:
         from .isoplanar import isoplanar

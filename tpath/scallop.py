@@ -30,6 +30,7 @@ from .islands import islands
 from .linking import link_toolpath
 from .orientation import orient_curves
 from .toolpath import Toolpath
+from .verify import VerifyResult
 from .zmap import ZMap
 
 log = logging.getLogger(__name__)
@@ -39,13 +40,16 @@ log = logging.getLogger(__name__)
 class ScallopLoop:
     """Outcome of :func:`close_scallop`: the final curves and path, the rounds that added curves,
     the supplementary curves added, and the largest interior scallop (mm, along the normal) of the
-    last sweep (NaN when the loop did not run)."""
+    last sweep (NaN when the loop did not run). ``check``: that last sweep's check
+    (:func:`tpath.verify.check`, the exact capsule sweep of ``toolpath`` itself on the planning
+    Z-map's grid), which the verification stage reuses; None when the loop did not run."""
 
     curves: CCCurves
     toolpath: Toolpath
     rounds: int
     supplementary_curves: int
     max_scallop_mm: float
+    check: VerifyResult | None = None
 
 
 def orient_and_link(curves: CCCurves, regions: np.ndarray, zm: ZMap, diffs: Differentials, labels: np.ndarray,
@@ -142,4 +146,4 @@ def close_scallop(curves: CCCurves, tp: Toolpath, field: np.ndarray, regions: np
         tp = orient_and_link(curves, regions, zm, diffs, labels, config)
         log.debug("scallop round %d: %d supplementary curves (largest scallop was %.4f mm)", rounds,
                   extra.n_curves, v.max_scallop_mm)
-    return ScallopLoop(curves, tp, rounds, added, float(v.max_scallop_mm))
+    return ScallopLoop(curves, tp, rounds, added, float(v.max_scallop_mm), v)

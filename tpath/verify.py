@@ -396,6 +396,26 @@ def check(
     ``spacing_px`` apart), see :func:`sweep`.
     """
     machined, n_balls, n_segments = _sweep(zm, toolpath, radius_mm=radius_mm, spacing_px=spacing_px, method=method)
+    return assess(zm, machined, scallop_mm=scallop_mm, step_mm=step_mm, gradient_xy=gradient_xy, n_balls=n_balls,
+                  n_segments=n_segments)
+
+
+def assess(
+    zm: ZMap,
+    machined: np.ndarray,
+    *,
+    scallop_mm: float,
+    step_mm: float,
+    gradient_xy: tuple[np.ndarray, np.ndarray] | None = None,
+    n_balls: int = 0,
+    n_segments: int = 0,
+) -> VerifyResult:
+    """The scallop and gouge of a machined height image ((H, W) float32 mm on the Z-map's grid, NaN
+    where no ball reaches; :func:`sweep`) against the Z-map, as :func:`check` reports them.
+
+    ``check`` is ``assess`` of its own sweep: a sweep made elsewhere (the scallop loop's last one, on
+    the same pixel grid) gives the same numbers without sweeping again.
+    """
     mask = np.asarray(zm.mask, dtype=bool)
     design = np.asarray(zm.z, dtype=np.float32)
     reached = mask & np.isfinite(machined) & np.isfinite(design)
