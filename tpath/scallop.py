@@ -11,6 +11,14 @@ on the boundary, it is a pass along the crease on that flank (the level is
 at least a tenth of a step). The curves join the others, all are oriented
 and linked again, and the loop repeats until no blob exceeds h or
 ``planner.scallop_rounds`` rounds have added curves.
+
+The sweep is kept in two parts: the image of the curves' cutting moves, to
+which a round sweeps only the moves it adds, and the links, swept onto it
+again each round since relinking changes them. A round's image then differs
+from the new path's own sweep only where linking lifts a curve's moves off a
+gouge (the unlifted moves stay in it); when the loop has added curves, one
+exact sweep of the final path gives the scallop it reports, and the
+verification stage reuses it.
 """
 
 from __future__ import annotations
@@ -29,7 +37,7 @@ from .inclination import Differentials
 from .islands import islands
 from .linking import link_toolpath
 from .orientation import orient_curves
-from .toolpath import Toolpath
+from .toolpath import CUT, LINK, Toolpath
 from .verify import VerifyResult
 from .zmap import ZMap
 
@@ -115,6 +123,44 @@ def supplementary_curves(over: np.ndarray, scallop: np.ndarray, field: np.ndarra
                        chordal_tolerance_mm=config.planner.chordal_tolerance_mm)
 
 
+def new_segments(seg: np.ndarray, old: np.ndarray) -> np.ndarray:
+    """The rows of ``seg`` ((M, SEG_COLUMNS) float64, :func:`tpath.verify.segments`) whose ends A, B (in
+    either order) are not those of a row of ``old``: what a path adds to an earlier one."""
+    def key(a: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(a, dtype=np.float64).view(np.dtype((np.void, 48))).ravel()
+
+    known = np.concatenate([key(old[:, 0:6]), key(old[:, [3, 4, 5, 0, 1, 2]])])
+    return np.ascontiguousarray(seg[~np.isin(key(seg[:, 0:6]), known)])
+
+
+def _split_segments(tp: Toolpath, radius_mm: float) -> tuple[np.ndarray, np.ndarray]:
+    """The capsule rows (:func:`tpath.verify.segments`) of a path's CUT moves and of its LINK moves.
+
+    The rows come from the whole path, so each carries the gate its neighbours give it; the sweep of
+    the two sets one onto the other has the minima of the sweep of all rows."""
+    from .verify import segments
+
+    seg = segments(tp.center, tp.move, radius_mm=radius_mm)
+    c = np.asarray(tp.center, dtype=np.float64)
+    mv = np.asarray(tp.move).reshape(-1)
+    swept = np.zeros(mv.shape[0], dtype=bool)  # the points segments() makes a row for, in its order
+    if mv.shape[0] > 1:
+        swept[1:] = ((mv[1:] == CUT) | (mv[1:] == LINK)) & np.isfinite(c[1:]).all(axis=1) \
+            & np.isfinite(c[:-1]).all(axis=1)
+    is_cut = mv[swept] == CUT
+    return np.ascontiguousarray(seg[is_cut]), np.ascontiguousarray(seg[~is_cut])
+
+
+def _assess_with_links(zm: ZMap, cuts: np.ndarray, link_seg: np.ndarray, radius_mm: float, scallop_mm: float,
+                       step_mm: float, grad) -> VerifyResult:
+    """:func:`tpath.verify.assess` of the cutting moves' image ``cuts`` lowered by the links' capsules."""
+    from .verify import assess, sweep_segments
+
+    machined = sweep_segments(link_seg, radius_mm=radius_mm, origin_mm=zm.origin_mm, shape=zm.shape,
+                              resolution=zm.resolution, into=cuts)
+    return assess(zm, machined, scallop_mm=scallop_mm, step_mm=step_mm, gradient_xy=grad)
+
+
 def close_scallop(curves: CCCurves, tp: Toolpath, field: np.ndarray, regions: np.ndarray, zm: ZMap,
                   diffs: Differentials, labels: np.ndarray, config: Config) -> ScallopLoop:
     """Supplementary curves until the swept scallop is within h (see the module docstring).
@@ -125,16 +171,22 @@ def close_scallop(curves: CCCurves, tp: Toolpath, field: np.ndarray, regions: np
     rounds_max = config.planner.scallop_rounds
     if config.planner.spacing == "paper" or rounds_max == 0 or not tp.n_points:
         return ScallopLoop(curves, tp, 0, 0, float("nan"))
-    from .verify import check
+    from .verify import check, sweep_segments
 
     h = config.tool.scallop_mm
+    r = config.tool.radius_mm
+    grad = (diffs.gx, diffs.gy)
+    cos_t = None
     rounds = added = 0
-    while True:
-        v = check(zm, tp, radius_mm=config.tool.radius_mm, scallop_mm=h, step_mm=config.tool.step_mm,
-                  spacing_px=config.evaluation.sweep_spacing_px, gradient_xy=(diffs.gx, diffs.gy))
-        if not v.max_scallop_mm > h or rounds == rounds_max:
-            break
-        cos_t = 1.0 / np.sqrt(1.0 + diffs.gx.astype(np.float64) ** 2 + diffs.gy.astype(np.float64) ** 2)
+    # the sweep in two parts: the curves' cutting moves, kept from round to round (a round adds curves and
+    # only their moves are swept into it), and the links, swept again onto it each round (relinking changes them)
+    cut_seg, link_seg = _split_segments(tp, r)
+    cuts = sweep_segments(cut_seg, radius_mm=r, origin_mm=zm.origin_mm, shape=zm.shape, resolution=zm.resolution)
+    v = _assess_with_links(zm, cuts, link_seg, r, h, config.tool.step_mm, grad)
+    exact = True  # v is the exact sweep of tp (the same minima as one sweep of all its moves)
+    while v.max_scallop_mm > h and rounds < rounds_max:
+        if cos_t is None:
+            cos_t = 1.0 / np.sqrt(1.0 + diffs.gx.astype(np.float64) ** 2 + diffs.gy.astype(np.float64) ** 2)
         normal_scallop = np.where(v.interior & np.isfinite(v.scallop), v.scallop * cos_t, -np.inf)
         extra = supplementary_curves(normal_scallop > h, normal_scallop, field, labels, regions["step_px"],
                                      zm, diffs, config)
@@ -146,4 +198,15 @@ def close_scallop(curves: CCCurves, tp: Toolpath, field: np.ndarray, regions: np
         tp = orient_and_link(curves, regions, zm, diffs, labels, config)
         log.debug("scallop round %d: %d supplementary curves (largest scallop was %.4f mm)", rounds,
                   extra.n_curves, v.max_scallop_mm)
+        # the cutting moves the last path did not have (the supplementary curves; moves of a curve that
+        # linking now lifts off a gouge): a cutting move the new path no longer has (its unlifted twin)
+        # stays in ``cuts``, the only way this image can differ from the new path's own sweep
+        new_cut, link_seg = _split_segments(tp, r)
+        cuts = sweep_segments(new_segments(new_cut, cut_seg), radius_mm=r, origin_mm=zm.origin_mm, shape=zm.shape,
+                              resolution=zm.resolution, into=cuts)
+        cut_seg = new_cut
+        v = _assess_with_links(zm, cuts, link_seg, r, h, config.tool.step_mm, grad)
+        exact = False
+    if not exact:  # the reported scallop (and the verification's) from one exact sweep of the final path
+        v = check(zm, tp, radius_mm=r, scallop_mm=h, step_mm=config.tool.step_mm, gradient_xy=grad)
     return ScallopLoop(curves, tp, rounds, added, float(v.max_scallop_mm), v)
