@@ -581,6 +581,8 @@ def bench_contours(side: int, *, n_levels: int = 50, repeats: int) -> list[Row]:
 
 
 EVAL_PLAN_TARGET_S = 0.5  #: the default plan of a paper-sized part, warm
+REGION_PLAN_TARGET_S = 0.25  #: the region path alone with the default (iso-scallop) spacing and its scallop loop
+PAPER_SPACING_PLAN_TARGET_S = 0.15  #: the region path alone with the paper's spacing
 EVAL_PLAN_TARGET_RATIO = 3.0  #: ... and at most this many times the region path alone
 TWIN_WINDOW_PX = 160  #: side of the window where the sweep is held to its numpy twin
 
@@ -730,14 +732,25 @@ def bench_plan(*, repeats: int, arch: str, process_runs: int = 3, memory_side: i
     warm = t.last  # stage seconds of a warm call
     stages_warm = json.loads(warm.provenance["stage_seconds_json"])
     ratio = _ratio(PAPER_PLAN_S, t.median_s)
-    rows.append(Row("plan", f"paper part ({s.n_faces:,} facets, 100x100 mm, 10 px/mm, region path)", t.median_s,
-                    "the paper (MATLAB, i7-7700)", PAPER_PLAN_S, ratio, target="<= 0.15 s (>= 100x)",
-                    met=bool(t.median_s <= 0.15), compile_s=t.compile_s,
-                    exact=f"{warm.metrics['n_regions']} regions, {warm.metrics['n_curves']} curves, "
-                          f"{warm.metrics['uncovered_area_mm2']:.2f} mm² uncovered; best of {len(t.times)}: "
-                          f"{min(t.times) * 1e3:.0f} ms",
+    m = warm.metrics
+    rows.append(Row("plan", f"paper part ({s.n_faces:,} facets, 100x100 mm, 10 px/mm, region path: {m['spacing']} "
+                            f"spacing, scallop loop {'on' if cfg.planner.scallop_rounds else 'off'})", t.median_s,
+                    "the paper (MATLAB, i7-7700)", PAPER_PLAN_S, ratio,
+                    target=f"<= {REGION_PLAN_TARGET_S} s (>= {PAPER_PLAN_S / REGION_PLAN_TARGET_S:.0f}x)",
+                    met=bool(t.median_s <= REGION_PLAN_TARGET_S), compile_s=t.compile_s,
+                    exact=f"{m['n_regions']} regions, {m['n_curves']} curves ({m['supplementary_curves']} "
+                          f"supplementary, {m['scallop_rounds']} rounds), {m['uncovered_area_mm2']:.2f} mm² uncovered; "
+                          f"best of {len(t.times)}: {min(t.times) * 1e3:.0f} ms",
                     extra={"stage_seconds_warm": stages_warm, "stage_seconds_first": stages,
                            "image": list(r.image.zmap.shape)}))
+    paper_cfg = region_only_config(**{"planner.spacing": "paper"})
+    tp_ = timed(lambda: plan(s, paper_cfg), repeats=max(repeats, 11))
+    rows.append(Row("plan", "paper part, region path: the paper's spacing (Eq. 8, no loop)", tp_.median_s,
+                    "the paper (MATLAB, i7-7700)", PAPER_PLAN_S, _ratio(PAPER_PLAN_S, tp_.median_s),
+                    target=f"<= {PAPER_SPACING_PLAN_TARGET_S} s (>= {PAPER_PLAN_S / PAPER_SPACING_PLAN_TARGET_S:.0f}x)",
+                    met=bool(tp_.median_s <= PAPER_SPACING_PLAN_TARGET_S), compile_s=tp_.compile_s,
+                    exact=f"{tp_.last.metrics['n_curves']} curves; best of {len(tp_.times)}: "
+                          f"{min(tp_.times) * 1e3:.0f} ms"))
     with tempfile.TemporaryDirectory(prefix="tpath-bench-") as tmp:
         stl = Path(tmp) / "paper_part.stl"
         _write_stl(s, stl)
