@@ -139,6 +139,84 @@ def sweep_regions(
         cycles[r] = n
 
 
+@ti.func
+def _stale(labels: ti.template(), stamp: ti.template(), i: ti.i32, j: ti.i32, lab: ti.i32) -> ti.i32:
+    """1 when pixel (i, j) was never evaluated or a neighbour of its label changed since it last was."""
+    h, w = labels.shape[0], labels.shape[1]
+    seen = stamp[i, j, 1]
+    out = 1 if seen < 0 else 0
+    for a, b in ti.static(ti.ndrange((-1, 2), (-1, 2))):
+        if ti.static(a != 0 or b != 0):
+            ni = i + a
+            nj = j + b
+            if 0 <= ni < h and 0 <= nj < w:
+                if labels[ni, nj] == lab and stamp[ni, nj, 0] > seen:
+                    out = 1
+    return out
+
+
+@ti.kernel
+def sweep_regions_locked(
+    labels: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    seed: ti.types.ndarray(dtype=ti.u8, ndim=2),
+    gx: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    gy: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    slow: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    box: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    max_cycles: ti.i32,
+    tol: ti.f64,
+    u: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    cycles: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    stamp: ti.types.ndarray(dtype=ti.i32, ndim=3),
+):
+    """:func:`sweep_regions` with locking: the same sweeps, cycles and bits, but a pixel is evaluated only
+    when a neighbour of its label changed since its last evaluation (or never was): the local solution
+    reads nothing else, so the skipped evaluations would have given its value again and written nothing.
+
+    stamp : (H, W, 2) int32 work space: the visit count of each pixel's last change and last evaluation
+    (overwritten on the region pixels).
+    """
+    for r in range(box.shape[0]):
+        r0, r1, c0, c1 = box[r, 0], box[r, 1], box[r, 2], box[r, 3]
+        for i, j in ti.ndrange((r0, r1), (c0, c1)):
+            if labels[i, j] == r:
+                stamp[i, j, 0] = -2
+                stamp[i, j, 1] = -1
+                if seed[i, j] == 0:
+                    u[i, j] = ti.math.inf
+        n = 0
+        tick = 0
+        going = 1
+        while going == 1 and n < max_cycles:
+            change = 0.0
+            for s in range(4):
+                nr = r1 - r0
+                nc = c1 - c0
+                for a in range(nr):
+                    i = r0 + a if s % 2 == 0 else r1 - 1 - a
+                    for b in range(nc):
+                        j = c0 + b if s < 2 else c1 - 1 - b
+                        if labels[i, j] == r and seed[i, j] == 0:
+                            tick += 1
+                            if _stale(labels, stamp, i, j, r) == 1:
+                                stamp[i, j, 1] = tick
+                                v = _update(labels, gx, gy, slow, u, i, j, r)
+                                old = ti.cast(u[i, j], ti.f64)
+                                if v < old:
+                                    nv = ti.cast(v, ti.f32)
+                                    if nv < u[i, j]:
+                                        if old < ti.math.inf:
+                                            change = ti.max(change, old - v)
+                                        else:
+                                            change = ti.math.inf
+                                        u[i, j] = nv
+                                        stamp[i, j, 0] = tick
+            n += 1
+            if change <= tol:
+                going = 0
+        cycles[r] = n
+
+
 @ti.kernel
 def chord_field(
     labels: ti.types.ndarray(dtype=ti.i32, ndim=2),

@@ -262,3 +262,24 @@ def test_scallop_loop_brings_the_swept_scallop_within_h():
               gradient_xy=(d.gx, d.gy))
     assert np.array_equal(v.scallop, out[3].scallop, equal_nan=True)
     assert (v.max_scallop_mm, v.max_gouge_mm) == (m["max_scallop_mm"], m["max_gouge_mm"])
+
+
+def test_locked_sweeps_are_the_plain_sweeps_bit_for_bit():
+    # locking skips only evaluations whose inputs did not change: the same field and cycles on random
+    # regions, metrics and slownesses, and on a region pixel-for-pixel like a part's
+    rng = np.random.default_rng(11)
+    for trial in range(4):
+        h, w = 40 + 7 * trial, 53
+        labels = (np.add.outer(np.arange(h) // (9 + trial), np.arange(w) // 13) % 3).astype(np.int32)
+        labels[rng.random((h, w)) < 0.05] = -1
+        seed = rng.random((h, w)) < 0.02
+        seed[0, :] = True
+        u0 = np.where(seed, rng.uniform(0, 2.0, (h, w)), 0).astype(np.float32)
+        gx = rng.uniform(-1.5, 1.5, (h, w)).astype(np.float32)
+        gy = rng.uniform(-1.5, 1.5, (h, w)).astype(np.float32)
+        slow = rng.uniform(0.3, 2.0, (h, w)).astype(np.float32)
+        n = int(labels.max()) + 1
+        a, ca = eikonal.solve(labels, seed, u0, gx, gy, slow, n)
+        b, cb = eikonal.solve(labels, seed, u0, gx, gy, slow, n, locked=False)
+        assert np.array_equal(a, b) and np.array_equal(ca, cb)
+        assert np.isfinite(a[labels >= 0]).mean() > 0.5

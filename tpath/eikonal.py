@@ -18,7 +18,8 @@ How it is solved (Taichi kernels ``tpath.kernels.eikonal``):
    on planes and within (chord/rho)^2 of the geodesic on a curve of radius
    rho;
 2. elsewhere, the Gauss-Seidel fast-sweeping solution (8-neighbour stencil,
-   anisotropic triangle updates) on a grid of f x f blocks (about five
+   anisotropic triangle updates; with locking: a pixel is evaluated again only
+   when a neighbour changed since, the same bits in about half the time) on a grid of f x f blocks (about five
    blocks per flat step), its values fixed to step 1 in the boundary band,
    interpolated bilinearly to the pixels, and blended linearly with step 1
    over one step's width beyond the band.
@@ -97,8 +98,11 @@ def region_boxes(labels: np.ndarray, n: int) -> np.ndarray:
 
 
 def solve(labels: np.ndarray, seed: np.ndarray, u0: np.ndarray, gx: np.ndarray, gy: np.ndarray, slowness: np.ndarray,
-          n_regions: int, *, max_cycles: int = MAX_CYCLES, tol: float = TOLERANCE) -> tuple[np.ndarray, np.ndarray]:
-    """Fast sweeping of |grad_S u| = slowness on every region (``kernels.eikonal.sweep_regions``).
+          n_regions: int, *, max_cycles: int = MAX_CYCLES, tol: float = TOLERANCE,
+          locked: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Fast sweeping of |grad_S u| = slowness on every region (``kernels.eikonal.sweep_regions_locked``,
+    which skips the pixels none of whose neighbours changed since they were last evaluated, or
+    ``sweep_regions`` without that when not ``locked``: the same bits).
 
     labels : (H, W) int32 (-1 outside); seed : (H, W) bool, pixels whose value u0 is kept; u0 : (H, W)
     float32; gx, gy : (H, W) float32 Z-map gradient (mm/mm; finite on region pixels); slowness :
@@ -113,8 +117,12 @@ def solve(labels: np.ndarray, seed: np.ndarray, u0: np.ndarray, gx: np.ndarray, 
     cycles = np.zeros(max(1, int(n_regions)), dtype=np.int32)
     if n_regions:
         f32 = lambda a: np.ascontiguousarray(np.nan_to_num(a, nan=0.0), dtype=np.float32)  # noqa: E731
-        ke.sweep_regions(lab, mask_u8(seed), f32(gx), f32(gy), f32(slowness), region_boxes(lab, n_regions),
-                         int(max_cycles), float(tol), u, cycles)
+        args = (lab, mask_u8(seed), f32(gx), f32(gy), f32(slowness), region_boxes(lab, n_regions),
+                int(max_cycles), float(tol), u, cycles)
+        if locked:
+            ke.sweep_regions_locked(*args, np.empty(lab.shape + (2,), dtype=np.int32))
+        else:
+            ke.sweep_regions(*args)
     return u, cycles[: int(n_regions)]
 
 
