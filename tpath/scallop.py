@@ -151,14 +151,21 @@ def _split_segments(tp: Toolpath, radius_mm: float) -> tuple[np.ndarray, np.ndar
     return np.ascontiguousarray(seg[is_cut]), np.ascontiguousarray(seg[~is_cut])
 
 
-def _assess_with_links(zm: ZMap, cuts: np.ndarray, link_seg: np.ndarray, radius_mm: float, scallop_mm: float,
-                       step_mm: float, grad) -> VerifyResult:
-    """:func:`tpath.verify.assess` of the cutting moves' image ``cuts`` lowered by the links' capsules."""
-    from .verify import assess, sweep_segments
+def _with_links(zm: ZMap, cuts: np.ndarray, link_seg: np.ndarray, radius_mm: float) -> np.ndarray:
+    """The cutting moves' image ``cuts`` lowered by the links' capsules (a new image)."""
+    from .verify import sweep_segments
 
-    machined = sweep_segments(link_seg, radius_mm=radius_mm, origin_mm=zm.origin_mm, shape=zm.shape,
-                              resolution=zm.resolution, into=cuts)
-    return assess(zm, machined, scallop_mm=scallop_mm, step_mm=step_mm, gradient_xy=grad)
+    return sweep_segments(link_seg, radius_mm=radius_mm, origin_mm=zm.origin_mm, shape=zm.shape,
+                          resolution=zm.resolution, into=cuts)
+
+
+def _normal_scallop(zm: ZMap, machined: np.ndarray, interior: np.ndarray, cos_t: np.ndarray) -> tuple[np.ndarray, float]:
+    """The scallop along the normal ((H, W) float64 mm, -inf off the interior pixels a ball reaches) and its
+    largest value (NaN when there are none): what :func:`tpath.verify.assess` reports as max_scallop_mm."""
+    design = np.asarray(zm.z, dtype=np.float32)
+    inner = interior & np.asarray(zm.mask, dtype=bool) & np.isfinite(machined) & np.isfinite(design)
+    ns = np.where(inner, (machined - design) * cos_t, -np.inf)
+    return ns, float(ns.max()) if inner.any() else float("nan")
 
 
 def close_scallop(curves: CCCurves, tp: Toolpath, field: np.ndarray, regions: np.ndarray, zm: ZMap,
@@ -171,7 +178,7 @@ def close_scallop(curves: CCCurves, tp: Toolpath, field: np.ndarray, regions: np
     rounds_max = config.planner.scallop_rounds
     if config.planner.spacing == "paper" or rounds_max == 0 or not tp.n_points:
         return ScallopLoop(curves, tp, 0, 0, float("nan"))
-    from .verify import check, sweep_segments
+    from .verify import assess, check, sweep_segments
 
     h = config.tool.scallop_mm
     r = config.tool.radius_mm
@@ -182,12 +189,15 @@ def close_scallop(curves: CCCurves, tp: Toolpath, field: np.ndarray, regions: np
     # only their moves are swept into it), and the links, swept again onto it each round (relinking changes them)
     cut_seg, link_seg = _split_segments(tp, r)
     cuts = sweep_segments(cut_seg, radius_mm=r, origin_mm=zm.origin_mm, shape=zm.shape, resolution=zm.resolution)
-    v = _assess_with_links(zm, cuts, link_seg, r, h, config.tool.step_mm, grad)
+    v = assess(zm, _with_links(zm, cuts, link_seg, r), scallop_mm=h, step_mm=config.tool.step_mm, gradient_xy=grad)
     exact = True  # v is the exact sweep of tp (the same minima as one sweep of all its moves)
-    while v.max_scallop_mm > h and rounds < rounds_max:
+    worst = v.max_scallop_mm
+    normal_scallop = None
+    while worst > h and rounds < rounds_max:
         if cos_t is None:
             cos_t = 1.0 / np.sqrt(1.0 + diffs.gx.astype(np.float64) ** 2 + diffs.gy.astype(np.float64) ** 2)
-        normal_scallop = np.where(v.interior & np.isfinite(v.scallop), v.scallop * cos_t, -np.inf)
+        if normal_scallop is None:
+            normal_scallop = np.where(v.interior & np.isfinite(v.scallop), v.scallop * cos_t, -np.inf)
         extra = supplementary_curves(normal_scallop > h, normal_scallop, field, labels, regions["step_px"],
                                      zm, diffs, config)
         if extra is None or extra.n_curves == 0:
@@ -197,7 +207,7 @@ def close_scallop(curves: CCCurves, tp: Toolpath, field: np.ndarray, regions: np
         curves = merge_curves(curves, extra)
         tp = orient_and_link(curves, regions, zm, diffs, labels, config)
         log.debug("scallop round %d: %d supplementary curves (largest scallop was %.4f mm)", rounds,
-                  extra.n_curves, v.max_scallop_mm)
+                  extra.n_curves, worst)
         # the cutting moves the last path did not have (the supplementary curves; moves of a curve that
         # linking now lifts off a gouge): a cutting move the new path no longer has (its unlifted twin)
         # stays in ``cuts``, the only way this image can differ from the new path's own sweep
@@ -205,7 +215,7 @@ def close_scallop(curves: CCCurves, tp: Toolpath, field: np.ndarray, regions: np
         cuts = sweep_segments(new_segments(new_cut, cut_seg), radius_mm=r, origin_mm=zm.origin_mm, shape=zm.shape,
                               resolution=zm.resolution, into=cuts)
         cut_seg = new_cut
-        v = _assess_with_links(zm, cuts, link_seg, r, h, config.tool.step_mm, grad)
+        normal_scallop, worst = _normal_scallop(zm, _with_links(zm, cuts, link_seg, r), v.interior, cos_t)
         exact = False
     if not exact:  # the reported scallop (and the verification's) from one exact sweep of the final path
         v = check(zm, tp, radius_mm=r, scallop_mm=h, step_mm=config.tool.step_mm, gradient_xy=grad)
