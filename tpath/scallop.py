@@ -16,9 +16,10 @@ The sweep is kept in two parts: the image of the curves' cutting moves, to
 which a round sweeps only the moves it adds, and the links, swept onto it
 again each round since relinking changes them. A round's image then differs
 from the new path's own sweep only where linking lifts a curve's moves off a
-gouge (the unlifted moves stay in it); when the loop has added curves, one
-exact sweep of the final path gives the scallop it reports, and the
-verification stage reuses it.
+gouge (the unlifted moves stay in it), and by float rounding where a curve
+is now run the other way (its moves stay in it as first swept); when the
+loop has added curves, one exact sweep of the final path gives the scallop
+it reports, and the verification stage reuses it.
 """
 
 from __future__ import annotations
