@@ -135,3 +135,298 @@ def sweep_bands(
         while k < band_start[bnd + 1]:  # int64 index (a while loop: range() would be int32)
             _ball(centres, band_balls[k], radius, r2, x0, y0, res, machined, xs, ys, ra, rb, False)
             k += 1
+
+
+# -- the exact sweep: capsules ---------------------------------------------------------
+#: columns of a segment row (``tpath.verify.segments``): 0-5 the two ball centres A, B (mm), 6-7 the
+#: unit xy direction (ux, uy), 8 the xy length (mm), 9-10 sin and cos of the segment's elevation,
+#: 11-12 how far (mm) the gate reaches past A and past B for the end balls, 13-15 and 16-18 the
+#: outer directions u_in - u_out of the turns at A and at B (zero at a free end), 19-20 1 / ux and
+#: 1 / uy (0 where |ux|, |uy| <= 1e-12)
+SEG_COLUMNS = 21
+#: below this cos(elevation) a segment is treated as vertical: its capsule is its two end balls
+CMIN = 1.0e-7
+#: the gates' slack (mm) for rounding
+GATE_SLACK = 1.0e-6
+#: a pixel whose lowest point's foot lies this far (mm, in xy) inside its segment takes the
+#: cylinder's height without the end balls (they lie at least ~1e-9 mm higher there)
+SLAB_MARGIN = 1.0e-4
+
+
+@ti.func
+def capsule_value(g: ti.template(), px: ti.f64, py: ti.f64, radius: ti.f64, r2: ti.f64) -> ti.f64:
+    """Lowest point (mm) of the capsule of a segment (its row g, the ball swept along it) at (px, py); 2 EMPTY if it misses.
+
+    min(ball A, ball B, the cylinder's lower surface where the foot of its lowest point lies on
+    the segment): with s, d the coordinates of (px, py) - A along and across the xy direction,
+    a = sqrt(R^2 - d^2), the lowest cylinder point is A_z + sin * w / cos - a cos with
+    w = s - a sin in [0, L_xy] (its foot t = w / cos).
+    """
+    ax = g[0]
+    ay = g[1]
+    dx = px - ax
+    dy = py - ay
+    v = ti.cast(EMPTY, ti.f64) * 2.0
+    qa = dx * dx + dy * dy
+    if qa <= r2:
+        v = g[2] - ti.sqrt(r2 - qa)
+    dxb = px - g[3]
+    dyb = py - g[4]
+    qb = dxb * dxb + dyb * dyb
+    if qb <= r2:
+        v = ti.min(v, g[5] - ti.sqrt(r2 - qb))
+    c = g[10]
+    if c >= CMIN:
+        ux = g[6]
+        uy = g[7]
+        s = dx * ux + dy * uy
+        d = dy * ux - dx * uy
+        q = r2 - d * d
+        if q >= 0.0:
+            a = ti.sqrt(q)
+            sn = g[9]
+            w = s - a * sn
+            if w >= 0.0 and w <= g[8]:
+                v = ti.min(v, g[2] + sn * w / c - a * c)
+    return v
+
+
+@ti.func
+def _interval(lo: ti.f64, hi: ti.f64, off: ti.f64, slope: ti.f64, inv: ti.f64, a: ti.f64, b: ti.f64):
+    """Cut [lo, hi] to the x with a <= off + slope * x <= b, inv = 1 / slope (0 when |slope| <= 1e-12);
+    an empty cut leaves lo > hi."""
+    out_lo = lo
+    out_hi = hi
+    if inv != 0.0:
+        x1 = (a - off) * inv
+        x2 = (b - off) * inv
+        out_lo = ti.max(out_lo, ti.min(x1, x2))
+        out_hi = ti.min(out_hi, ti.max(x1, x2))
+    elif off < a or off > b:
+        out_lo = 1.0
+        out_hi = -1.0
+    return out_lo, out_hi
+
+
+@ti.func
+def _a_range(lo: ti.f64, hi: ti.f64, off: ti.f64, slope: ti.f64, r2: ti.f64):
+    """(min, max) of a = sqrt(max(0, R^2 - d^2)) over d = off + slope * x, x in [lo, hi]."""
+    d1 = off + slope * lo
+    d2 = off + slope * hi
+    dmin2 = ti.min(d1 * d1, d2 * d2)
+    if d1 * d2 <= 0.0:
+        dmin2 = 0.0
+    dmax2 = ti.max(d1 * d1, d2 * d2)
+    return ti.sqrt(ti.max(0.0, r2 - dmax2)), ti.sqrt(ti.max(0.0, r2 - dmin2))
+
+
+@ti.func
+def _outer(g: ti.template(), col: ti.template(), dx: ti.f64, dy: ti.f64, r2: ti.f64) -> ti.i32:
+    """1 when the lowest point q of the end ball at (dx, dy) from it lies on the outer side of its
+    turn, q . n >= 0 with n = g[col:col + 3], g a segment row (a rounding's width of slack)."""
+    q = r2 - dx * dx - dy * dy
+    out = 0
+    if q >= 0.0:
+        if dx * g[col] + dy * g[col + 1] - ti.sqrt(q) * g[col + 2] >= -1.0e-9:
+            out = 1
+    return out
+
+
+@ti.func
+def _span(g: ti.template(), radius: ti.f64, r2: ti.f64, off_s: ti.f64, slope_s: ti.f64, inv_s: ti.f64,
+          off_d: ti.f64, slope_d: ti.f64, inv_d: ti.f64, lim: ti.f64):
+    """The range of a free coordinate t (mm from A along a row or a column) where the gate of
+    segment k may hold, with s = off_s + slope_s t and d = off_d + slope_d t (inv_* their
+    reciprocals, 0 for a zero slope), with twice the slack."""
+    lxy = g[8]
+    sn = g[9]
+    e = ti.max(g[11], g[12])
+    v0 = -e - 2.0 * GATE_SLACK
+    v1 = lxy + e + 2.0 * GATE_SLACK
+    rr = radius + 2.0 * GATE_SLACK
+    lo, hi = _interval(-lim, lim, off_d, slope_d, inv_d, -rr, rr)
+    lo, hi = _interval(lo, hi, off_s, slope_s, inv_s, v0 + ti.min(0.0, radius * sn), v1 + ti.max(0.0, radius * sn))
+    if lo <= hi and radius * ti.abs(sn) > GATE_SLACK:  # a climbing segment: with the range of a over that span
+        a_lo, a_hi = _a_range(lo, hi, off_d, slope_d, r2)
+        lo, hi = _interval(lo, hi, off_s, slope_s, inv_s, v0 + ti.min(a_lo * sn, a_hi * sn),
+                           v1 + ti.max(a_lo * sn, a_hi * sn))
+    return lo, hi
+
+
+@ti.func
+def _pixel(g: ti.template(), iy: ti.i32, ix: ti.i32, radius: ti.f64, r2: ti.f64,
+           machined: ti.template(), xs: ti.template(), ys: ti.template(), atomic: ti.template()):
+    """Lower pixel (iy, ix) by the capsule of segment k if the pixel is in its gate."""
+    ux = g[6]
+    uy = g[7]
+    lxy = g[8]
+    dx = xs[ix] - g[0]
+    dy = ys[iy] - g[1]
+    d = dy * ux - dx * uy
+    q = r2 - d * d
+    if q >= -2.0 * GATE_SLACK * radius:
+        a = ti.sqrt(ti.max(q, 0.0))
+        m = machined[iy, ix]
+        if ti.min(g[2], g[5]) - a < ti.cast(m, ti.f64):  # else the capsule lies above m here
+            ws = dx * ux + dy * uy - a * g[9]
+            inside = ws >= -GATE_SLACK and ws <= lxy + GATE_SLACK
+            if not inside:
+                e = ti.max(g[11], g[12]) + GATE_SLACK
+                if ws >= -e and ws <= lxy + e:
+                    inside = _outer(g, 13, dx, dy, r2) == 1 or _outer(g, 16, xs[ix] - g[3], ys[iy] - g[4], r2) == 1
+            if inside:
+                vd = 0.0
+                c = g[10]
+                if c >= CMIN and q >= 0.0 and ws > SLAB_MARGIN and ws < lxy - SLAB_MARGIN:
+                    # the lowest point's foot is well inside: the capsule's lowest is its cylinder's,
+                    # capsule_value's expression (the end balls lie higher by more than rounding)
+                    vd = g[2] + g[9] * ws / c - a * c
+                else:
+                    vd = capsule_value(g, xs[ix], ys[iy], radius, r2)
+                v = ti.cast(vd, ti.f32)
+                if v < m:
+                    if ti.static(atomic):
+                        ti.atomic_min(machined[iy, ix], v)
+                    else:
+                        machined[iy, ix] = v
+
+
+@ti.func
+def _clip_index(t: ti.f64, o: ti.f64, res: ti.f64, n: ti.i32, up: ti.i32) -> ti.i32:
+    """Index of the first (up = 1) or last (up = 0) pixel centre at or past / before coordinate t (mm)."""
+    f = (t - o) * res - 0.5
+    g = ti.floor(f)
+    if up == 1:
+        g = ti.ceil(f)
+    return ti.cast(ti.max(-1.0, ti.min(ti.cast(n, ti.f64), g)), ti.i32)
+
+
+@ti.func
+def row_major(ux: ti.f64, uy: ti.f64) -> ti.i32:
+    """1 when a segment of xy direction (ux, uy) goes by rows (it runs at least as much along x), else by columns.
+
+    ``tpath.verify`` bins the first kind by bands of rows, the second by bands of columns."""
+    out = 0
+    if ti.abs(ux) >= ti.abs(uy):
+        out = 1
+    return out
+
+
+@ti.func
+def _capsule(seg: ti.template(), k: ti.i32, radius: ti.f64, r2: ti.f64, x0: ti.f64, y0: ti.f64, res: ti.f64,
+             machined: ti.template(), xs: ti.template(), ys: ti.template(), ra: ti.i32, rb: ti.i32,
+             ca: ti.i32, cb: ti.i32, atomic: ti.template()):
+    """Lower ``machined`` by the capsule of segment k on the pixels of its gate, rows ra..rb, columns ca..cb.
+
+    The gate (``tpath.verify.segments``): d^2 <= R^2 and w = s - a sin in [0, L_xy], or in
+    [-E, L_xy + E], E = max(E_A, E_B), with the lowest point of an end ball on the outer side of
+    that end's turn (all with GATE_SLACK): the pixels where this capsule can be the lowest of the
+    path's. The pixels go by lines along the segment's main axis (rows when it runs more along
+    x, columns otherwise), on each line only where s = w + a sin can reach the gate for the
+    range of a there; a pixel whose capsule cannot go below the image (its lowest end minus a)
+    is skipped.
+    """
+    h = machined.shape[0]
+    w = machined.shape[1]
+    g = ti.Vector([seg[k, j] for j in ti.static(range(SEG_COLUMNS))], dt=ti.f64)  # the segment's row, in registers
+    ax = g[0]
+    ay = g[1]
+    ux = g[6]
+    uy = g[7]
+    lim = 4.0 * radius + g[8]
+    r_lo = ti.max(ra, _clip_index(ti.min(ay, g[4]) - radius, y0, res, h, 1) - 1)
+    r_hi = ti.min(rb, _clip_index(ti.max(ay, g[4]) + radius, y0, res, h, 0) + 1)
+    c_lo = ti.max(ca, _clip_index(ti.min(ax, g[3]) - radius, x0, res, w, 1) - 1)
+    c_hi = ti.min(cb, _clip_index(ti.max(ax, g[3]) + radius, x0, res, w, 0) + 1)
+    if row_major(ux, uy):  # rows: dx free
+        for iy in range(r_lo, r_hi + 1):
+            dy = ys[iy] - ay
+            lo, hi = _span(g, radius, r2, dy * uy, ux, g[19], dy * ux, -uy, -g[20], lim)
+            if lo <= hi:
+                i_lo = ti.max(c_lo, _clip_index(ax + lo, x0, res, w, 1))
+                i_hi = ti.min(c_hi, _clip_index(ax + hi, x0, res, w, 0))
+                for ix in range(i_lo, i_hi + 1):
+                    _pixel(g, iy, ix, radius, r2, machined, xs, ys, atomic)
+    else:  # columns: dy free
+        for ix in range(c_lo, c_hi + 1):
+            dx = xs[ix] - ax
+            lo, hi = _span(g, radius, r2, dx * ux, uy, g[20], -dx * uy, ux, g[19], lim)
+            if lo <= hi:
+                i_lo = ti.max(r_lo, _clip_index(ay + lo, y0, res, h, 1))
+                i_hi = ti.min(r_hi, _clip_index(ay + hi, y0, res, h, 0))
+                for iy in range(i_lo, i_hi + 1):
+                    _pixel(g, iy, ix, radius, r2, machined, xs, ys, atomic)
+
+
+@ti.kernel
+def sweep_capsules(
+    seg: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    radius: ti.f64,
+    x0: ti.f64,
+    y0: ti.f64,
+    res: ti.f64,
+    machined: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    xs: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    ys: ti.types.ndarray(dtype=ti.f64, ndim=1),
+):
+    """Lower ``machined`` (H, W) float32 mm by the capsule of every segment of ``seg`` (N, SEG_COLUMNS) float64.
+
+    A thread per segment, atomic minima (the GPU's kernel). xs (W,), ys (H,) float64 scratch for
+    the pixel centres. Each pixel gets min over the segments whose gate holds it of
+    :func:`capsule_value`, rounded once to float32.
+    """
+    h = machined.shape[0]
+    r2 = radius * radius
+    fill_centres(xs, ys, x0, y0, res)
+    for k in range(seg.shape[0]):
+        _capsule(seg, k, radius, r2, x0, y0, res, machined, xs, ys, 0, h - 1, 0, machined.shape[1] - 1, True)
+
+
+@ti.kernel
+def sweep_capsule_bands(
+    seg: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    radius: ti.f64,
+    x0: ti.f64,
+    y0: ti.f64,
+    res: ti.f64,
+    machined: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    xs: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    ys: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    band_rows: ti.i32,
+    row_start: ti.types.ndarray(dtype=ti.i64, ndim=1),
+    row_segs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    col_start: ti.types.ndarray(dtype=ti.i64, ndim=1),
+    col_segs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    rep: ti.i32,
+):
+    """:func:`sweep_capsules` by bands, each band in one thread: no atomics.
+
+    First the segments that go by rows (``row_major``), a thread per band of ``band_rows`` rows
+    (row_start (n_row_bands + 1,) int64 and row_segs: the segments whose rows may reach each
+    band), then those that go by columns, a thread per band of ``band_rows`` columns (col_start,
+    col_segs). rep : ``tpath.runtime.loop_rep()``. The same image as :func:`sweep_capsules`.
+    """
+    h = machined.shape[0]
+    w = machined.shape[1]
+    r2 = radius * radius
+    fill_centres(xs, ys, x0, y0, res)
+    for t in range((row_start.shape[0] - 1) * rep):
+        if t % rep != 0:
+            continue
+        bnd = t // rep
+        ra = bnd * band_rows
+        rb = ti.min(ra + band_rows, h) - 1
+        k = row_start[bnd]
+        while k < row_start[bnd + 1]:
+            _capsule(seg, row_segs[k], radius, r2, x0, y0, res, machined, xs, ys, ra, rb, 0, w - 1, False)
+            k += 1
+    for t in range((col_start.shape[0] - 1) * rep):
+        if t % rep != 0:
+            continue
+        bnd = t // rep
+        ca = bnd * band_rows
+        cb = ti.min(ca + band_rows, w) - 1
+        k = col_start[bnd]
+        while k < col_start[bnd + 1]:
+            _capsule(seg, col_segs[k], radius, r2, x0, y0, res, machined, xs, ys, 0, h - 1, ca, cb, False)
+            k += 1

@@ -114,6 +114,11 @@ class PlannerConfig:
     #: a move whose swept ball enters the Z-map deeper than this gets points inserted (mm); a path that
     #: still gouges deeper fails its part
     gouge_tolerance_mm: float = 0.005
+    #: side step between CC curves: "paper" (Eq. 8, each region's steepest inclination) or
+    #: "iso-scallop" (level sets of the surface eikonal field of the local scallop-limited step)
+    spacing: str = "iso-scallop"
+    #: rounds of supplementary curves where the ball sweep finds a scallop above h (iso-scallop; 0 = off)
+    scallop_rounds: int = 3
 
     def __post_init__(self) -> None:
         _positive("planner.epsilon_rad", self.epsilon_rad)
@@ -137,6 +142,10 @@ class PlannerConfig:
         if self.crease_angle_rad >= math.pi / 2:
             raise ConfigError(f"planner.crease_angle_rad: expected below pi/2, got {self.crease_angle_rad}")
         _positive("planner.smooth_theta_mm", self.smooth_theta_mm, allow_zero=True)
+        if self.spacing not in ("paper", "iso-scallop"):
+            raise ConfigError(f"planner.spacing: expected 'paper' or 'iso-scallop', got {self.spacing!r}")
+        if isinstance(self.scallop_rounds, bool) or not isinstance(self.scallop_rounds, int) or self.scallop_rounds < 0:
+            raise ConfigError(f"planner.scallop_rounds: expected an integer >= 0, got {self.scallop_rounds!r}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -219,13 +228,17 @@ class EvaluationConfig:
     #: constant lead angle of the iso-planar benchmarks along the feed (deg);
     #: 10 deg keeps the ball's dead centre (zero cutting speed) off the surface
     lead_angle_deg: float = 10.0
-    #: ball positions are sampled along each move at most this far apart (px)
+    #: ball positions are sampled along each move at most this far apart (px; sweep_method "balls")
     sweep_spacing_px: float = 0.5
+    #: "capsules": the exact sweep of the ball along every move; "balls": balls sampled sweep_spacing_px apart
+    sweep_method: str = "capsules"
 
     def __post_init__(self) -> None:
         if not -60.0 <= self.lead_angle_deg <= 60.0:
             raise ConfigError(f"evaluation.lead_angle_deg: expected -60..60, got {self.lead_angle_deg}")
         _positive("evaluation.sweep_spacing_px", self.sweep_spacing_px)
+        if self.sweep_method not in ("capsules", "balls"):
+            raise ConfigError(f"evaluation.sweep_method: expected 'capsules' or 'balls', got {self.sweep_method!r}")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -26,7 +26,7 @@ import numpy as np
 from . import runtime
 from .runtime import utc_now
 from .config import Config
-from .curves import cc_curves, region_field
+from .curves import cc_curves, spacing_field
 from .distance import distance_field
 from .errors import PlanningError, ProjectabilityError, TpathError
 from .inclination import Differentials, differentials
@@ -36,9 +36,11 @@ from .orientation import orient_curves
 from .projectability import analyse
 from .regions import partition, projected_step_px, smooth_theta
 from .stepover import region_curvature, steps_for
+from .scallop import close_scallop
 from .result import Benchmark, ImageResult, PartResult
 from .surface import Surface, load, orient_open_surface
 from .toolpath import CUT, LINK, RAPID, Toolpath
+from .verify import VerifyResult
 from .zmap import LANE_COLUMNS, ZMap, contiguous, cropped, image_shape, zmap
 
 log = logging.getLogger(__name__)
@@ -107,11 +109,22 @@ def path_metrics(tp: Toolpath, config: Config) -> dict[str, Any]:
 
 
 def _verify(zm: ZMap, diffs: Differentials, tp: Toolpath, config: Config,
-            reference: np.ndarray | None = None) -> tuple[dict[str, float], np.ndarray | None]:
+            reference: np.ndarray | None = None,
+            swept: VerifyResult | None = None) -> tuple[dict[str, float], np.ndarray | None]:
     """Ball-sweep check of a path; the interior is the mask one flat step ds away from the border; the
-    scallop is measured against ``reference`` (the reachable surface) when given."""
-    from .verify import check
+    scallop is measured against ``reference`` (the reachable surface) when given.
 
+    ``swept``: a check of this same path made on a grid that ``zm`` is the first columns of (the scallop
+    loop's last one, on the widened planning Z-map); with the exact sweep its machined image, cut to
+    ``zm``'s width, is assessed instead of sweeping the path again (the same pixels, the same numbers).
+    """
+    from .verify import assess, check
+
+    if swept is not None and config.evaluation.sweep_method == "capsules":
+        v = assess(zm, np.ascontiguousarray(swept.machined[:, : zm.shape[1]]), scallop_mm=config.tool.scallop_mm,
+                   step_mm=config.tool.step_mm, gradient_xy=(diffs.gx, diffs.gy), n_balls=swept.n_balls,
+                   n_segments=swept.n_segments, reference=reference)
+        return {"max_scallop_mm": float(v.max_scallop_mm), "max_gouge_mm": float(v.max_gouge_mm)}, v.scallop
     v = check(
         zm,
         tp,
@@ -121,6 +134,7 @@ def _verify(zm: ZMap, diffs: Differentials, tp: Toolpath, config: Config,
         spacing_px=config.evaluation.sweep_spacing_px,
         gradient_xy=(diffs.gx, diffs.gy),
         reference=reference,
+        method=config.evaluation.sweep_method,
     )
     return {"max_scallop_mm": float(v.max_scallop_mm), "max_gouge_mm": float(v.max_gouge_mm)}, v.scallop
 
@@ -221,7 +235,8 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
             regions["step_px"] = projected_step_px(steps, regions["theta_max_rad"], zm.resolution)
             step_all = float(steps.min())
     with stages("distance"):
-        field = region_field(labels)
+        field, regions["step_px"] = spacing_field(zm, diffs, labels, regions["step_px"], spacing=config.planner.spacing,
+                                                  radius_mm=config.tool.radius_mm, scallop_mm=config.tool.scallop_mm)
     with stages("contours"):
         curves = cc_curves(
             zm,
@@ -240,6 +255,14 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
         )
     with stages("linking"):
         tp = link_toolpath(curves, gamma, regions["beta_rad"], regions["step_px"], zm, diffs, labels, config)
+    with stages("scallop"):
+        loop = close_scallop(curves, tp, field, regions, zm, diffs, labels, config)
+        curves, tp = loop.curves, loop.toolpath
+        if loop.supplementary_curves:
+            regions["n_curves"] = np.bincount(curves.region, minlength=len(regions))[: len(regions)]
+        if loop.max_scallop_mm > config.tool.scallop_mm:
+            warnings.append(f"a scallop of {loop.max_scallop_mm:.3f} mm above h = {config.tool.scallop_mm:g} mm remains "
+                            f"after {loop.rounds} rounds of supplementary curves")
     if not np.any(tp.move == CUT):
         b = surface.bounds_mm
         raise PlanningError(
@@ -262,6 +285,9 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
             uncovered_area_mm2=float(curves.uncovered_px) / zm.resolution**2,
             max_scallop_mm=math.nan,
             max_gouge_mm=math.nan,
+            spacing=config.planner.spacing,
+            scallop_rounds=int(loop.rounds),
+            supplementary_curves=int(loop.supplementary_curves),
         )
         warnings.extend(limit_violations(tp.machine, config.machine))
     benchmarks: dict[str, Benchmark] = {}
@@ -281,7 +307,7 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
             reach_surface, residual = rc.surface, rc.residual
             metrics.update(residual_area_mm2=rc.residual_area_mm2, max_residual_mm=rc.max_residual_mm)
         with stages("verify"):
-            vm, scallop = _verify(zm_spec, diffs_spec, tp, config, reach_surface)
+            vm, scallop = _verify(zm_spec, diffs_spec, tp, config, reach_surface, swept=loop.check)
             metrics.update(vm)
     if config.evaluation.benchmarks:
         from .isoplanar import isoplanar

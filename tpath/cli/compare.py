@@ -151,7 +151,10 @@ def compare_command(
             sc = r.get("max_scallop_mm")
             over = sc is not None and math.isfinite(sc) and sc > r.get("h_mm", math.nan)  # NaN h: no mark
             n_over += over
-            cells = [part, name, f(r.get("path_length_mm")), f(tm), rel, f(r.get("b_travel_deg")),
+            sp = r.get("spacing")
+            sp = sp.decode() if isinstance(sp, bytes) else sp
+            label = f"{name} ({sp})" if name == "region" and sp else name
+            cells = [part, label, f(r.get("path_length_mm")), f(tm), rel, f(r.get("b_travel_deg")),
                      f(r.get("c_travel_deg")), f(sc, 3) + (" *" if over else ""), f(r.get("max_gouge_mm"), 4)]
             if lcnc:
                 lt, lbase = r.get("linuxcnc_time_s"), paths.get("region", {}).get("linuxcnc_time_s")

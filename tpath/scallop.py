@@ -1,0 +1,223 @@
+"""The closed loop on the scallop: supplementary CC curves where the ball sweep finds more than h.
+
+After the CC curves are lifted, oriented and linked, the path is swept with
+the ball (``tpath.verify.check``) and every blob of interior pixels whose
+scallop, along the normal, exceeds h gets a supplementary curve: the level
+set of the spacing field through the blob's worst pixel, confined to the
+blob's neighbourhood (half a step around it) inside that pixel's region.
+On a medial-axis corner of the level sets this is a short arc between the
+two passes; on a C0 crease or a region boundary, where the worst pixel lies
+on the boundary, it is a pass along the crease on that flank (the level is
+at least a tenth of a step). The curves join the others, all are oriented
+and linked again, and the loop repeats until no blob exceeds h or
+``planner.scallop_rounds`` rounds have added curves.
+
+The sweep is kept in two parts: the image of the curves' cutting moves, to
+which a round sweeps only the moves it adds, and the links, swept onto it
+again each round since relinking changes them. A round's image then differs
+from the new path's own sweep only where linking lifts a curve's moves off a
+gouge (the unlifted moves stay in it), and by float rounding where a curve
+is now run the other way (its moves stay in it as first swept); when the
+loop has added curves, one exact sweep of the final path gives the scallop
+it reports, and the verification stage reuses it.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from .arrays import concat_ranges
+from .config import Config
+from .contours import extract_levels
+from .curves import CCCurves, lift_curves
+from .distance import nearest_seed
+from .inclination import Differentials
+from .islands import islands
+from .linking import link_toolpath
+from .orientation import orient_curves
+from .toolpath import CUT, LINK, Toolpath
+from .verify import VerifyResult
+from .zmap import ZMap
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class ScallopLoop:
+    """Outcome of :func:`close_scallop`: the final curves and path, the rounds that added curves,
+    the supplementary curves added, and the largest interior scallop (mm, along the normal) of the
+    last sweep (NaN when the loop did not run). ``check``: that last sweep's check
+    (:func:`tpath.verify.check`, the exact capsule sweep of ``toolpath`` itself on the planning
+    Z-map's grid), which the verification stage reuses; None when the loop did not run."""
+
+    curves: CCCurves
+    toolpath: Toolpath
+    rounds: int
+    supplementary_curves: int
+    max_scallop_mm: float
+    check: VerifyResult | None = None
+
+
+def orient_and_link(curves: CCCurves, regions: np.ndarray, zm: ZMap, diffs: Differentials, labels: np.ndarray,
+                    config: Config) -> Toolpath:
+    """Tool axes (C per point, B per region) and the linked path of a set of CC curves."""
+    beta_pt = np.repeat(regions["beta_rad"][curves.region], curves.count)
+    gamma = orient_curves(curves.normal, beta_pt, curves.start, curves.count, curves.closed,
+                          pole_tolerance=config.planner.pole_tolerance)
+    return link_toolpath(curves, gamma, regions["beta_rad"], regions["step_px"], zm, diffs, labels, config)
+
+
+def merge_curves(a: CCCurves, b: CCCurves) -> CCCurves:
+    """The curves of a and b in nesting order (region, level; a's before b's at a tie)."""
+    k = a.n_curves + b.n_curves
+    region = np.concatenate([a.region, b.region])
+    level = np.concatenate([a.level_px, b.level_px])
+    order = np.lexsort((np.arange(k), level, region))
+    start = np.concatenate([a.start, b.start + a.rows.shape[0]])[order]
+    count = np.concatenate([a.count, b.count])[order]
+    src = concat_ranges(start, count)
+    cat = lambda x, y: np.concatenate([x, y])[src]  # noqa: E731
+    new_start = np.cumsum(count) - count
+    return CCCurves(
+        rows=cat(a.rows, b.rows), cols=cat(a.cols, b.cols), xyz=cat(a.xyz, b.xyz), normal=cat(a.normal, b.normal),
+        start=new_start.astype(np.int64), count=count.astype(np.int64),
+        closed=np.concatenate([a.closed, b.closed])[order], level_px=level[order], region=region[order],
+        extra=np.concatenate([a.extra, b.extra])[order], uncovered_px=a.uncovered_px,
+    )
+
+
+def supplementary_curves(over: np.ndarray, scallop: np.ndarray, field: np.ndarray, labels: np.ndarray,
+                         step_px: np.ndarray, zm: ZMap, diffs: Differentials, config: Config) -> CCCurves | None:
+    """One supplementary curve set for the blobs of ``over`` ((H, W) bool), see the module docstring."""
+    from . import runtime
+    from .kernels import coverage
+
+    blobs, blob_value = islands(np.subtract(over, 1, dtype=np.int32))  # 0-based ids, -1 elsewhere
+    n = int(blob_value.size)
+    if n == 0:
+        return None
+    at = np.flatnonzero(blobs >= 0)
+    b_at = blobs.ravel()[at]
+    # each blob's worst pixel: the one of largest scallop (the first such pixel in row-major order)
+    sv = scallop.ravel()[at]
+    order = np.lexsort((at, -sv, b_at))
+    first = order[np.searchsorted(b_at[order], np.arange(n))]
+    worst = at[first]
+    blob_region = labels.ravel()[worst].astype(np.int64)
+    keep = blob_region >= 0
+    s = np.asarray(step_px, dtype=np.float64)[np.maximum(blob_region, 0)]
+    e = np.maximum(field.ravel()[worst].astype(np.float64), 0.1 * s)
+    reach = np.ascontiguousarray(np.where(keep, 0.5 * s + 1.0, 0.0))
+    dist, flat = nearest_seed(blobs >= 0, within=float(reach.max()) + 1.0)
+    ext = np.empty(labels.shape, dtype=np.int32)
+    runtime.ensure_init()
+    coverage.blob_reach(dist, flat, blobs, np.ascontiguousarray(labels, dtype=np.int32),
+                        np.maximum(blob_region, 0).astype(np.int32), reach, float(reach.max()), ext)
+    pl = extract_levels(field, ext, step_px=np.full(n, 1e12), offset_px=e)
+    if pl.start.shape[0] == 0:
+        return None
+    reg = blob_region[pl.label].astype(np.int32)
+    return lift_curves(zm, diffs, [(pl, reg, np.ones(pl.start.shape[0], dtype=bool))],
+                       chordal_tolerance_mm=config.planner.chordal_tolerance_mm)
+
+
+def new_segments(seg: np.ndarray, old: np.ndarray) -> np.ndarray:
+    """The rows of ``seg`` ((M, SEG_COLUMNS) float64, :func:`tpath.verify.segments`) whose ends A, B (in
+    either order) are not those of a row of ``old``: what a path adds to an earlier one."""
+    def key(a: np.ndarray) -> np.ndarray:
+        return np.ascontiguousarray(a, dtype=np.float64).view(np.dtype((np.void, 48))).ravel()
+
+    known = np.concatenate([key(old[:, 0:6]), key(old[:, [3, 4, 5, 0, 1, 2]])])
+    return np.ascontiguousarray(seg[~np.isin(key(seg[:, 0:6]), known)])
+
+
+def _split_segments(tp: Toolpath, radius_mm: float) -> tuple[np.ndarray, np.ndarray]:
+    """The capsule rows (:func:`tpath.verify.segments`) of a path's CUT moves and of its LINK moves.
+
+    The rows come from the whole path, so each carries the gate its neighbours give it; the sweep of
+    the two sets one onto the other has the minima of the sweep of all rows."""
+    from .verify import segments
+
+    seg = segments(tp.center, tp.move, radius_mm=radius_mm)
+    c = np.asarray(tp.center, dtype=np.float64)
+    mv = np.asarray(tp.move).reshape(-1)
+    swept = np.zeros(mv.shape[0], dtype=bool)  # the points segments() makes a row for, in its order
+    if mv.shape[0] > 1:
+        swept[1:] = ((mv[1:] == CUT) | (mv[1:] == LINK)) & np.isfinite(c[1:]).all(axis=1) \
+            & np.isfinite(c[:-1]).all(axis=1)
+    is_cut = mv[swept] == CUT
+    return np.ascontiguousarray(seg[is_cut]), np.ascontiguousarray(seg[~is_cut])
+
+
+def _with_links(zm: ZMap, cuts: np.ndarray, link_seg: np.ndarray, radius_mm: float) -> np.ndarray:
+    """The cutting moves' image ``cuts`` lowered by the links' capsules (a new image)."""
+    from .verify import sweep_segments
+
+    return sweep_segments(link_seg, radius_mm=radius_mm, origin_mm=zm.origin_mm, shape=zm.shape,
+                          resolution=zm.resolution, into=cuts)
+
+
+def _normal_scallop(zm: ZMap, machined: np.ndarray, interior: np.ndarray, cos_t: np.ndarray) -> tuple[np.ndarray, float]:
+    """The scallop along the normal ((H, W) float64 mm, -inf off the interior pixels a ball reaches) and its
+    largest value (NaN when there are none): what :func:`tpath.verify.assess` reports as max_scallop_mm."""
+    design = np.asarray(zm.z, dtype=np.float32)
+    inner = interior & np.asarray(zm.mask, dtype=bool) & np.isfinite(machined) & np.isfinite(design)
+    ns = np.where(inner, (machined - design) * cos_t, -np.inf)
+    return ns, float(ns.max()) if inner.any() else float("nan")
+
+
+def close_scallop(curves: CCCurves, tp: Toolpath, field: np.ndarray, regions: np.ndarray, zm: ZMap,
+                  diffs: Differentials, labels: np.ndarray, config: Config) -> ScallopLoop:
+    """Supplementary curves until the swept scallop is within h (see the module docstring).
+
+    Runs only for ``planner.spacing = "iso-scallop"`` and ``planner.scallop_rounds`` > 0; otherwise
+    the curves and path come back unchanged.
+    """
+    rounds_max = config.planner.scallop_rounds
+    if config.planner.spacing == "paper" or rounds_max == 0 or not tp.n_points:
+        return ScallopLoop(curves, tp, 0, 0, float("nan"))
+    from .verify import assess, check, sweep_segments
+
+    h = config.tool.scallop_mm
+    r = config.tool.radius_mm
+    grad = (diffs.gx, diffs.gy)
+    cos_t = None
+    rounds = added = 0
+    # the sweep in two parts: the curves' cutting moves, kept from round to round (a round adds curves and
+    # only their moves are swept into it), and the links, swept again onto it each round (relinking changes them)
+    cut_seg, link_seg = _split_segments(tp, r)
+    cuts = sweep_segments(cut_seg, radius_mm=r, origin_mm=zm.origin_mm, shape=zm.shape, resolution=zm.resolution)
+    v = assess(zm, _with_links(zm, cuts, link_seg, r), scallop_mm=h, step_mm=config.tool.step_mm, gradient_xy=grad)
+    exact = True  # v is the exact sweep of tp (the same minima as one sweep of all its moves)
+    worst = v.max_scallop_mm
+    normal_scallop = None
+    while worst > h and rounds < rounds_max:
+        if cos_t is None:
+            cos_t = 1.0 / np.sqrt(1.0 + diffs.gx.astype(np.float64) ** 2 + diffs.gy.astype(np.float64) ** 2)
+        if normal_scallop is None:
+            normal_scallop = np.where(v.interior & np.isfinite(v.scallop), v.scallop * cos_t, -np.inf)
+        extra = supplementary_curves(normal_scallop > h, normal_scallop, field, labels, regions["step_px"],
+                                     zm, diffs, config)
+        if extra is None or extra.n_curves == 0:
+            break
+        rounds += 1
+        added += extra.n_curves
+        curves = merge_curves(curves, extra)
+        tp = orient_and_link(curves, regions, zm, diffs, labels, config)
+        log.debug("scallop round %d: %d supplementary curves (largest scallop was %.4f mm)", rounds,
+                  extra.n_curves, worst)
+        # the cutting moves the last path did not have (the supplementary curves; moves of a curve that
+        # linking now lifts off a gouge): a cutting move the new path no longer has (its unlifted twin)
+        # stays in ``cuts``, the only way this image can differ from the new path's own sweep
+        new_cut, link_seg = _split_segments(tp, r)
+        cuts = sweep_segments(new_segments(new_cut, cut_seg), radius_mm=r, origin_mm=zm.origin_mm, shape=zm.shape,
+                              resolution=zm.resolution, into=cuts)
+        cut_seg = new_cut
+        normal_scallop, worst = _normal_scallop(zm, _with_links(zm, cuts, link_seg, r), v.interior, cos_t)
+        exact = False
+    if not exact:  # the reported scallop (and the verification's) from one exact sweep of the final path
+        v = check(zm, tp, radius_mm=r, scallop_mm=h, step_mm=config.tool.step_mm, gradient_xy=grad)
+    return ScallopLoop(curves, tp, rounds, added, float(v.max_scallop_mm), v)
