@@ -213,6 +213,7 @@ def _hash(tp):
 
 def test_paper_spacing_is_todays_path():
     # the tool path of the bundled convex part with spacing = "paper", as it was before the iso-scallop spacing
+    # (its curves and linking), thinned to the planner's tolerances and chord-refined as every path now is
     from tpath.pipeline import plan
     from tpath.surface import load
 
@@ -220,7 +221,7 @@ def test_paper_spacing_is_todays_path():
     cfg = dataclasses.replace(c, planner=dataclasses.replace(c.planner, spacing="paper"),
                               evaluation=dataclasses.replace(c.evaluation, verify=False, benchmarks=False))
     r = plan(load(Path(__file__).resolve().parents[1] / "datasets" / "convex.stl", name="convex"), cfg)
-    assert _hash(r.toolpath) == "c89158ac58a35bf5eeef78cd8fbf1616f40c1cefca712ac96745c0fae6789eaa"
+    assert _hash(r.toolpath) == "2428be0097b3cb001e745bc5938cbff5b8f11f9363a2600c6cd6e6ea0d3736d6"
     assert r.metrics["spacing"] == "paper" and r.metrics["scallop_rounds"] == 0
 
 
