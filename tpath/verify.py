@@ -90,6 +90,19 @@ class VerifyResult:
         return not (self.max_scallop_mm > self.scallop_limit_mm)
 
 
+
+def _swept_moves(center: np.ndarray, move: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Ball centres as (N, 3) contiguous float64 mm, and (N,) bool: point i >= 1 ends a swept move
+    (CUT or LINK; rapids are in the air)."""
+    c = np.ascontiguousarray(center, dtype=np.float64).reshape(-1, 3)
+    mv = np.asarray(move).reshape(-1)
+    if mv.shape[0] != c.shape[0]:
+        raise ValueError(f"center and move: expected the same length, got {c.shape[0]} and {mv.shape[0]}")
+    swept = np.zeros(c.shape[0], dtype=bool)
+    if c.shape[0] > 1:
+        swept[1:] = (mv[1:] == CUT) | (mv[1:] == LINK)
+    return c, swept
+
 def ball_centres(center: np.ndarray, move: np.ndarray, *, max_step_mm: float) -> np.ndarray:
     """Ball centres sampled along the CUT and LINK moves of a path.
 
@@ -102,14 +115,7 @@ def ball_centres(center: np.ndarray, move: np.ndarray, *, max_step_mm: float) ->
     """
     if not max_step_mm > 0:
         raise ConfigError(f"sweep spacing: expected > 0 mm, got {max_step_mm!r}")
-    c = np.ascontiguousarray(center, dtype=np.float64).reshape(-1, 3)
-    mv = np.asarray(move).reshape(-1)
-    if mv.shape[0] != c.shape[0]:
-        raise ValueError(f"center and move: expected the same length, got {c.shape[0]} and {mv.shape[0]}")
-    n_pts = c.shape[0]
-    swept = np.zeros(n_pts, dtype=bool)
-    if n_pts > 1:
-        swept[1:] = (mv[1:] == CUT) | (mv[1:] == LINK)
+    c, swept = _swept_moves(center, move)
     seg = np.flatnonzero(swept)
     if seg.size == 0:
         return np.zeros((0, 3))
@@ -214,14 +220,7 @@ def segments(center: np.ndarray, move: np.ndarray, *, radius_mm: float) -> np.nd
 
     if not radius_mm > 0:
         raise ConfigError(f"tool.radius_mm: expected > 0, got {radius_mm!r}")
-    c = np.ascontiguousarray(center, dtype=np.float64).reshape(-1, 3)
-    mv = np.asarray(move).reshape(-1)
-    if mv.shape[0] != c.shape[0]:
-        raise ValueError(f"center and move: expected the same length, got {c.shape[0]} and {mv.shape[0]}")
-    n_pts = c.shape[0]
-    swept = np.zeros(n_pts, dtype=bool)
-    if n_pts > 1:
-        swept[1:] = (mv[1:] == CUT) | (mv[1:] == LINK)
+    c, swept = _swept_moves(center, move)
     swept[1:] &= np.isfinite(c[1:]).all(axis=1) & np.isfinite(c[:-1]).all(axis=1)
     seg = np.flatnonzero(swept)
     out = np.zeros((seg.size, ksweep.SEG_COLUMNS))
