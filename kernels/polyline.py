@@ -19,16 +19,22 @@ import taichi as ti
 
 
 @ti.func
-def point_segment_dist2(p: ti.types.vector(3, ti.f64), a: ti.types.vector(3, ti.f64),
-                        b: ti.types.vector(3, ti.f64)) -> ti.f64:
-    """Squared distance from p to the segment [a, b] (a == b allowed)."""
+def segment_param(p: ti.types.vector(3, ti.f64), a: ti.types.vector(3, ti.f64),
+                  b: ti.types.vector(3, ti.f64)) -> ti.f64:
+    """Parameter t in [0, 1] of p's projection on the segment [a, b] (0 when a == b)."""
     ab = b - a
-    ap = p - a
     den = ab.dot(ab)
     t = ti.cast(0.0, ti.f64)  # default_fp is f32: keep the parameter in float64
     if den > 0.0:
-        t = ti.min(ti.max(ap.dot(ab) / den, 0.0), 1.0)
-    dv = ap - t * ab
+        t = ti.min(ti.max((p - a).dot(ab) / den, 0.0), 1.0)
+    return t
+
+
+@ti.func
+def point_segment_dist2(p: ti.types.vector(3, ti.f64), a: ti.types.vector(3, ti.f64),
+                        b: ti.types.vector(3, ti.f64)) -> ti.f64:
+    """Squared distance from p to the segment [a, b] (a == b allowed)."""
+    dv = (p - a) - segment_param(p, a, b) * (b - a)
     return dv.dot(dv)
 
 

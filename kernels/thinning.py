@@ -20,6 +20,8 @@ the twin is ``tpath._reference.thin_runs_reference``.
 
 import taichi as ti
 
+from .polyline import _point, segment_param
+
 
 @ti.func
 def _axis(b: ti.f64, c: ti.f64) -> ti.types.vector(3, ti.f64):
@@ -30,16 +32,11 @@ def _axis(b: ti.f64, c: ti.f64) -> ti.types.vector(3, ti.f64):
 @ti.func
 def _ok(pts: ti.template(), bc: ti.template(), ia: ti.i64, ie: ti.i64, i: ti.i64, tol2: ti.f64,
         cos_tol: ti.f64) -> ti.i32:
-    pa = ti.Vector([pts[ia, 0], pts[ia, 1], pts[ia, 2]], ti.f64)
-    pe = ti.Vector([pts[ie, 0], pts[ie, 1], pts[ie, 2]], ti.f64)
-    p = ti.Vector([pts[i, 0], pts[i, 1], pts[i, 2]], ti.f64)
-    ab = pe - pa
-    ap = p - pa
-    den = ab.dot(ab)
-    t = ti.cast(0.0, ti.f64)
-    if den > 0.0:
-        t = ti.min(ti.max(ap.dot(ab) / den, 0.0), 1.0)
-    dv = ap - t * ab
+    pa = _point(pts, ia)
+    pe = _point(pts, ie)
+    p = _point(pts, i)
+    t = segment_param(p, pa, pe)
+    dv = (p - pa) - t * (pe - pa)
     good = 1
     if dv.dot(dv) > tol2:
         good = 0
