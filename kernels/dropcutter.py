@@ -14,7 +14,22 @@ B/2 x B/2 quarters of a block that passes, each on its own maximum: a
 ball that sits clear of the surface costs a few block tests instead of
 pi (R sigma)^2 pixel tests, and a ball tangent to a slope scans only the
 quarters near its contact (B even; ``quarter_max`` holds the quarters'
-maxima, ``block_max`` the blocks'). float64 arithmetic; checked on x64 (CPU).
+maxima, ``block_max`` the blocks'). The blocks are visited by super blocks
+of SUPER x SUPER blocks, each first tested on its own maximum the same way.
+
+Planes. Each ball comes with a hint, a unit normal n (the normal at its
+contact point, where the caller knows one). The ball's lower surface f is
+strongly convex (its Hessian is at least I / R), so at x0 = centre - R n
+it lies at least |x - x0|^2 / 2R above its tangent plane P there. Every
+tile (quarter, block, super block) keeps a plane L and the height dev that
+its surface pixels rise above L at most (``tile_planes``); since L - P is
+linear, its largest value on the tile is at a corner, and a tile where
+max(L - P) + dev stays below min |x - x0|^2 / 2R (plus the ball's rise so
+far) has no pixel that could lift the ball: it is skipped. The test only
+skips tiles that the pixel test would not take, so the result is the same
+bits for any hint (a hint with n_z below MIN_HINT_NZ, or NaN, turns it
+off); for a ball tangent to a smooth surface it leaves only the tiles
+around the contact. float64 arithmetic; checked on x64 (CPU).
 """
 
 import taichi as ti
@@ -23,6 +38,8 @@ from . import lanes as ln
 from .ball import fill_centres, may_exceed
 
 F16 = ti.types.vector(16, ti.f32)  # a 4 x 4 quarter's tile
+SUPER = 4  # blocks per side of a super block
+MIN_HINT_NZ = 0.05  # a hint normal flatter than this (or NaN) gives no tangent plane
 
 
 @ti.func
@@ -83,54 +100,124 @@ def _tile_may_reach(zv, xs: ti.template(), ys: ti.template(), a0: ti.i32, b0: ti
 
 
 @ti.func
-def _drop(xyz: ti.template(), zt: ti.template(), zt16: ti.template(), h: ti.i32, w: ti.i32, block_max: ti.template(),
-          quarter_max: ti.template(), block: ti.i32, x0: ti.f64, y0: ti.f64, res: ti.f64, radius: ti.f64,
-          z_out: ti.template(), pixel_out: ti.template(), xs: ti.template(), ys: ti.template(), lanes: ti.template()):
+def _plane_clear(plane: ti.template(), pi: ti.i32, pj: ti.i32, a0: ti.i32, b0: ti.i32, n: ti.i32, xs: ti.template(),
+                 ys: ti.template(), px: ti.f64, py: ti.f64, pz: ti.f64, gx: ti.f64, gy: ti.f64, inv2r: ti.f64,
+                 lift: ti.f64, eps: ti.f64) -> ti.i32:
+    """1 when no pixel of the n x n tile at (a0, b0) can reach the ball, by the tile's plane and the ball's
+    tangent plane (see the module docstring's "planes"): the tile's heights lie at most dev above its plane
+    L (``plane[pi, pj]`` = zc, a, b, dev at the tile's centre), the ball's lower surface at least
+    |x - x0|^2 / 2R above its tangent plane P at x0 = (px, py) (height pz, slopes gx, gy), raised by
+    ``lift`` (the ball's rise so far); L - P is linear, so its largest value on the tile is at a corner."""
+    xc = 0.5 * (xs[b0] + xs[b0 + n - 1])
+    hx = 0.5 * (xs[b0 + n - 1] - xs[b0])
+    yc = 0.5 * (ys[a0] + ys[a0 + n - 1])
+    hy = 0.5 * (ys[a0 + n - 1] - ys[a0])
+    zc = plane[pi, pj, 0]
+    out = 0
+    if zc > -1.0e30:
+        top = (zc - (pz + gx * (xc - px) + gy * (yc - py)) + ti.abs(plane[pi, pj, 1] - gx) * hx
+               + ti.abs(plane[pi, pj, 2] - gy) * hy + plane[pi, pj, 3])
+        dx = ti.max(0.0, ti.abs(px - xc) - hx)
+        dy = ti.max(0.0, ti.abs(py - yc) - hy)
+        if top + eps < (dx * dx + dy * dy) * inv2r + lift:
+            out = 1
+    else:
+        out = 1  # a tile with no surface pixel
+    return out
+
+
+@ti.func
+def _drop(xyz: ti.template(), hint: ti.template(), zt: ti.template(), zt16: ti.template(), h: ti.i32, w: ti.i32,
+          block_max: ti.template(), quarter_max: ti.template(), super_max: ti.template(), qplane: ti.template(),
+          bplane: ti.template(), splane: ti.template(), block: ti.i32, x0: ti.f64, y0: ti.f64, res: ti.f64,
+          radius: ti.f64, z_out: ti.template(), pixel_out: ti.template(), xs: ti.template(), ys: ti.template(),
+          lanes: ti.template()):
     """The body of ``drop`` and ``drop_lanes``: with ``lanes``, each quarter's tile (block 8: 4 x 4, one
     16-vector of ``zt16``) is tested in lanes before its pixels are."""
     bh = block_max.shape[0]
     bw = block_max.shape[1]
     k = ti.cast(radius * res, ti.i32) + 1
     half = block // 2
+    sup = SUPER * block
     r2 = radius * radius
+    inv2r = 0.5 / radius
     fill_centres(xs, ys, x0, y0, res)
     for i in range(xyz.shape[0]):
         cx = xyz[i, 0]
         cy = xyz[i, 1]
         best = xyz[i, 2]
+        best0 = best
         bi = -1
         bj = -1
+        # the ball's tangent plane at x0 = centre - R n (n the hint), when the hint is a usable normal
+        nz = hint[i, 2]
+        use = 0
+        px = ti.f64(0.0)
+        py = ti.f64(0.0)
+        pz = ti.f64(0.0)
+        gx = ti.f64(0.0)
+        gy = ti.f64(0.0)
+        eps = ti.f64(0.0)
+        if nz >= MIN_HINT_NZ:
+            use = 1
+            px = cx - radius * hint[i, 0]
+            py = cy - radius * hint[i, 1]
+            pz = best0 - radius * nz
+            gx = -hint[i, 0] / nz
+            gy = -hint[i, 1] / nz
+            eps = 1.0e-9 * (1.0 + ti.abs(pz) + (ti.abs(gx) + ti.abs(gy)) * radius)
         ci = ti.cast(ti.round((cy - y0) * res - 0.5), ti.i32)
         cj = ti.cast(ti.round((cx - x0) * res - 0.5), ti.i32)
         a0 = ti.max(0, ci - k) // block
         a1 = ti.min(h - 1, ci + k) // block
         b0 = ti.max(0, cj - k) // block
         b1 = ti.min(w - 1, cj + k) // block
-        for ba in range(a0, ti.min(bh, a1 + 1)):
-            for bb in range(b0, ti.min(bw, b1 + 1)):
-                if _may_reach(ba * block, bb * block, block, block_max[ba, bb], cx, cy, best, xs, ys, r2):
-                    # the block's four B/2 x B/2 quarters, each tested on its own maximum
-                    for q in range(4):
-                        qa = ba * 2 + q // 2
-                        qb = bb * 2 + q % 2
-                        a0_ = qa * half
-                        b0_ = qb * half
-                        if (a0_ < h and b0_ < w
-                                and _may_reach(a0_, b0_, half, quarter_max[qa, qb], cx, cy, best, xs, ys, r2)):
-                            go = 1
-                            if ti.static(lanes):
-                                go = _tile_may_reach(zt16[qa, qb], xs, ys, a0_, b0_, cx, cy, r2, best)
-                            if go != 0:  # the quarter's pixels in row-major order, from its tile
-                                for ta in range(half):
-                                    a = a0_ + ta
-                                    if a < h:
-                                        py = ys[a]
-                                        dy2 = (py - cy) * (py - cy)
-                                        for tb in range(half):
-                                            b = b0_ + tb
-                                            if b < w:
-                                                _pixel(zt[qa, qb, ta * half + tb], xs, a, b, cx, cy, dy2, r2, best,
-                                                       bi, bj)
+        for sa in range(a0 // SUPER, a1 // SUPER + 1):
+            for sb in range(b0 // SUPER, b1 // SUPER + 1):
+                go_s = _may_reach(sa * sup, sb * sup, sup, super_max[sa, sb], cx, cy, best, xs, ys, r2)
+                if go_s != 0 and use != 0:
+                    if _plane_clear(splane, sa, sb, sa * sup, sb * sup, sup, xs, ys, px, py, pz, gx, gy, inv2r,
+                                    best - best0, eps):
+                        go_s = 0
+                if go_s != 0:
+                    for ba in range(ti.max(a0, sa * SUPER), ti.min(ti.min(a1, sa * SUPER + SUPER - 1), bh - 1) + 1):
+                        for bb in range(ti.max(b0, sb * SUPER), ti.min(ti.min(b1, sb * SUPER + SUPER - 1), bw - 1) + 1):
+                            go_b = _may_reach(ba * block, bb * block, block, block_max[ba, bb], cx, cy, best, xs, ys,
+                                              r2)
+                            if go_b != 0 and use != 0:
+                                if _plane_clear(bplane, ba, bb, ba * block, bb * block, block, xs, ys, px, py, pz,
+                                                gx, gy, inv2r, best - best0, eps):
+                                    go_b = 0
+                            if go_b != 0:
+                                # the block's four B/2 x B/2 quarters, each tested on its own maximum
+                                for q in range(4):
+                                    qa = ba * 2 + q // 2
+                                    qb = bb * 2 + q % 2
+                                    a0_ = qa * half
+                                    b0_ = qb * half
+                                    go = 0
+                                    if (a0_ < h and b0_ < w
+                                            and _may_reach(a0_, b0_, half, quarter_max[qa, qb], cx, cy, best, xs, ys,
+                                                           r2)):
+                                        go = 1
+                                        if use != 0:
+                                            if _plane_clear(qplane, qa, qb, a0_, b0_, half, xs, ys, px, py, pz, gx,
+                                                            gy, inv2r, best - best0, eps):
+                                                go = 0
+                                    if ti.static(lanes):
+                                        if go != 0:
+                                            go = _tile_may_reach(zt16[qa, qb], xs, ys, a0_, b0_, cx, cy, r2, best)
+                                    if go != 0:  # the quarter's pixels in row-major order, from its tile
+                                        for ta in range(half):
+                                            a = a0_ + ta
+                                            if a < h:
+                                                py_ = ys[a]
+                                                dy2 = (py_ - cy) * (py_ - cy)
+                                                for tb in range(half):
+                                                    b = b0_ + tb
+                                                    if b < w:
+                                                        _pixel(zt[qa, qb, ta * half + tb], xs, a, b, cx, cy, dy2, r2,
+                                                               best, bi, bj)
         z_out[i] = best
         pixel_out[i, 0] = bi
         pixel_out[i, 1] = bj
@@ -139,11 +226,16 @@ def _drop(xyz: ti.template(), zt: ti.template(), zt16: ti.template(), h: ti.i32,
 @ti.kernel
 def drop(
     xyz: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    hint: ti.types.ndarray(dtype=ti.f64, ndim=2),
     zt: ti.types.ndarray(dtype=ti.f32, ndim=3),
     h: ti.i32,
     w: ti.i32,
     block_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
     quarter_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    super_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    qplane: ti.types.ndarray(dtype=ti.f64, ndim=3),
+    bplane: ti.types.ndarray(dtype=ti.f64, ndim=3),
+    splane: ti.types.ndarray(dtype=ti.f64, ndim=3),
     block: ti.i32,
     x0: ti.f64,
     y0: ti.f64,
@@ -162,18 +254,23 @@ def drop(
     pixel test looks its centre up instead of dividing by the resolution.
     Called inside ``tpath.runtime.kernel_settings()``, as ``drop_lanes``.
     """
-    _drop(xyz, zt, zt, h, w, block_max, quarter_max, block, x0, y0, res, radius, z_out, pixel_out, xs, ys, False)
+    _drop(xyz, hint, zt, zt, h, w, block_max, quarter_max, super_max, qplane, bplane, splane, block, x0, y0, res, radius, z_out, pixel_out, xs, ys, False)
 
 
 @ti.kernel
 def drop_lanes(
     xyz: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    hint: ti.types.ndarray(dtype=ti.f64, ndim=2),
     zt: ti.types.ndarray(dtype=ti.f32, ndim=3),
     zt16: ti.types.ndarray(dtype=F16, ndim=2),
     h: ti.i32,
     w: ti.i32,
     block_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
     quarter_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    super_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    qplane: ti.types.ndarray(dtype=ti.f64, ndim=3),
+    bplane: ti.types.ndarray(dtype=ti.f64, ndim=3),
+    splane: ti.types.ndarray(dtype=ti.f64, ndim=3),
     block: ti.i32,
     x0: ti.f64,
     y0: ti.f64,
@@ -189,7 +286,7 @@ def drop_lanes(
     zt16 : zt's buffer as (QH, QW) 16-vectors (block 8; the buffer 64-byte
     aligned). Called inside ``tpath.runtime.kernel_settings(lanes=True)``.
     """
-    _drop(xyz, zt, zt16, h, w, block_max, quarter_max, block, x0, y0, res, radius, z_out, pixel_out, xs, ys, True)
+    _drop(xyz, hint, zt, zt16, h, w, block_max, quarter_max, super_max, qplane, bplane, splane, block, x0, y0, res, radius, z_out, pixel_out, xs, ys, True)
 
 
 @ti.kernel
@@ -235,3 +332,68 @@ def drop_grid(
                 ti.max(quarter_max[2 * bi, 2 * bj], quarter_max[2 * bi, 2 * bj + 1]),
                 ti.max(quarter_max[2 * bi + 1, 2 * bj], quarter_max[2 * bi + 1, 2 * bj + 1]),
             )
+
+
+@ti.kernel
+def tile_planes(
+    z: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    mask: ti.types.ndarray(dtype=ti.u8, ndim=2),
+    t: ti.i32,
+    res: ti.f64,
+    out: ti.types.ndarray(dtype=ti.f64, ndim=3),
+):
+    """Each t x t tile's plane for the drop-cutter's plane test: out[ti, tj] = (zc, a, b, dev).
+
+    A tile whose t^2 pixels are all on the mask (and inside the image) gets
+    its least-squares plane L = zc + a (x - xc) + b (y - yc) about the
+    centre (xc, yc) of its pixel centres (mm, mm/mm) and dev = the largest
+    z - L on it plus 1e-12 (1 + |zc|) mm; a tile with some surface pixels
+    the constant plane at its highest height (a = b = dev = 0); a tile with
+    none zc = -3e38. So every surface pixel of a tile lies at most dev above
+    its plane. z, mask : (H, W); out : (ceil(H/t), ceil(W/t), 4) float64.
+    """
+    h = z.shape[0]
+    w = z.shape[1]
+    half = 0.5 * ti.cast(t - 1, ti.f64)
+    s2 = ti.f64(0.0)
+    for k in range(t):
+        s2 += (ti.cast(k, ti.f64) - half) * (ti.cast(k, ti.f64) - half)
+    for p, q in ti.ndrange(out.shape[0], out.shape[1]):
+        n = 0
+        s = ti.f64(0.0)
+        su = ti.f64(0.0)
+        sv = ti.f64(0.0)
+        top = ti.f64(-3.0e38)
+        for a in range(t):
+            i = p * t + a
+            for b in range(t):
+                j = q * t + b
+                if i < h and j < w:
+                    if mask[i, j] != 0:
+                        zz = ti.cast(z[i, j], ti.f64)
+                        n += 1
+                        s += zz
+                        su += zz * (ti.cast(b, ti.f64) - half)
+                        sv += zz * (ti.cast(a, ti.f64) - half)
+                        top = ti.max(top, zz)
+        zc = ti.f64(-3.0e38)
+        ga = ti.f64(0.0)
+        gb = ti.f64(0.0)
+        dev = ti.f64(0.0)
+        if n == t * t:
+            zc = s / ti.cast(n, ti.f64)
+            ga = su / (ti.cast(t, ti.f64) * s2) * res
+            gb = sv / (ti.cast(t, ti.f64) * s2) * res
+            dev = -3.0e38
+            for a in range(t):
+                for b in range(t):
+                    zz = ti.cast(z[p * t + a, q * t + b], ti.f64)
+                    lin = zc + ga * (ti.cast(b, ti.f64) - half) / res + gb * (ti.cast(a, ti.f64) - half) / res
+                    dev = ti.max(dev, zz - lin)
+            dev += 1.0e-12 * (1.0 + ti.abs(zc))
+        elif n > 0:
+            zc = top
+        out[p, q, 0] = zc
+        out[p, q, 1] = ga
+        out[p, q, 2] = gb
+        out[p, q, 3] = dev

@@ -10,7 +10,7 @@ import tpath
 from conftest import grid_zmap
 from tpath.config import Config
 from tpath._reference import drop_centre_z, drop_grid_reference
-from tpath.gouge import BLOCK, _drop_grid, lift_gouges
+from tpath.gouge import BLOCK, _drop_grid, _drop_planes, lift_gouges
 from tpath.zmap import ZMap
 from tpath.surface import Surface
 
@@ -138,19 +138,29 @@ def test_drop_lanes_kernel_equals_one_pixel_kernel(seed):
               resolution=zm.resolution)
     zg, bmax, qmax, block = _drop_grid(zm)
     assert block == 8 and zg.shape[2] == 16 and zg.ctypes.data % 64 == 0
+    smax, qplane, bplane, splane = _drop_planes(zm)
     h = zm.z.shape[0]
+    nrm = normals(gx[ok], gy[ok])
+    hints = {"normal": np.ascontiguousarray(nrm / np.linalg.norm(nrm, axis=1, keepdims=True)),
+             "none": np.zeros_like(nrm),  # no tangent plane: every tile on its maxima alone
+             "random": rng.normal(size=nrm.shape) * [1.0, 1.0, 0.0] + [0.0, 0.0, 0.3]}  # any normal: still exact
+    hints["random"] = np.ascontiguousarray(hints["random"] / np.linalg.norm(hints["random"], axis=1, keepdims=True))
     out = []
     for lanes in (False, True):
-        zc, pix = np.empty(centre.shape[0]), np.empty((centre.shape[0], 2), np.int32)
-        xs, ys = np.empty(bmax.shape[1] * block), np.empty(bmax.shape[0] * block)
-        args = (h, w, bmax, qmax, block, zm.origin_mm[0], zm.origin_mm[1], zm.resolution, 1.0, zc, pix, xs, ys)
-        with runtime.kernel_settings(lanes=lanes):
-            if lanes:
-                dropcutter.drop_lanes(np.ascontiguousarray(centre), zg, zg, *args)
-            else:
-                dropcutter.drop(np.ascontiguousarray(centre), zg, *args)
-        out.append((zc, pix))
-    assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])
+        for hint in hints.values():
+            zc, pix = np.empty(centre.shape[0]), np.empty((centre.shape[0], 2), np.int32)
+            sup = block * dropcutter.SUPER
+            xs, ys = np.empty(smax.shape[1] * sup), np.empty(smax.shape[0] * sup)
+            args = (h, w, bmax, qmax, smax, qplane, bplane, splane, block, zm.origin_mm[0], zm.origin_mm[1],
+                    zm.resolution, 1.0, zc, pix, xs, ys)
+            with runtime.kernel_settings(lanes=lanes):
+                if lanes:
+                    dropcutter.drop_lanes(np.ascontiguousarray(centre), hint, zg, zg, *args)
+                else:
+                    dropcutter.drop(np.ascontiguousarray(centre), hint, zg, *args)
+            out.append((zc, pix))
+    for zc, pix in out[1:]:  # lanes or not, tangent planes or not: the same bits
+        assert np.array_equal(out[0][0], zc) and np.array_equal(out[0][1], pix)
     lifted = out[0][1][:, 0] >= 0
     assert 0 < lifted.sum() < lifted.size  # both kinds: balls left where they are and balls lifted
 

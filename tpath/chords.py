@@ -50,7 +50,7 @@ class ChordCheck:
 
 
 def chord_gouges(zm: ZMap, center: np.ndarray, seg: np.ndarray, *, radius_mm: float, tol_mm: float,
-                 spacing_px: float = 0.5) -> ChordCheck:
+                 spacing_px: float = 0.5, normal: np.ndarray | None = None) -> ChordCheck:
     """The moves among ``seg`` (indices of their end points, center[seg - 1] -> center[seg]) whose swept
     ball enters the Z-map by more than ``tol_mm``, each with its deepest sample.
 
@@ -58,6 +58,9 @@ def chord_gouges(zm: ZMap, center: np.ndarray, seg: np.ndarray, *, radius_mm: fl
     move, at most ``spacing_px / zm.resolution`` mm apart (3D distance, as the
     ball sweep's: the drop height may jump at a cliff in the Z-map, and a
     steep move beside one must be sampled along its length, not its plan).
+    normal : (N, 3) unit normals at the points (the balls' contact normals), or None; a sample's ball is
+    dropped with the normal interpolated between its move's ends as the drop-cutter's hint (its
+    tangent-plane test then skips the tiles far below; the result is the same with any hint).
     """
     seg = np.asarray(seg, dtype=np.int64)
     a, b = center[seg - 1], center[seg]
@@ -71,8 +74,14 @@ def chord_gouges(zm: ZMap, center: np.ndarray, seg: np.ndarray, *, radius_mm: fl
     if c.shape[0] == 0:
         return empty
     up = np.tile([0.0, 0.0, 1.0], (c.shape[0], 1))
+    hint = None
+    if normal is not None:
+        na, nb = normal[seg - 1], normal[seg]
+        hint = na[owner] + t[:, None] * (nb - na)[owner]
+        length_n = np.linalg.norm(hint, axis=1, keepdims=True)
+        hint = np.where(length_n > 1e-6, hint / np.maximum(length_n, 1e-300), [0.0, 0.0, 1.0])
     cc, nrm, k = lift_gouges(zm, c - radius_mm * up, up, np.ones(c.shape[0], dtype=bool), radius_mm=radius_mm,
-                             tol_mm=tol_mm)
+                             tol_mm=tol_mm, hint=hint)
     if k == 0:
         return empty
     depth = (cc[:, 2] + radius_mm * nrm[:, 2]) - c[:, 2]
@@ -113,7 +122,7 @@ def refine_chords(zm: ZMap, tp: Toolpath, config: Config, *, rounds: int = 12, s
     for r in range(rounds):
         if todo.size == 0:
             break
-        chk = chord_gouges(zm, cc + R * nrm, todo, radius_mm=R, tol_mm=tol, spacing_px=spacing_px)
+        chk = chord_gouges(zm, cc + R * nrm, todo, radius_mm=R, tol_mm=tol, spacing_px=spacing_px, normal=nrm)
         if chk.seg.size == 0:
             left = 0.0
             break

@@ -48,6 +48,36 @@ def _drop_grid(zm: ZMap) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     return grid
 
 
+def _drop_planes(zm: ZMap) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The drop-cutter's tile planes, once per Z-map (cached as :func:`_drop_grid`'s grid): super-block maxima
+    (SH, SW) float32 and the planes of the quarters, blocks and super blocks ((.., .., 4) float64,
+    ``kernels.dropcutter.tile_planes``), each tile padded to its level's grid."""
+    cached = getattr(zm, "_drop_planes_cache", None)
+    if cached is not None and cached[0] is zm.z and cached[1] is zm.mask:
+        return cached[2]
+    from . import runtime
+    from .kernels import dropcutter
+
+    _, bmax, qmax, block = _drop_grid(zm)
+    runtime.ensure_init()
+    sup = dropcutter.SUPER
+    bh, bw = bmax.shape
+    sh, sw = -(-bh // sup), -(-bw // sup)
+    pad = np.full((sh * sup, sw * sup), -3.0e38, dtype=np.float32)
+    pad[:bh, :bw] = bmax
+    smax = np.ascontiguousarray(pad.reshape(sh, sup, sw, sup).max(axis=(1, 3)))
+    z = np.ascontiguousarray(zm.z, dtype=np.float32)
+    m = mask_u8(zm.mask)
+    planes = []
+    for t, shape in ((block // 2, qmax.shape), (block, bmax.shape), (block * sup, smax.shape)):
+        out = np.empty((*shape, 4), dtype=np.float64)
+        dropcutter.tile_planes(z, m, t, float(zm.resolution), out)
+        planes.append(out)
+    result = (smax, planes[0], planes[1], planes[2])
+    zm._drop_planes_cache = (zm.z, zm.mask, result)  # type: ignore[attr-defined]
+    return result
+
+
 def surface_top(zm: ZMap) -> float:
     """The highest Z-map height on the mask (mm; 0 with no mask pixel), from the drop-cutter's block maxima.
 
@@ -59,7 +89,8 @@ def surface_top(zm: ZMap) -> float:
     return float(_drop_grid(zm)[1].max())
 
 
-def lift_gouges(zm: ZMap, cc: np.ndarray, normal: np.ndarray, sel: np.ndarray, *, radius_mm: float, tol_mm: float = 1e-6):
+def lift_gouges(zm: ZMap, cc: np.ndarray, normal: np.ndarray, sel: np.ndarray, *, radius_mm: float, tol_mm: float = 1e-6,
+                hint: np.ndarray | None = None):
     """Local gouge avoidance: lift each ball (centre cc + R n) to the drop-cutter height of the Z-map.
 
     Where the ball tangent at cc would enter the surface elsewhere (a concave
@@ -67,6 +98,10 @@ def lift_gouges(zm: ZMap, cc: np.ndarray, normal: np.ndarray, sel: np.ndarray, *
     and n become the touching point and the direction from it to the centre,
     so that center = cc + R n still holds. Returns cc, n and the number of
     lifted points.
+
+    hint : (len(sel selected), 3) normals the drop-cutter's tangent-plane test
+    uses instead of ``normal[sel]`` (the same result with any hint, only
+    faster the closer it is to the ball's contact normal).
     """
     from . import runtime
     from .kernels import dropcutter
@@ -77,19 +112,25 @@ def lift_gouges(zm: ZMap, cc: np.ndarray, normal: np.ndarray, sel: np.ndarray, *
         return cc, normal, 0
     centre = cc[idx] + radius_mm * normal[idx]
     z, bmax, qmax, block = _drop_grid(zm)
+    smax, qplane, bplane, splane = _drop_planes(zm)
+    # each ball's normal at its contact point: the kernel's tangent-plane test skips the tiles that lie
+    # below the ball's tangent plane there by more than the ball's own rise (an exact test, any unit n)
+    hint = np.asarray(normal[idx] if hint is None else hint, dtype=np.float64)
+    hint = np.ascontiguousarray(hint / np.maximum(np.linalg.norm(hint, axis=1, keepdims=True), 1e-300))
     zc = np.empty(idx.size)
     pix = np.empty((idx.size, 2), dtype=np.int32)
     start = np.ascontiguousarray(centre.copy())
     start[:, 2] += tol_mm  # only heights above the ball's own centre (plus tol) matter
-    xs, ys = np.empty(bmax.shape[1] * block), np.empty(bmax.shape[0] * block)  # pixel centres, filled by the kernel
+    sup = block * dropcutter.SUPER
+    xs, ys = np.empty(smax.shape[1] * sup), np.empty(smax.shape[0] * sup)  # pixel centres, filled by the kernel
     h, w = zm.z.shape
-    args = (h, w, bmax, qmax, block, zm.origin_mm[0], zm.origin_mm[1], zm.resolution, float(radius_mm), zc, pix, xs, ys)
+    args = (h, w, bmax, qmax, smax, qplane, bplane, splane, block, zm.origin_mm[0], zm.origin_mm[1], zm.resolution, float(radius_mm), zc, pix, xs, ys)
     if block == 8 and not runtime.is_gpu() and z.ctypes.data % 64 == 0:  # a quarter's tile is one 16-vector
         with runtime.kernel_settings(lanes=True):
-            dropcutter.drop_lanes(start, z, z, *args)  # the tiles, also as 16-vectors
+            dropcutter.drop_lanes(start, hint, z, z, *args)  # the tiles, also as 16-vectors
     else:
         with runtime.kernel_settings():  # as the lanes kernel: no fast math
-            dropcutter.drop(start, z, *args)
+            dropcutter.drop(start, hint, z, *args)
     lift = pix[:, 0] >= 0
     if not lift.any():
         return cc, normal, 0
