@@ -127,13 +127,13 @@ def _plane_clear(plane: ti.template(), pi: ti.i32, pj: ti.i32, a0: ti.i32, b0: t
 
 
 @ti.func
-def _drop(xyz: ti.template(), hint: ti.template(), zt: ti.template(), zt16: ti.template(), h: ti.i32, w: ti.i32,
-          block_max: ti.template(), quarter_max: ti.template(), super_max: ti.template(), qplane: ti.template(),
-          bplane: ti.template(), splane: ti.template(), block: ti.i32, x0: ti.f64, y0: ti.f64, res: ti.f64,
-          radius: ti.f64, z_out: ti.template(), pixel_out: ti.template(), xs: ti.template(), ys: ti.template(),
-          lanes: ti.template()):
-    """The body of ``drop`` and ``drop_lanes``: with ``lanes``, each quarter's tile (block 8: 4 x 4, one
-    16-vector of ``zt16``) is tested in lanes before its pixels are."""
+def _drop_one(cx: ti.f64, cy: ti.f64, best0: ti.f64, hx_: ti.f64, hy_: ti.f64, nz: ti.f64, zt: ti.template(),
+              zt16: ti.template(), h: ti.i32, w: ti.i32, block_max: ti.template(), quarter_max: ti.template(),
+              super_max: ti.template(), qplane: ti.template(), bplane: ti.template(), splane: ti.template(),
+              block: ti.i32, x0: ti.f64, y0: ti.f64, res: ti.f64, radius: ti.f64, xs: ti.template(),
+              ys: ti.template(), lanes: ti.template()):
+    """One ball centred at (cx, cy, best0), hint normal (hx_, hy_, nz): (best, row, col) as a float64
+    3-vector, best the drop height when higher than best0 (row, col the touched pixel), else best0 and -1."""
     bh = block_max.shape[0]
     bw = block_max.shape[1]
     k = ti.cast(radius * res, ti.i32) + 1
@@ -141,86 +141,157 @@ def _drop(xyz: ti.template(), hint: ti.template(), zt: ti.template(), zt16: ti.t
     sup = SUPER * block
     r2 = radius * radius
     inv2r = 0.5 / radius
+    best = best0
+    bi = -1
+    bj = -1
+    # the ball's tangent plane at x0 = centre - R n (n the hint), when the hint is a usable normal
+    use = 0
+    px = ti.f64(0.0)
+    py = ti.f64(0.0)
+    pz = ti.f64(0.0)
+    gx = ti.f64(0.0)
+    gy = ti.f64(0.0)
+    eps = ti.f64(0.0)
+    if nz >= MIN_HINT_NZ:
+        use = 1
+        px = cx - radius * hx_
+        py = cy - radius * hy_
+        pz = best0 - radius * nz
+        gx = -hx_ / nz
+        gy = -hy_ / nz
+        eps = 1.0e-9 * (1.0 + ti.abs(pz) + (ti.abs(gx) + ti.abs(gy)) * radius)
+    ci = ti.cast(ti.round((cy - y0) * res - 0.5), ti.i32)
+    cj = ti.cast(ti.round((cx - x0) * res - 0.5), ti.i32)
+    a0 = ti.max(0, ci - k) // block
+    a1 = ti.min(h - 1, ci + k) // block
+    b0 = ti.max(0, cj - k) // block
+    b1 = ti.min(w - 1, cj + k) // block
+    for sa in range(a0 // SUPER, a1 // SUPER + 1):
+        for sb in range(b0 // SUPER, b1 // SUPER + 1):
+            go_s = _may_reach(sa * sup, sb * sup, sup, super_max[sa, sb], cx, cy, best, xs, ys, r2)
+            if go_s != 0 and use != 0:
+                if _plane_clear(splane, sa, sb, sa * sup, sb * sup, sup, xs, ys, px, py, pz, gx, gy, inv2r,
+                                best - best0, eps):
+                    go_s = 0
+            if go_s != 0:
+                for ba in range(ti.max(a0, sa * SUPER), ti.min(ti.min(a1, sa * SUPER + SUPER - 1), bh - 1) + 1):
+                    for bb in range(ti.max(b0, sb * SUPER), ti.min(ti.min(b1, sb * SUPER + SUPER - 1), bw - 1) + 1):
+                        go_b = _may_reach(ba * block, bb * block, block, block_max[ba, bb], cx, cy, best, xs, ys,
+                                          r2)
+                        if go_b != 0 and use != 0:
+                            if _plane_clear(bplane, ba, bb, ba * block, bb * block, block, xs, ys, px, py, pz,
+                                            gx, gy, inv2r, best - best0, eps):
+                                go_b = 0
+                        if go_b != 0:
+                            # the block's four B/2 x B/2 quarters, each tested on its own maximum
+                            for q in range(4):
+                                qa = ba * 2 + q // 2
+                                qb = bb * 2 + q % 2
+                                a0_ = qa * half
+                                b0_ = qb * half
+                                go = 0
+                                if (a0_ < h and b0_ < w
+                                        and _may_reach(a0_, b0_, half, quarter_max[qa, qb], cx, cy, best, xs, ys,
+                                                       r2)):
+                                    go = 1
+                                    if use != 0:
+                                        if _plane_clear(qplane, qa, qb, a0_, b0_, half, xs, ys, px, py, pz, gx,
+                                                        gy, inv2r, best - best0, eps):
+                                            go = 0
+                                if ti.static(lanes):
+                                    if go != 0:
+                                        go = _tile_may_reach(zt16[qa, qb], xs, ys, a0_, b0_, cx, cy, r2, best)
+                                if go != 0:  # the quarter's pixels in row-major order, from its tile
+                                    for ta in range(half):
+                                        a = a0_ + ta
+                                        if a < h:
+                                            py_ = ys[a]
+                                            dy2 = (py_ - cy) * (py_ - cy)
+                                            for tb in range(half):
+                                                b = b0_ + tb
+                                                if b < w:
+                                                    _pixel(zt[qa, qb, ta * half + tb], xs, a, b, cx, cy, dy2, r2,
+                                                           best, bi, bj)
+    return ti.Vector([best, ti.cast(bi, ti.f64), ti.cast(bj, ti.f64)], ti.f64)
+
+
+@ti.func
+def _drop(xyz: ti.template(), hint: ti.template(), zt: ti.template(), zt16: ti.template(), h: ti.i32, w: ti.i32,
+          block_max: ti.template(), quarter_max: ti.template(), super_max: ti.template(), qplane: ti.template(),
+          bplane: ti.template(), splane: ti.template(), block: ti.i32, x0: ti.f64, y0: ti.f64, res: ti.f64,
+          radius: ti.f64, z_out: ti.template(), pixel_out: ti.template(), xs: ti.template(), ys: ti.template(),
+          lanes: ti.template()):
+    """The body of ``drop`` and ``drop_lanes``: with ``lanes``, each quarter's tile (block 8: 4 x 4, one
+    16-vector of ``zt16``) is tested in lanes before its pixels are."""
     fill_centres(xs, ys, x0, y0, res)
     for i in range(xyz.shape[0]):
-        cx = xyz[i, 0]
-        cy = xyz[i, 1]
-        best = xyz[i, 2]
-        best0 = best
-        bi = -1
-        bj = -1
-        # the ball's tangent plane at x0 = centre - R n (n the hint), when the hint is a usable normal
-        nz = hint[i, 2]
-        use = 0
-        px = ti.f64(0.0)
-        py = ti.f64(0.0)
-        pz = ti.f64(0.0)
-        gx = ti.f64(0.0)
-        gy = ti.f64(0.0)
-        eps = ti.f64(0.0)
-        if nz >= MIN_HINT_NZ:
-            use = 1
-            px = cx - radius * hint[i, 0]
-            py = cy - radius * hint[i, 1]
-            pz = best0 - radius * nz
-            gx = -hint[i, 0] / nz
-            gy = -hint[i, 1] / nz
-            eps = 1.0e-9 * (1.0 + ti.abs(pz) + (ti.abs(gx) + ti.abs(gy)) * radius)
-        ci = ti.cast(ti.round((cy - y0) * res - 0.5), ti.i32)
-        cj = ti.cast(ti.round((cx - x0) * res - 0.5), ti.i32)
-        a0 = ti.max(0, ci - k) // block
-        a1 = ti.min(h - 1, ci + k) // block
-        b0 = ti.max(0, cj - k) // block
-        b1 = ti.min(w - 1, cj + k) // block
-        for sa in range(a0 // SUPER, a1 // SUPER + 1):
-            for sb in range(b0 // SUPER, b1 // SUPER + 1):
-                go_s = _may_reach(sa * sup, sb * sup, sup, super_max[sa, sb], cx, cy, best, xs, ys, r2)
-                if go_s != 0 and use != 0:
-                    if _plane_clear(splane, sa, sb, sa * sup, sb * sup, sup, xs, ys, px, py, pz, gx, gy, inv2r,
-                                    best - best0, eps):
-                        go_s = 0
-                if go_s != 0:
-                    for ba in range(ti.max(a0, sa * SUPER), ti.min(ti.min(a1, sa * SUPER + SUPER - 1), bh - 1) + 1):
-                        for bb in range(ti.max(b0, sb * SUPER), ti.min(ti.min(b1, sb * SUPER + SUPER - 1), bw - 1) + 1):
-                            go_b = _may_reach(ba * block, bb * block, block, block_max[ba, bb], cx, cy, best, xs, ys,
-                                              r2)
-                            if go_b != 0 and use != 0:
-                                if _plane_clear(bplane, ba, bb, ba * block, bb * block, block, xs, ys, px, py, pz,
-                                                gx, gy, inv2r, best - best0, eps):
-                                    go_b = 0
-                            if go_b != 0:
-                                # the block's four B/2 x B/2 quarters, each tested on its own maximum
-                                for q in range(4):
-                                    qa = ba * 2 + q // 2
-                                    qb = bb * 2 + q % 2
-                                    a0_ = qa * half
-                                    b0_ = qb * half
-                                    go = 0
-                                    if (a0_ < h and b0_ < w
-                                            and _may_reach(a0_, b0_, half, quarter_max[qa, qb], cx, cy, best, xs, ys,
-                                                           r2)):
-                                        go = 1
-                                        if use != 0:
-                                            if _plane_clear(qplane, qa, qb, a0_, b0_, half, xs, ys, px, py, pz, gx,
-                                                            gy, inv2r, best - best0, eps):
-                                                go = 0
-                                    if ti.static(lanes):
-                                        if go != 0:
-                                            go = _tile_may_reach(zt16[qa, qb], xs, ys, a0_, b0_, cx, cy, r2, best)
-                                    if go != 0:  # the quarter's pixels in row-major order, from its tile
-                                        for ta in range(half):
-                                            a = a0_ + ta
-                                            if a < h:
-                                                py_ = ys[a]
-                                                dy2 = (py_ - cy) * (py_ - cy)
-                                                for tb in range(half):
-                                                    b = b0_ + tb
-                                                    if b < w:
-                                                        _pixel(zt[qa, qb, ta * half + tb], xs, a, b, cx, cy, dy2, r2,
-                                                               best, bi, bj)
-        z_out[i] = best
-        pixel_out[i, 0] = bi
-        pixel_out[i, 1] = bj
+        v = _drop_one(xyz[i, 0], xyz[i, 1], xyz[i, 2], hint[i, 0], hint[i, 1], hint[i, 2], zt, zt16, h, w,
+                      block_max, quarter_max, super_max, qplane, bplane, splane, block, x0, y0, res, radius, xs, ys,
+                      lanes)
+        z_out[i] = v[0]
+        pixel_out[i, 0] = ti.cast(v[1], ti.i32)
+        pixel_out[i, 1] = ti.cast(v[2], ti.i32)
+
+
+@ti.func
+def _chords(a: ti.template(), d: ti.template(), na: ti.template(), nb: ti.template(), nsamp: ti.template(),
+            tol: ti.f64, zt: ti.template(), zt16: ti.template(), h: ti.i32, w: ti.i32, block_max: ti.template(),
+            quarter_max: ti.template(), super_max: ti.template(), qplane: ti.template(), bplane: ti.template(),
+            splane: ti.template(), block: ti.i32, x0: ti.f64, y0: ti.f64, res: ti.f64, radius: ti.f64,
+            out: ti.template(), pixel_out: ti.template(), xs: ti.template(), ys: ti.template(), lanes: ti.template()):
+    """The body of ``chord_drop`` and ``chord_drop_lanes``."""
+    fill_centres(xs, ys, x0, y0, res)
+    for m in range(a.shape[0]):
+        n = ti.cast(nsamp[m], ti.i32)
+        deepest = ti.f64(-1.0)
+        t_best = ti.f64(0.0)
+        z_best = ti.f64(0.0)
+        pi = -1
+        pj = -1
+        for s in range(n):
+            t = ti.cast(s + 1, ti.f64) / (ti.cast(n, ti.f64) + 1.0)
+            cx = a[m, 0] + t * d[m, 0]
+            cy = a[m, 1] + t * d[m, 1]
+            cz = a[m, 2] + t * d[m, 2]
+            # the ball as tpath.gouge.lift_gouges places it: centre = (c - R up) + R up, raised by tol
+            start = ((cz - radius) + radius * 1.0) + tol
+            hx_ = na[m, 0] + t * (nb[m, 0] - na[m, 0])
+            hy_ = na[m, 1] + t * (nb[m, 1] - na[m, 1])
+            hz_ = na[m, 2] + t * (nb[m, 2] - na[m, 2])
+            ln_ = ti.sqrt(hx_ * hx_ + hy_ * hy_ + hz_ * hz_)
+            if ln_ > 1.0e-6:
+                hx_ /= ln_
+                hy_ /= ln_
+                hz_ /= ln_
+            else:
+                hx_ = 0.0
+                hy_ = 0.0
+                hz_ = 1.0
+            v = _drop_one(cx, cy, start, hx_, hy_, hz_, zt, zt16, h, w, block_max, quarter_max, super_max, qplane,
+                          bplane, splane, block, x0, y0, res, radius, xs, ys, lanes)
+            if v[1] >= 0.0:
+                # the lifted ball's contact and normal exactly as lift_gouges makes them, and its depth
+                bi = ti.cast(v[1], ti.i32)
+                bj = ti.cast(v[2], ti.i32)
+                ex = (cx - xs[bj]) / radius
+                ey = (cy - ys[bi]) / radius
+                ez = (v[0] - ti.cast(zt[bi // (block // 2), bj // (block // 2), (bi % (block // 2)) * (block // 2)
+                                        + bj % (block // 2)], ti.f64)) / radius
+                nrm = ti.sqrt(ex * ex + ey * ey + ez * ez)
+                ez /= nrm
+                ccz = v[0] - radius * ez
+                dep = (ccz + radius * ez) - cz
+                if dep > deepest:
+                    deepest = dep
+                    t_best = t
+                    z_best = v[0]
+                    pi = bi
+                    pj = bj
+        out[m, 0] = deepest
+        out[m, 1] = t_best
+        out[m, 2] = z_best
+        pixel_out[m, 0] = pi
+        pixel_out[m, 1] = pj
 
 
 @ti.kernel
@@ -397,3 +468,170 @@ def tile_planes(
         out[p, q, 1] = ga
         out[p, q, 2] = gb
         out[p, q, 3] = dev
+
+
+@ti.kernel
+def chord_drop(
+    a: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    d: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    na: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    nb: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    nsamp: ti.types.ndarray(dtype=ti.i64, ndim=1),
+    tol: ti.f64,
+    zt: ti.types.ndarray(dtype=ti.f32, ndim=3),
+    h: ti.i32,
+    w: ti.i32,
+    block_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    quarter_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    super_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    qplane: ti.types.ndarray(dtype=ti.f64, ndim=3),
+    bplane: ti.types.ndarray(dtype=ti.f64, ndim=3),
+    splane: ti.types.ndarray(dtype=ti.f64, ndim=3),
+    block: ti.i32,
+    x0: ti.f64,
+    y0: ti.f64,
+    res: ti.f64,
+    radius: ti.f64,
+    out: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    pixel_out: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    xs: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    ys: ti.types.ndarray(dtype=ti.f64, ndim=1),
+):
+    """The deepest drop along each of M moves (``tpath.chords.chord_gouges``), one thread per move.
+
+    a, d : (M, 3) float64 mm, each move's start centre and its vector to its end; na, nb : (M, 3) the
+    normals at its ends (the samples' hints, interpolated); nsamp : (M,) int64 samples strictly inside
+    the move, at t = (s + 1) / (nsamp + 1). Each sample's ball is dropped as ``drop`` drops it (raised
+    by tol first); out[m] = (depth, t, centre z) of the deepest lifted sample (depth as lift_gouges'
+    contact and normal give it, -1 when no sample is lifted), pixel_out[m] its touched pixel (-1 none).
+    Called inside ``tpath.runtime.kernel_settings()``.
+    """
+    _chords(a, d, na, nb, nsamp, tol, zt, zt, h, w, block_max, quarter_max, super_max, qplane, bplane, splane,
+            block, x0, y0, res, radius, out, pixel_out, xs, ys, False)
+
+
+@ti.kernel
+def chord_drop_lanes(
+    a: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    d: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    na: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    nb: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    nsamp: ti.types.ndarray(dtype=ti.i64, ndim=1),
+    tol: ti.f64,
+    zt: ti.types.ndarray(dtype=ti.f32, ndim=3),
+    zt16: ti.types.ndarray(dtype=F16, ndim=2),
+    h: ti.i32,
+    w: ti.i32,
+    block_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    quarter_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    super_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    qplane: ti.types.ndarray(dtype=ti.f64, ndim=3),
+    bplane: ti.types.ndarray(dtype=ti.f64, ndim=3),
+    splane: ti.types.ndarray(dtype=ti.f64, ndim=3),
+    block: ti.i32,
+    x0: ti.f64,
+    y0: ti.f64,
+    res: ti.f64,
+    radius: ti.f64,
+    out: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    pixel_out: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    xs: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    ys: ti.types.ndarray(dtype=ti.f64, ndim=1),
+):
+    """``chord_drop`` with the quarters' tiles tested in lanes (as ``drop_lanes``); the same results.
+    Called inside ``tpath.runtime.kernel_settings(lanes=True)``."""
+    _chords(a, d, na, nb, nsamp, tol, zt, zt16, h, w, block_max, quarter_max, super_max, qplane, bplane, splane,
+            block, x0, y0, res, radius, out, pixel_out, xs, ys, True)
+
+
+@ti.func
+def _tangent(z: ti.template(), gx: ti.template(), gy: ti.template(), mask: ti.template(), tol: ti.f64,
+             zt: ti.template(), zt16: ti.template(), h: ti.i32, w: ti.i32, block_max: ti.template(),
+             quarter_max: ti.template(), super_max: ti.template(), qplane: ti.template(), bplane: ti.template(),
+             splane: ti.template(), block: ti.i32, x0: ti.f64, y0: ti.f64, res: ti.f64, radius: ti.f64,
+             out: ti.template(), xs: ti.template(), ys: ti.template(), lanes: ti.template()):
+    """The body of ``tangent_touch`` and ``tangent_touch_lanes``."""
+    fill_centres(xs, ys, x0, y0, res)
+    for i, j in ti.ndrange(h, w):
+        hit = 0
+        if mask[i, j] != 0:
+            ex = -ti.cast(gx[i, j], ti.f64)
+            ey = -ti.cast(gy[i, j], ti.f64)
+            nrm = ti.sqrt(ex * ex + ey * ey + 1.0)
+            nx = ex / nrm
+            ny = ey / nrm
+            nz = 1.0 / nrm
+            # the ball as tpath.gouge.lift_gouges places it: centre = cc + R n, raised by tol
+            cx = xs[j] + radius * nx
+            cy = ys[i] + radius * ny
+            start = (ti.cast(z[i, j], ti.f64) + radius * nz) + tol
+            v = _drop_one(cx, cy, start, nx, ny, nz, zt, zt16, h, w, block_max, quarter_max, super_max, qplane,
+                          bplane, splane, block, x0, y0, res, radius, xs, ys, lanes)
+            if v[1] < 0.0:
+                hit = 1
+        out[i, j] = ti.cast(hit, ti.u8)
+
+
+@ti.kernel
+def tangent_touch(
+    z: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    gx: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    gy: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    mask: ti.types.ndarray(dtype=ti.u8, ndim=2),
+    tol: ti.f64,
+    zt: ti.types.ndarray(dtype=ti.f32, ndim=3),
+    h: ti.i32,
+    w: ti.i32,
+    block_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    quarter_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    super_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    qplane: ti.types.ndarray(dtype=ti.f64, ndim=3),
+    bplane: ti.types.ndarray(dtype=ti.f64, ndim=3),
+    splane: ti.types.ndarray(dtype=ti.f64, ndim=3),
+    block: ti.i32,
+    x0: ti.f64,
+    y0: ti.f64,
+    res: ti.f64,
+    radius: ti.f64,
+    out: ti.types.ndarray(dtype=ti.u8, ndim=2),
+    xs: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    ys: ti.types.ndarray(dtype=ti.f64, ndim=1),
+):
+    """out[i, j] = 1 where the ball tangent at mask pixel (i, j) touches: dropped from its tangent position
+    (centre = pixel's surface point + R n, n from the gradient gx, gy) it is not raised by more than tol mm
+    (``tpath.reach.touched``); 0 elsewhere. z, gx, gy, mask : (H, W), the grid arguments as ``drop``'s.
+    Called inside ``tpath.runtime.kernel_settings()``."""
+    _tangent(z, gx, gy, mask, tol, zt, zt, h, w, block_max, quarter_max, super_max, qplane, bplane, splane, block,
+             x0, y0, res, radius, out, xs, ys, False)
+
+
+@ti.kernel
+def tangent_touch_lanes(
+    z: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    gx: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    gy: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    mask: ti.types.ndarray(dtype=ti.u8, ndim=2),
+    tol: ti.f64,
+    zt: ti.types.ndarray(dtype=ti.f32, ndim=3),
+    zt16: ti.types.ndarray(dtype=F16, ndim=2),
+    h: ti.i32,
+    w: ti.i32,
+    block_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    quarter_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    super_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    qplane: ti.types.ndarray(dtype=ti.f64, ndim=3),
+    bplane: ti.types.ndarray(dtype=ti.f64, ndim=3),
+    splane: ti.types.ndarray(dtype=ti.f64, ndim=3),
+    block: ti.i32,
+    x0: ti.f64,
+    y0: ti.f64,
+    res: ti.f64,
+    radius: ti.f64,
+    out: ti.types.ndarray(dtype=ti.u8, ndim=2),
+    xs: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    ys: ti.types.ndarray(dtype=ti.f64, ndim=1),
+):
+    """``tangent_touch`` with the quarters' tiles tested in lanes (as ``drop_lanes``); the same result.
+    Called inside ``tpath.runtime.kernel_settings(lanes=True)``."""
+    _tangent(z, gx, gy, mask, tol, zt, zt16, h, w, block_max, quarter_max, super_max, qplane, bplane, splane, block,
+             x0, y0, res, radius, out, xs, ys, True)

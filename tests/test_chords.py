@@ -111,3 +111,48 @@ def test_a_steep_move_beside_a_cliff_is_sampled_along_its_length():
     out = refine_chords(zm, tp, cfg)
     assert out.n_refined > 0 and out.chord_gouge_mm == 0.0
     assert _independent_chord_gouge(zm, out, R, 0.001) <= 0.01
+
+
+def _sampled_chord_gouges(zm, center, normal, seg, *, radius_mm, tol_mm, spacing_px=0.5):
+    """The chord check as samples lifted by tpath.gouge.lift_gouges (itself held to the brute-force drop height):
+    per move, the deepest sample's (seg, depth, t, cc, normal) where it exceeds tol_mm."""
+    from tpath.arrays import run_offsets
+    from tpath.gouge import lift_gouges
+
+    a, b = center[seg - 1], center[seg]
+    d = b - a
+    n = np.maximum(np.ceil(np.linalg.norm(d, axis=1) * zm.resolution / spacing_px).astype(np.int64) - 1, 0)
+    owner = np.repeat(np.arange(seg.size), n)
+    t = (run_offsets(n) + 1) / (n[owner] + 1.0)
+    c = a[owner] + t[:, None] * d[owner]
+    up = np.tile([0.0, 0.0, 1.0], (c.shape[0], 1))
+    cc, nrm, _ = lift_gouges(zm, c - radius_mm * up, up, np.ones(c.shape[0], bool), radius_mm=radius_mm, tol_mm=tol_mm)
+    depth = (cc[:, 2] + radius_mm * nrm[:, 2]) - c[:, 2]
+    hit = np.flatnonzero(depth > tol_mm)
+    o = owner[hit]
+    order = np.lexsort((-depth[hit], o))
+    o, idx = o[order], hit[order]
+    pick = idx[np.r_[True, o[1:] != o[:-1]]] if idx.size else idx
+    return seg[owner[pick]], depth[pick], t[pick], cc[pick], nrm[pick]
+
+
+@pytest.mark.parametrize("seed", [3, 8])
+def test_chord_kernel_equals_the_sampled_drop_cutter(seed):
+    # the chord kernel samples, hints and drops each move in one thread: the same moves, depths, parameters,
+    # contacts and normals, bit for bit, as sampling in numpy and lifting every sample with lift_gouges
+    zm, X, Y = grid_zmap(lambda X, Y: terrain(X, Y, seed=seed), xlim=(0, 20), ylim=(0, 20), resolution=5.0)
+    rng = np.random.default_rng(seed)
+    R = 2.0
+    xy = np.c_[rng.uniform(2, 18, 400), rng.uniform(2, 18, 400)]
+    xy = np.cumsum(np.r_[xy[:1], rng.normal(scale=0.6, size=(399, 2))], axis=0).clip(1, 19)  # a random walk
+    zc = drop_centre_z(zm, xy[:, 0], xy[:, 1], radius_mm=R)
+    center = np.c_[xy, zc]
+    normal = rng.normal(size=(400, 3)) * [0.3, 0.3, 0.0] + [0.0, 0.0, 1.0]
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    seg = np.arange(1, 400)
+    want = _sampled_chord_gouges(zm, center, normal, seg, radius_mm=R, tol_mm=0.0025)
+    for hint in (normal, None):
+        got = chord_gouges(zm, center, seg, radius_mm=R, tol_mm=0.0025, normal=hint)
+        assert want[0].size > 20  # a rough surface: many moves cut in
+        for g, w in zip((got.seg, got.depth, got.t, got.cc, got.normal), want):
+            assert np.array_equal(g, w)

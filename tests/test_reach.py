@@ -138,3 +138,27 @@ def test_touched_prefilter_skips_the_opening_on_a_convex_cap():
     assert touched(zm, g, radius_mm=2.0, tol_mm=0.005)[zm.mask].all()
     r = reachable_zmap(zm, g, radius_mm=2.0)
     assert r.residual_area_mm2 == 0.0 and np.nanmax(r.residual) == 0.0
+
+
+def test_touched_kernel_equals_lifting_every_tangent_ball():
+    # tpath.reach.touched drops every pixel's tangent ball in one kernel: the same pixels as building the
+    # balls in numpy and lifting them with tpath.gouge.lift_gouges (held to the brute-force drop height)
+    from tpath.gouge import lift_gouges
+    from tpath.inclination import differentials
+    from tpath.reach import touched
+
+    zm, X, Y = grid_zmap(lambda X, Y: 0.6 * np.sin(1.7 * X) * np.cos(1.3 * Y) + 0.1 * X, xlim=(0, 12), ylim=(0, 9),
+                         resolution=8.0, mask_fn=lambda X, Y: (X - 6) ** 2 + (Y - 4.5) ** 2 < 16)
+    d = differentials(zm.z, zm.mask, resolution=zm.resolution)
+    got = touched(zm, (d.gx, d.gy), radius_mm=1.0, tol_mm=1e-3)
+    iy, ix = np.nonzero(zm.mask)
+    x, y = zm.xy_of(iy, ix)
+    gx, gy = d.gx[iy, ix].astype(np.float64), d.gy[iy, ix].astype(np.float64)
+    cc = np.stack([x, y, zm.z[iy, ix].astype(np.float64)], 1)
+    n = np.stack([-gx, -gy, np.ones_like(gx)], 1)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    cc2, _, k = lift_gouges(zm, cc, n, np.ones(iy.size, bool), radius_mm=1.0, tol_mm=1e-3)
+    want = np.zeros_like(zm.mask)
+    want[iy, ix] = ~np.any(cc2 != cc, axis=1)
+    assert 0 < k < iy.size  # both kinds: balls that touch and balls raised off a valley's far side
+    assert np.array_equal(got, want)

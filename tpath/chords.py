@@ -26,9 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .arrays import run_offsets
 from .config import Config
-from .gouge import lift_gouges
 from .machine import tool_axis
 from .toolpath import CUT, LINK, Toolpath
 from .zmap import ZMap
@@ -62,38 +60,50 @@ def chord_gouges(zm: ZMap, center: np.ndarray, seg: np.ndarray, *, radius_mm: fl
     dropped with the normal interpolated between its move's ends as the drop-cutter's hint (its
     tangent-plane test then skips the tiles far below; the result is the same with any hint).
     """
+    from . import runtime
+    from .gouge import centre_tables, drop_args
+    from .kernels import dropcutter
+
     seg = np.asarray(seg, dtype=np.int64)
     a, b = center[seg - 1], center[seg]
     d = b - a
     length = np.linalg.norm(d, axis=1)  # 3D, as the ball sweep samples: a steep move past a cliff gets its samples
     n = np.maximum(np.ceil(length * zm.resolution / spacing_px).astype(np.int64) - 1, 0)
-    owner = np.repeat(np.arange(seg.size), n)
-    t = (run_offsets(n) + 1) / (n[owner] + 1.0)
-    c = a[owner] + t[:, None] * d[owner]
     empty = ChordCheck(np.zeros(0, np.int64), np.zeros(0), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))
-    if c.shape[0] == 0:
+    if not n.any():
         return empty
-    up = np.tile([0.0, 0.0, 1.0], (c.shape[0], 1))
-    hint = None
-    if normal is not None:
-        na, nb = normal[seg - 1], normal[seg]
-        hint = na[owner] + t[:, None] * (nb - na)[owner]
-        length_n = np.linalg.norm(hint, axis=1, keepdims=True)
-        hint = np.where(length_n > 1e-6, hint / np.maximum(length_n, 1e-300), [0.0, 0.0, 1.0])
-    cc, nrm, k = lift_gouges(zm, c - radius_mm * up, up, np.ones(c.shape[0], dtype=bool), radius_mm=radius_mm,
-                             tol_mm=tol_mm, hint=hint)
-    if k == 0:
+    if normal is None:
+        na = nb = np.ascontiguousarray(np.tile([0.0, 0.0, 1.0], (seg.size, 1)))
+    else:
+        na, nb = np.ascontiguousarray(normal[seg - 1], dtype=np.float64), np.ascontiguousarray(normal[seg], dtype=np.float64)
+    runtime.ensure_init()
+    grid, lanes = drop_args(zm)
+    z, h, w, bmax, qmax, smax, qplane, bplane, splane, block = grid
+    xs, ys = centre_tables(zm)
+    out = np.empty((seg.size, 3))
+    pix = np.empty((seg.size, 2), dtype=np.int32)
+    args = (h, w, bmax, qmax, smax, qplane, bplane, splane, block, zm.origin_mm[0], zm.origin_mm[1], zm.resolution,
+            float(radius_mm), out, pix, xs, ys)
+    a, d = np.ascontiguousarray(a, dtype=np.float64), np.ascontiguousarray(d, dtype=np.float64)
+    if lanes:
+        with runtime.kernel_settings(lanes=True):
+            dropcutter.chord_drop_lanes(a, d, na, nb, n, float(tol_mm), z, z, *args)
+    else:
+        with runtime.kernel_settings():
+            dropcutter.chord_drop(a, d, na, nb, n, float(tol_mm), z, *args)
+    hit = np.flatnonzero(out[:, 0] > tol_mm)
+    if hit.size == 0:
         return empty
-    depth = (cc[:, 2] + radius_mm * nrm[:, 2]) - c[:, 2]
-    hit = depth > tol_mm
-    if not hit.any():
-        return empty
-    o, dep = owner[hit], depth[hit]
-    order = np.lexsort((-dep, o))  # per move, deepest first
-    o, idx = o[order], np.flatnonzero(hit)[order]
-    first = np.r_[True, o[1:] != o[:-1]]
-    pick = idx[first]
-    return ChordCheck(seg=seg[owner[pick]], depth=depth[pick], t=t[pick], cc=cc[pick], normal=nrm[pick])
+    # each hit move's deepest sample: its lifted ball's contact and normal as tpath.gouge.lift_gouges makes them
+    t = out[hit, 1]
+    c = a[hit] + t[:, None] * d[hit]
+    new_c = c.copy()
+    new_c[:, 2] = out[hit, 2]
+    px, py = zm.xy_of(pix[hit, 0], pix[hit, 1])
+    touch = np.stack([px, py, zm.z[pix[hit, 0], pix[hit, 1]].astype(np.float64)], 1)
+    nrm = (new_c - touch) / radius_mm
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    return ChordCheck(seg=seg[hit], depth=out[hit, 0], t=t, cc=new_c - radius_mm * nrm, normal=nrm)
 
 
 def refine_chords(zm: ZMap, tp: Toolpath, config: Config, *, rounds: int = 12, spacing_px: float = 0.5) -> Toolpath:

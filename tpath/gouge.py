@@ -89,6 +89,27 @@ def surface_top(zm: ZMap) -> float:
     return float(_drop_grid(zm)[1].max())
 
 
+def drop_args(zm: ZMap) -> tuple[tuple, bool]:
+    """The drop-cutter kernels' grid arguments for a Z-map, from ``zt`` to ``block`` (for ``drop``: the tiles,
+    h, w, the maxima, the planes, the block size), and whether the lanes kernels can take the tiles."""
+    from . import runtime
+
+    z, bmax, qmax, block = _drop_grid(zm)
+    smax, qplane, bplane, splane = _drop_planes(zm)
+    h, w = zm.z.shape
+    lanes = block == 8 and not runtime.is_gpu() and z.ctypes.data % 64 == 0  # a quarter's tile is one 16-vector
+    return (z, h, w, bmax, qmax, smax, qplane, bplane, splane, block), lanes
+
+
+def centre_tables(zm: ZMap) -> tuple[np.ndarray, np.ndarray]:
+    """Scratch for the drop-cutter kernels' pixel-centre tables (xs, ys), as long as the super blocks reach."""
+    from .kernels import dropcutter
+
+    _, bmax, _, block = _drop_grid(zm)
+    sup = dropcutter.SUPER
+    return np.empty(-(-bmax.shape[1] // sup) * sup * block), np.empty(-(-bmax.shape[0] // sup) * sup * block)
+
+
 def lift_gouges(zm: ZMap, cc: np.ndarray, normal: np.ndarray, sel: np.ndarray, *, radius_mm: float, tol_mm: float = 1e-6,
                 hint: np.ndarray | None = None):
     """Local gouge avoidance: lift each ball (centre cc + R n) to the drop-cutter height of the Z-map.

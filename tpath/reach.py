@@ -86,29 +86,34 @@ def touched(zm, gradient_xy: tuple[np.ndarray, np.ndarray], *, radius_mm: float,
     """Mask pixels that the ball tangent there touches: (H, W) bool.
 
     The ball tangent at a pixel's surface point (centre p + R n, n from the
-    gradient) is dropped onto the Z-map by the drop-cutter kernel
-    (``tpath.gouge.lift_gouges``); where it is raised by at most ``tol_mm``,
+    gradient) is dropped onto the Z-map by the drop-cutter, one pixel a thread
+    (``kernels.dropcutter.tangent_touch``, which places each ball as
+    ``tpath.gouge.lift_gouges`` would); where it is raised by at most ``tol_mm``,
     the reachable surface lies within ``tol_mm`` of z there (a ball that
     stands clear of the surface passes through the point), so the residual
     there is below the tolerance, whatever the normal's error. Only the
     other pixels need the opening.
     """
-    from .gouge import lift_gouges
+    from .arrays import mask_u8
+    from .gouge import centre_tables, drop_args
+    from .kernels import dropcutter
 
-    iy, ix = np.nonzero(zm.mask)
-    x, y = zm.xy_of(iy, ix)
-    gx = np.asarray(gradient_xy[0], dtype=np.float64)[iy, ix]
-    gy = np.asarray(gradient_xy[1], dtype=np.float64)[iy, ix]
-    cc = np.stack([x, y, np.asarray(zm.z, dtype=np.float64)[iy, ix]], 1)
-    n = np.stack([-gx, -gy, np.ones_like(gx)], 1)
-    n /= np.linalg.norm(n, axis=1, keepdims=True)
-    cc2, _, n_lifted = lift_gouges(zm, cc, n, np.ones(iy.size, dtype=bool), radius_mm=radius_mm, tol_mm=tol_mm)
-    out = np.zeros(zm.mask.shape, dtype=bool)
-    out[iy, ix] = True
-    if n_lifted:
-        lifted = np.any(cc2 != cc, axis=1)
-        out[iy[lifted], ix[lifted]] = False
-    return out
+    runtime.ensure_init()
+    grid, lanes = drop_args(zm)
+    z, h, w, bmax, qmax, smax, qplane, bplane, splane, block = grid
+    xs, ys = centre_tables(zm)
+    out = np.empty(zm.mask.shape, dtype=np.uint8)
+    img = (np.ascontiguousarray(zm.z, dtype=np.float32), np.ascontiguousarray(gradient_xy[0], dtype=np.float32),
+           np.ascontiguousarray(gradient_xy[1], dtype=np.float32), mask_u8(zm.mask), float(tol_mm))
+    args = (h, w, bmax, qmax, smax, qplane, bplane, splane, block, zm.origin_mm[0], zm.origin_mm[1], zm.resolution,
+            float(radius_mm), out, xs, ys)
+    if lanes:
+        with runtime.kernel_settings(lanes=True):
+            dropcutter.tangent_touch_lanes(*img, z, z, *args)
+    else:
+        with runtime.kernel_settings():
+            dropcutter.tangent_touch(*img, z, *args)
+    return out.view(bool)
 
 
 def reachable_zmap(zm, gradient_xy: tuple[np.ndarray, np.ndarray], *, radius_mm: float) -> Reach:
