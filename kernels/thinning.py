@@ -31,7 +31,7 @@ def _axis(b: ti.f64, c: ti.f64) -> ti.types.vector(3, ti.f64):
 
 @ti.func
 def _ok(pts: ti.template(), bc: ti.template(), ia: ti.i64, ie: ti.i64, i: ti.i64, tol2: ti.f64,
-        cos_tol: ti.f64) -> ti.i32:
+        cos_tol: ti.f64, quick: ti.f64) -> ti.i32:
     pa = _point(pts, ia)
     pe = _point(pts, ie)
     p = _point(pts, i)
@@ -43,8 +43,11 @@ def _ok(pts: ti.template(), bc: ti.template(), ia: ti.i64, ie: ti.i64, i: ti.i64
     else:
         b = (1.0 - t) * bc[ia, 0] + t * bc[ie, 0]
         c = (1.0 - t) * bc[ia, 1] + t * bc[ie, 1]
-        if _axis(b, c).dot(_axis(bc[i, 0], bc[i, 1])) < cos_tol:
-            good = 0
+        # the angle between T(b, c) and T(b', c') is at most |b - b'| + |c - c'|: below ``quick`` (the
+        # tolerance less a margin far above rounding) the cosine test passes without the trigonometry
+        if ti.abs(b - bc[i, 0]) + ti.abs(c - bc[i, 1]) >= quick:
+            if _axis(b, c).dot(_axis(bc[i, 0], bc[i, 1])) < cos_tol:
+                good = 0
     return good
 
 
@@ -57,6 +60,7 @@ def thin_runs(pts: ti.types.ndarray(dtype=ti.f64, ndim=2),
               cos_tol: ti.f64,
               keep: ti.types.ndarray(dtype=ti.i32, ndim=1)):
     """keep[i] = 1 for the kept points of each run; pts (M, 3) mm, bc (M, 2) rad, keep (M,) zero on entry."""
+    quick = ti.acos(ti.min(cos_tol, 1.0)) * (1.0 - 1.0e-6) - 1.0e-12
     for k in range(start.shape[0]):
         s = start[k]
         n = count[k]
@@ -72,7 +76,7 @@ def thin_runs(pts: ti.types.ndarray(dtype=ti.f64, ndim=2),
                     ok = 1
                     i = a + 1
                     while i < cand:
-                        if _ok(pts, bc, s + a, s + cand, s + i, tol2, cos_tol) == 0:
+                        if _ok(pts, bc, s + a, s + cand, s + i, tol2, cos_tol, quick) == 0:
                             ok = 0
                             break
                         i += 1
