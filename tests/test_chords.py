@@ -150,9 +150,9 @@ def test_chord_kernel_equals_the_sampled_drop_cutter(seed):
     normal = rng.normal(size=(400, 3)) * [0.3, 0.3, 0.0] + [0.0, 0.0, 1.0]
     normal /= np.linalg.norm(normal, axis=1, keepdims=True)
     seg = np.arange(1, 400)
-    want = _sampled_chord_gouges(zm, center, normal, seg, radius_mm=R, tol_mm=0.0025)
+    want = _sampled_chord_gouges(zm, center, normal, seg, radius_mm=R, tol_mm=0.0025, spacing_px=0.25)
     for hint in (normal, None):
-        got = chord_gouges(zm, center, seg, radius_mm=R, tol_mm=0.0025, normal=hint)
+        got = chord_gouges(zm, center, seg, radius_mm=R, tol_mm=0.0025, normal=hint, spacing_px=0.25)
         assert want[0].size > 20  # a rough surface: many moves cut in
         for g, w in zip((got.seg, got.depth, got.t, got.cc, got.normal), want):
             assert np.array_equal(g, w)

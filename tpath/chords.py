@@ -4,8 +4,11 @@ The drop-cutter (``tpath.gouge.lift_gouges``) keeps every ball of the path on
 or above the surface, but the straight move from one ball centre to the next
 can still dip into it where the surface bends up between them (a valley
 crossed, a ridge's far side, a chord over a convex bend). Every cutting or
-linking move of a path is sampled every ``spacing_px`` pixels (3D distance)
-and each sample's ball is dropped onto the Z-map with the same kernel; where
+linking move of a path is sampled every ``spacing_px`` pixels (3D distance;
+a quarter pixel: beside a steep wall, where the wall meets the ball near its
+equator, the ball's height there changes fast between samples, and half a
+pixel missed gouges of 0.01 mm on a range scan's rims) and each sample's ball
+is dropped onto the Z-map with the same kernel (``kernels.dropcutter.chord_drop``); where
 the sample's ball centre lies more than ``tol_mm`` below its drop height the
 move gouges (``refine_chords`` uses half of ``planner.gouge_tolerance_mm``, so
 that the ball sweep's samples, which fall between these, stay within it). Each gouging move gets one new point, at its deepest sample,
@@ -48,7 +51,7 @@ class ChordCheck:
 
 
 def chord_gouges(zm: ZMap, center: np.ndarray, seg: np.ndarray, *, radius_mm: float, tol_mm: float,
-                 spacing_px: float = 0.5, normal: np.ndarray | None = None) -> ChordCheck:
+                 spacing_px: float = 0.25, normal: np.ndarray | None = None) -> ChordCheck:
     """The moves among ``seg`` (indices of their end points, center[seg - 1] -> center[seg]) whose swept
     ball enters the Z-map by more than ``tol_mm``, each with its deepest sample.
 
@@ -106,7 +109,7 @@ def chord_gouges(zm: ZMap, center: np.ndarray, seg: np.ndarray, *, radius_mm: fl
     return ChordCheck(seg=seg[hit], depth=out[hit, 0], t=t, cc=new_c - radius_mm * nrm, normal=nrm)
 
 
-def refine_chords(zm: ZMap, tp: Toolpath, config: Config, *, rounds: int = 12, spacing_px: float = 0.5) -> Toolpath:
+def refine_chords(zm: ZMap, tp: Toolpath, config: Config, *, rounds: int = 12, spacing_px: float = 0.25) -> Toolpath:
     """``tp`` with points inserted where its moves gouge (see the module docstring); ``tp`` itself when none does.
 
     The result carries ``n_refined`` (points inserted) and ``chord_gouge_mm``
