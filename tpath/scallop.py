@@ -89,39 +89,86 @@ def merge_curves(a: CCCurves, b: CCCurves) -> CCCurves:
     )
 
 
-def supplementary_curves(over: np.ndarray, scallop: np.ndarray, field: np.ndarray, labels: np.ndarray,
-                         step_px: np.ndarray, zm: ZMap, diffs: Differentials, config: Config) -> CCCurves | None:
-    """One supplementary curve set for the blobs of ``over`` ((H, W) bool), see the module docstring."""
+def _worst_pixels(at: np.ndarray, b_at: np.ndarray, value: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per blob (n,): the flat index of its pixel of largest ``value`` (the first in row-major order at a
+    tie) among ``at`` (flat indices) with blob ids ``b_at``, and whether the blob has one (-inf counts as none)."""
+    order = np.lexsort((at, -value, b_at))
+    pos = np.searchsorted(b_at[order], np.arange(n))
+    has = pos < order.shape[0]
+    pick = order[np.minimum(pos, order.shape[0] - 1)]
+    has &= (b_at[pick] == np.arange(n)) & np.isfinite(value[pick])
+    return at[pick], has
+
+
+def _blob_levels(blobs: np.ndarray, worst: np.ndarray, region: np.ndarray, keep: np.ndarray, field: np.ndarray,
+                 labels: np.ndarray, step_px: np.ndarray):
+    """The level set of ``field`` through each kept blob's ``worst`` pixel (at least a tenth of a step from the
+    boundary), in ``region`` ((n,) int64) within half a step of the blob: Polylines labelled by blob."""
     from . import runtime
     from .kernels import coverage
 
-    blobs, blob_value = islands(np.subtract(over, 1, dtype=np.int32))  # 0-based ids, -1 elsewhere
-    n = int(blob_value.size)
-    if n == 0:
-        return None
-    at = np.flatnonzero(blobs >= 0)
-    b_at = blobs.ravel()[at]
-    # each blob's worst pixel: the one of largest scallop (the first such pixel in row-major order)
-    sv = scallop.ravel()[at]
-    order = np.lexsort((at, -sv, b_at))
-    first = order[np.searchsorted(b_at[order], np.arange(n))]
-    worst = at[first]
-    blob_region = labels.ravel()[worst].astype(np.int64)
-    keep = blob_region >= 0
-    s = np.asarray(step_px, dtype=np.float64)[np.maximum(blob_region, 0)]
+    n = int(worst.shape[0])
+    s = np.asarray(step_px, dtype=np.float64)[np.maximum(region, 0)]
     e = np.maximum(field.ravel()[worst].astype(np.float64), 0.1 * s)
     reach = np.ascontiguousarray(np.where(keep, 0.5 * s + 1.0, 0.0))
     dist, flat = nearest_seed(blobs >= 0, within=float(reach.max()) + 1.0)
     ext = np.empty(labels.shape, dtype=np.int32)
     runtime.ensure_init()
     coverage.blob_reach(dist, flat, blobs, np.ascontiguousarray(labels, dtype=np.int32),
-                        np.maximum(blob_region, 0).astype(np.int32), reach, float(reach.max()), ext)
-    pl = extract_levels(field, ext, step_px=np.full(n, 1e12), offset_px=e)
-    if pl.start.shape[0] == 0:
+                        np.maximum(region, 0).astype(np.int32), reach, float(reach.max()), ext)
+    return extract_levels(field, ext, step_px=np.full(n, 1e12), offset_px=e)
+
+
+def _misses(pl, worst: np.ndarray, shape: tuple[int, int], within_px: np.ndarray) -> np.ndarray:
+    """(n,) bool: the blobs none of whose curves of ``pl`` comes within ``within_px`` of their worst pixel."""
+    n = int(worst.shape[0])
+    best = np.full(n, np.inf)
+    if pl.points.shape[0]:
+        blob = np.repeat(pl.label, pl.count)
+        wr, wc = np.unravel_index(worst[blob], shape)
+        d2 = (pl.points[:, 0] - wr) ** 2 + (pl.points[:, 1] - wc) ** 2
+        np.minimum.at(best, blob, d2)
+    return best > within_px**2
+
+
+def supplementary_curves(over: np.ndarray, scallop: np.ndarray, field: np.ndarray, labels: np.ndarray,
+                         step_px: np.ndarray, zm: ZMap, diffs: Differentials, config: Config) -> CCCurves | None:
+    """One supplementary curve set for the blobs of ``over`` ((H, W) bool), see the module docstring.
+
+    A blob whose curve does not pass within a quarter step of its worst pixel (the worst pixel's region is
+    a sliver along a crease or a boundary, too narrow to hold the level) gets its curve in the region of
+    its worst pixel outside that region instead (the other flank of the crease).
+    """
+    blobs, blob_value = islands(np.subtract(over, 1, dtype=np.int32))  # 0-based ids, -1 elsewhere
+    n = int(blob_value.size)
+    if n == 0:
         return None
-    reg = blob_region[pl.label].astype(np.int32)
-    return lift_curves(zm, diffs, [(pl, reg, np.ones(pl.start.shape[0], dtype=bool))],
-                       chordal_tolerance_mm=config.planner.chordal_tolerance_mm)
+    at = np.flatnonzero(blobs >= 0)
+    b_at = blobs.ravel()[at]
+    sv = scallop.ravel()[at].astype(np.float64)
+    lab_at = labels.ravel()[at].astype(np.int64)
+    worst, _ = _worst_pixels(at, b_at, sv, n)  # each blob's worst pixel: the one of largest scallop
+    blob_region = labels.ravel()[worst].astype(np.int64)
+    keep = blob_region >= 0
+    pl = _blob_levels(blobs, worst, blob_region, keep, field, labels, step_px)
+    s = np.asarray(step_px, dtype=np.float64)[np.maximum(blob_region, 0)]
+    miss = keep & _misses(pl, worst, labels.shape, 0.25 * s)
+    parts = []
+    if pl.start.shape[0]:
+        parts.append((pl, blob_region[pl.label].astype(np.int32), np.ones(pl.start.shape[0], dtype=bool)))
+    if miss.any():  # the worst pixel outside its region, in the blobs that missed
+        other = np.where(miss[b_at] & (lab_at >= 0) & (lab_at != blob_region[b_at]), sv, -np.inf)
+        worst2, has2 = _worst_pixels(at, b_at, other, n)
+        keep2 = miss & has2
+        if keep2.any():
+            region2 = np.where(keep2, labels.ravel()[worst2], -1).astype(np.int64)
+            pl2 = _blob_levels(blobs, worst2, region2, keep2, field, labels, step_px)
+            if pl2.start.shape[0]:
+                parts.append((pl2, region2[pl2.label].astype(np.int32), np.ones(pl2.start.shape[0], dtype=bool)))
+            log.debug("supplementary curves: %d of %d blobs in their worst pixel's other region", int(keep2.sum()), n)
+    if not parts:
+        return None
+    return lift_curves(zm, diffs, parts, chordal_tolerance_mm=config.planner.chordal_tolerance_mm)
 
 
 def new_segments(seg: np.ndarray, old: np.ndarray) -> np.ndarray:
