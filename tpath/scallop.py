@@ -119,53 +119,58 @@ def _blob_levels(blobs: np.ndarray, worst: np.ndarray, region: np.ndarray, keep:
     return extract_levels(field, ext, step_px=np.full(n, 1e12), offset_px=e)
 
 
-def _misses(pl, worst: np.ndarray, shape: tuple[int, int], within_px: np.ndarray) -> np.ndarray:
-    """(n,) bool: the blobs none of whose curves of ``pl`` comes within ``within_px`` of their worst pixel."""
-    n = int(worst.shape[0])
-    best = np.full(n, np.inf)
-    if pl.points.shape[0]:
-        blob = np.repeat(pl.label, pl.count)
-        wr, wc = np.unravel_index(worst[blob], shape)
-        d2 = (pl.points[:, 0] - wr) ** 2 + (pl.points[:, 1] - wc) ** 2
-        np.minimum.at(best, blob, d2)
-    return best > within_px**2
+def _near_curves(pl, shape: tuple[int, int], at: np.ndarray, within_px: np.ndarray) -> np.ndarray:
+    """(n,) bool: whether a vertex of ``pl`` lies within ``within_px`` ((n,) px) of each pixel ``at`` (flat)."""
+    if not pl.points.shape[0] or not at.shape[0]:
+        return np.zeros(at.shape[0], dtype=bool)
+    h, w = shape
+    r = np.clip(np.rint(pl.points[:, 0]).astype(np.int64), 0, h - 1)
+    c = np.clip(np.rint(pl.points[:, 1]).astype(np.int64), 0, w - 1)
+    seeds = np.zeros(shape, dtype=bool)
+    seeds[r, c] = True
+    dist, _ = nearest_seed(seeds, within=float(within_px.max()) + 1.0)
+    return dist.ravel()[at] <= within_px + 0.5  # (rounding the vertices to pixels moves them by up to 0.71 px)
 
 
 def supplementary_curves(over: np.ndarray, scallop: np.ndarray, field: np.ndarray, labels: np.ndarray,
                          step_px: np.ndarray, zm: ZMap, diffs: Differentials, config: Config) -> CCCurves | None:
     """One supplementary curve set for the blobs of ``over`` ((H, W) bool), see the module docstring.
 
-    A blob whose curve does not pass within a quarter step of its worst pixel (the worst pixel's region is
-    a sliver along a crease or a boundary, too narrow to hold the level) gets its curve in the region of
-    its worst pixel outside that region instead (the other flank of the crease).
+    Each blob gets the level set through its worst pixel in that pixel's region. A blob that spans
+    several regions (along a crease or a region boundary) is also cut into its pieces in each region:
+    a piece whose worst pixel no such curve passes within a quarter step of (the blob's region a sliver
+    too narrow to hold the level, the far side of a crease, the next region along it) gets the level
+    set through its own worst pixel in its own region, in the same round.
     """
     blobs, blob_value = islands(np.subtract(over, 1, dtype=np.int32))  # 0-based ids, -1 elsewhere
     n = int(blob_value.size)
     if n == 0:
         return None
+    step = np.asarray(step_px, dtype=np.float64)
     at = np.flatnonzero(blobs >= 0)
     b_at = blobs.ravel()[at]
     sv = scallop.ravel()[at].astype(np.float64)
-    lab_at = labels.ravel()[at].astype(np.int64)
     worst, _ = _worst_pixels(at, b_at, sv, n)  # each blob's worst pixel: the one of largest scallop
     blob_region = labels.ravel()[worst].astype(np.int64)
     keep = blob_region >= 0
     pl = _blob_levels(blobs, worst, blob_region, keep, field, labels, step_px)
-    s = np.asarray(step_px, dtype=np.float64)[np.maximum(blob_region, 0)]
-    miss = keep & _misses(pl, worst, labels.shape, 0.25 * s)
     parts = []
     if pl.start.shape[0]:
         parts.append((pl, blob_region[pl.label].astype(np.int32), np.ones(pl.start.shape[0], dtype=bool)))
-    if miss.any():  # the worst pixel outside its region, in the blobs that missed
-        other = np.where(miss[b_at] & (lab_at >= 0) & (lab_at != blob_region[b_at]), sv, -np.inf)
-        worst2, has2 = _worst_pixels(at, b_at, other, n)
-        keep2 = miss & has2
+    # the blobs' pieces in each region, and the worst pixel of each
+    pieces, piece_region = islands(np.where(over & (labels >= 0), labels, -1).astype(np.int32))
+    m = int(piece_region.size)
+    if m > 1:
+        pat = np.flatnonzero(pieces >= 0)
+        p_at = pieces.ravel()[pat]
+        pworst, _ = _worst_pixels(pat, p_at, scallop.ravel()[pat].astype(np.float64), m)
+        region2 = piece_region.astype(np.int64)
+        keep2 = ~np.isin(pworst, worst[keep]) & ~_near_curves(pl, labels.shape, pworst, 0.25 * step[region2])
         if keep2.any():
-            region2 = np.where(keep2, labels.ravel()[worst2], -1).astype(np.int64)
-            pl2 = _blob_levels(blobs, worst2, region2, keep2, field, labels, step_px)
+            pl2 = _blob_levels(pieces, pworst, region2, keep2, field, labels, step_px)
             if pl2.start.shape[0]:
                 parts.append((pl2, region2[pl2.label].astype(np.int32), np.ones(pl2.start.shape[0], dtype=bool)))
-            log.debug("supplementary curves: %d of %d blobs in their worst pixel's other region", int(keep2.sum()), n)
+            log.debug("supplementary curves: %d blobs, %d more pieces in other regions", n, int(keep2.sum()))
     if not parts:
         return None
     return lift_curves(zm, diffs, parts, chordal_tolerance_mm=config.planner.chordal_tolerance_mm)
