@@ -13,16 +13,25 @@ thinned as every tool path is (:mod:`tpath.thinning`: the planner's chordal
 and tool-axis tolerances).
 
 Pass spacing. The scallop height h holds when the 3D step across passes does
-not exceed ds = ``config.tool.step_mm``. On a surface of cross slope g
-(gy for X passes, gx for Y passes) a planar spacing s spans s sqrt(1 + g^2)
-across the surface, so the spacing from pass k to pass k + 1 is
+not exceed the scallop-limited step w: ds = ``config.tool.step_mm`` (h on a
+plane) or, with ``tool.step_formula = "curvature"``, the exact circle-geometry
+step of :func:`tpath.stepover.step_mm` for the largest convex cross-feed
+curvature (at the ball's scale) if that is smaller. On a surface of cross
+slope g (gy for X passes, gx for Y passes) a planar spacing s spans
+s sqrt(1 + g^2) across the surface. Both are taken as their worst over the
+whole strip between a pass and the next one, not only along the pass: with
+c(rows) the smallest cos(atan |g|) and w(rows) the smallest step over the
+pixel rows a strip touches, the spacing from pass v is the largest s with
 
-    s_k = ds * min(c(v_k), c(v_k + ds c(v_k))),  c(v) = min over pass v of cos(atan |g|),
+    s <= w(rows from v to v + s) c(rows from v to v + s)
 
-i.e. the worst slope of the current pass, refined once by the worst slope of
-the pass it predicts (adaptive per pass; never below 0.05 ds). On a tilted
-plane z = a x + b y this is exactly ds cos(atan |b|) for X passes. The first
-pass lies half a step (computed the same way with ds/2) in from the mask's
+(never below 0.05 ds), so a crease or a bend between two passes counts. On a
+tilted plane z = a x + b y this is exactly ds cos(atan |b|) for X passes. The
+cross-feed curvature of a pixel is -z_vv / (1 + g^2)^(3/2), z_vv the
+difference of the cross slope averaged over the ball's radius (as
+``tpath.stepover.convex_curvature`` does over a square window), over the
+same distance. The first pass lies half a step (computed the same way with
+ds/2) in from the mask's
 extent (the centre of its first row), the last one at most half a step from
 the far end (the centre of its last row).
 
@@ -103,7 +112,25 @@ class _Frame:
         self.u = self.o_feed + (np.arange(self.n_feed) + 0.5) / self.res
         # a pixel can be sampled where it is in the mask with a finite height and slopes (once per frame)
         self.ok = self.m & np.isfinite(self.z) & np.isfinite(self.g_feed) & np.isfinite(self.g_cross)
-        self._cos: dict[float, float | None] = {}
+        self.row_cos = np.ones(self.n_cross)  # smallest cos(atan |cross slope|) of each row's samples
+        self.row_step = np.ones(self.n_cross)  # smallest scallop-limited step of each row, over ds
+
+    def set_limits(self, ds: float, *, radius_mm: float | None = None, scallop_mm: float | None = None) -> None:
+        """The per-row limits of the spacing (module doc): ``row_cos`` from the cross slope, and with
+        ``radius_mm`` and ``scallop_mm`` ``row_step`` from the convex cross-feed curvature at the ball's scale."""
+        gc = np.where(self.ok, self.g_cross, np.nan)
+        with np.errstate(invalid="ignore"):
+            c = 1.0 / np.sqrt(1.0 + gc * gc)
+        has = self.ok.any(axis=1)
+        self.row_cos = np.where(has, np.fmin.reduce(np.where(self.ok, c, np.inf), axis=1), 1.0)
+        if radius_mm is None or scallop_mm is None:
+            return
+        from .eikonal import local_steps
+
+        kappa = cross_curvature(gc, self.ok, resolution=self.res, scale_mm=radius_mm)
+        k_row = np.where(self.ok, kappa, 0.0).max(axis=1) if self.ok.size else np.zeros(self.n_cross)
+        w = local_steps(k_row, radius_mm=radius_mm, scallop_mm=scallop_mm).astype(np.float64)
+        self.row_step = np.minimum(1.0, w / ds)
 
     def _rows(self, v: float):
         """(i0, f) of cross position v: the row below and the weight of the row above (0 on a pixel centre),
@@ -149,28 +176,6 @@ class _Frame:
             out.append(np.where(valid, acc, np.nan))
         return valid, out[0], out[1], out[2]
 
-    def cos_min(self, v: float) -> float | None:
-        """min over the valid samples of pass v of cos(atan |cross slope|), None without samples.
-
-        The cross slope only, interpolated as :meth:`sample` does (the same values), remembered per v.
-        """
-        if v in self._cos:
-            return self._cos[v]
-        rf = self._rows(v)
-        out = None
-        if rf is not None:
-            i0, f = rf
-            if f == 0.0:
-                valid = self.ok[i0]
-                gc = 0.0 + self.g_cross[i0][valid]
-            else:
-                valid = self.ok[i0] & self.ok[i0 + 1]
-                gc = (0.0 + (1.0 - f) * self.g_cross[i0][valid]) + f * self.g_cross[i0 + 1][valid]
-            if gc.size:
-                out = float(np.min(1.0 / np.sqrt(1.0 + gc**2)))
-        self._cos[v] = out
-        return out
-
     def to_xyz(self, a_feed: np.ndarray, a_cross: np.ndarray, a_z: np.ndarray) -> np.ndarray:
         """(N, 3) WCS vectors (or points, mm) from their feed, cross and z components."""
         if self.direction == "x":
@@ -178,28 +183,61 @@ class _Frame:
         return np.stack([a_cross, a_feed, a_z], axis=-1)
 
 
-def _step(frame: _Frame, v: float, length: float, c_prev: float) -> float:
-    """Planar step of 3D length ``length`` from cross position v (adaptive, see module doc)."""
-    c0 = frame.cos_min(v)
-    c0 = c_prev if c0 is None else c0
-    c1 = frame.cos_min(v + length * c0)
-    c = c0 if c1 is None else min(c0, c1)
-    return max(length * c, length * MIN_SPACING_FRACTION)
+def cross_curvature(gc: np.ndarray, ok: np.ndarray, *, resolution: float, scale_mm: float) -> np.ndarray:
+    """Convex curvature across the passes at the ball's scale, (Hc, Wf) float64 1/mm (>= 0; 0 where unknown).
+
+    gc : (Hc, Wf) cross slope (rows across the passes), NaN off ``ok``; the slope is averaged over
+    2 half + 1 rows (half = round(scale px) // 2, all of them ``ok``) and differenced over 2 d rows
+    (d = max(1, half)): kappa = max(0, -z_vv) / (1 + gc^2)^(3/2). Vectorised numpy.
+    """
+    n = gc.shape[0]
+    w = max(1, int(round(scale_mm * resolution)))
+    half = w // 2
+    d = max(1, half)
+    g0 = np.where(ok, gc, 0.0)
+    cs = np.concatenate([np.zeros((1, gc.shape[1])), np.cumsum(g0, axis=0)])
+    cn = np.concatenate([np.zeros((1, gc.shape[1])), np.cumsum(ok, axis=0, dtype=np.int64)])
+    lo = np.clip(np.arange(n) - half, 0, n)
+    hi = np.clip(np.arange(n) + half + 1, 0, n)
+    full = (cn[hi] - cn[lo]) == 2 * half + 1
+    mean = np.where(full, (cs[hi] - cs[lo]) / (2 * half + 1), np.nan)
+    out = np.zeros(gc.shape)
+    if n > 2 * d:
+        zvv = (mean[2 * d:] - mean[: n - 2 * d]) * (resolution / (2.0 * d))
+        g = gc[d: n - d]
+        with np.errstate(invalid="ignore"):
+            k = np.where(ok[d: n - d] & np.isfinite(zvv), np.maximum(-zvv, 0.0) / (1.0 + g * g) ** 1.5, 0.0)
+        out[d: n - d] = k
+    return out
+
+
+def _step(frame: _Frame, v: float, length: float) -> float:
+    """Planar step of 3D length ``length`` (at most) from cross position v: the largest s within the
+    slope and curvature limits of the rows between v and v + s (see module doc)."""
+    p = frame.px(v)
+    i_lo = min(max(int(math.floor(p)), 0), frame.n_cross - 1)
+    i_hi = min(i_lo + int(math.ceil(length * frame.res)) + 2, frame.n_cross - 1)
+    idx = np.arange(i_lo, i_hi + 1)
+    rhs = length * np.minimum.accumulate(frame.row_cos[idx]) * np.minimum.accumulate(frame.row_step[idx])
+    reach = (idx - p) / frame.res  # the largest s whose strip [v, v + s] stays within rows i_lo..idx
+    if i_hi == frame.n_cross - 1:
+        reach[-1] = np.inf  # beyond the last row there is nothing to limit the step
+    s = float(np.max(np.minimum(rhs, reach)))
+    return max(s, length * MIN_SPACING_FRACTION)
 
 
 def pass_positions(frame: _Frame, ds: float) -> list[float]:
-    """Cross positions (mm) of the passes, ascending."""
+    """Cross positions (mm) of the passes, ascending (the frame's limits set, :meth:`_Frame.set_limits`)."""
     rows = np.flatnonzero(frame.m.any(axis=1))
     v_lo = frame.o_cross + (rows[0] + 0.5) / frame.res
     v_hi = frame.o_cross + (rows[-1] + 0.5) / frame.res
-    v = v_lo + _step(frame, v_lo, 0.5 * ds, 1.0)
+    v = v_lo + _step(frame, v_lo, 0.5 * ds)
     if v > v_hi:
         v = 0.5 * (v_lo + v_hi)
     out = [v]
-    c_prev = frame.cos_min(v) or 1.0
     limit = 4 * int(math.ceil((v_hi - v_lo) / (MIN_SPACING_FRACTION * ds))) + 4
     for _ in range(limit):
-        s = _step(frame, v, ds, c_prev)
+        s = _step(frame, v, ds)
         if v + 0.5 * s >= v_hi - 1e-9:
             break  # the far end is within half a step
         v = v + s
@@ -208,8 +246,6 @@ def pass_positions(frame: _Frame, ds: float) -> list[float]:
         out.append(v)
         if v >= v_hi - 0.5 * s:
             break  # this was the last pass
-        c = frame.cos_min(v)
-        c_prev = c_prev if c is None else c
     return out
 
 
@@ -259,6 +295,10 @@ def isoplanar(
     frame = _Frame(zm, diffs, direction)
     radius = float(config.tool.radius_mm)
     ds = float(config.tool.step_mm if step_mm is None else step_mm)
+    if config.tool.step_formula == "curvature":
+        frame.set_limits(ds, radius_mm=radius, scallop_mm=config.tool.scallop_mm)
+    else:
+        frame.set_limits(ds)
     lam = math.radians(config.evaluation.lead_angle_deg)
     max_link = 2.0 * ds if config.planner.max_link_mm is None else float(config.planner.max_link_mm)
     z_clear = float(np.max(np.asarray(zm.z, dtype=np.float64)[mask])) + config.planner.clearance_mm + radius
