@@ -231,16 +231,45 @@ def test_dome_scallop_and_gouge(dome_paths, direction):
     zm, _, cfg, paths = dome_paths
     r, h, ds = cfg.tool.radius_mm, cfg.tool.scallop_mm, cfg.tool.step_mm
     res = check(zm, paths[direction], radius_mm=r, scallop_mm=h, step_mm=ds, spacing_px=0.5)
-    # ds keeps a flat-plane scallop of exactly h; on a convex surface (curvature
-    # radius >= rho = 25 mm) the same 3D step leaves at most the cylinder value
-    # (0.2747 mm), plus the sampling error of the check (< 2e-3)
-    bound = convex_scallop(ds, r, 25.0)
-    assert h < bound < 0.275
-    assert 0.9 * h < res.max_scallop_mm <= bound + 2e-3
+    # ds keeps a flat-plane scallop of exactly h; on a convex surface (curvature radius >= rho = 25 mm)
+    # the same 3D step would leave up to the cylinder value (0.2747 mm): the passes are spaced from the
+    # convex cross-feed curvature too, so the scallop stays within h (plus the check's sampling, < 2e-3)
+    assert h < convex_scallop(ds, r, 25.0) < 0.275
+    assert 0.9 * h < res.max_scallop_mm <= h + 2e-3
     # the thinned pass cuts chords: a chord of contact points within the chordal tolerance t of a
     # convex surface of radius rho puts the ball centres' chord at most t (1 + R / rho) inside (+ sampling)
     assert res.max_gouge_mm <= cfg.planner.chordal_tolerance_mm * (1 + r / 25.0) + 2e-3
     assert res.uncut_area_mm2 == 0.0
+
+
+@pytest.mark.parametrize("direction", ["x", "y"])
+def test_c0_ridge_between_passes_holds_the_scallop_height(direction):
+    # a convex crease (slopes 0 and -0.8: 0.67 rad) along the passes of one direction and across those of
+    # the other: the strip between two passes holds the crease, whose bend the spacing counts
+    f = lambda x, y: 10.0 - 0.4 * np.abs(x - 0.3) + 0.4 * (x - 0.3) - 0.01 * y * y  # noqa: E731
+    zm, _, _ = grid(f, xlim=(-15.0, 15.0), ylim=(-12.0, 12.0))
+    diffs = differentials(zm.z, zm.mask, resolution=RES)
+    cfg = Config()
+    tp = isoplanar(zm, diffs, cfg, direction=direction)
+    res = check(zm, tp, radius_mm=cfg.tool.radius_mm, scallop_mm=cfg.tool.scallop_mm, step_mm=cfg.tool.step_mm)
+    assert 0.8 * cfg.tool.scallop_mm < res.max_scallop_mm <= 1.04 * cfg.tool.scallop_mm
+    assert res.max_gouge_mm <= 0.01 and res.uncut_area_mm2 == 0.0
+
+
+def test_cross_curvature_of_a_cylinder_and_a_plane():
+    from tpath.isoplanar import cross_curvature
+
+    rho = 30.0
+    y = (np.arange(200) + 0.5) / RES - 10.0
+    g = -y / np.sqrt(rho * rho - y * y)  # z = sqrt(rho^2 - y^2): the cross slope of X passes
+    gc = np.repeat(g[:, None], 5, axis=1)
+    ok = np.ones(gc.shape, dtype=bool)
+    k = cross_curvature(gc, ok, resolution=RES, scale_mm=2.0)
+    # the slope is averaged over 21 rows and differenced over 20: the rows 20 or more from either end
+    np.testing.assert_allclose(k[20:-20], 1.0 / rho, rtol=3e-3)
+    assert (k[:20] == 0.0).all() and (k[-20:] == 0.0).all()  # no whole window: no curvature
+    assert (cross_curvature(-gc, ok, resolution=RES, scale_mm=2.0) == 0.0).all()  # concave: none
+    assert cross_curvature(np.full(gc.shape, 0.3), ok, resolution=RES, scale_mm=2.0).max() < 1e-9  # plane (rounding)
 
 
 def test_bowl_holds_the_scallop_height():

@@ -1,6 +1,7 @@
 """The scallop loop's sweep in parts: the curves' cutting moves and the links swept one onto the other."""
 
 import numpy as np
+import pytest
 
 from tpath.config import MachineConfig
 from tpath.scallop import _split_segments, new_segments
@@ -49,3 +50,50 @@ def test_new_segments_are_the_rows_an_earlier_path_lacks():
     out = new_segments(seg, old)
     assert np.array_equal(out, added)
     assert new_segments(old, old).shape == (0, 21)
+
+
+def _ridge_plan(surface):
+    import tpath
+    from tpath.config import Config
+
+    c = Config().replace(**{"evaluation.benchmarks": False})
+    return c, tpath.plan(surface, c)
+
+
+def _ball_sweep_scallop(r, c):
+    """The largest interior scallop along the normal of an independent ball sweep (method="balls")
+    of the part's path on its own Z-map, and the deepest gouge."""
+    from tpath.inclination import differentials
+    from tpath.verify import check
+    from tpath.zmap import ZMap
+
+    im = r.image
+    zm = ZMap(z=im.zmap, mask=im.mask, origin_mm=im.origin_mm, resolution=im.resolution_px_per_mm)
+    d = differentials(zm.z, zm.mask, resolution=zm.resolution)
+    v = check(zm, r.toolpath, radius_mm=c.tool.radius_mm, scallop_mm=c.tool.scallop_mm, step_mm=c.tool.step_mm,
+              gradient_xy=(d.gx, d.gy), method="balls", spacing_px=0.5)
+    return v.max_scallop_mm, v.max_gouge_mm
+
+
+@pytest.mark.parametrize("which", ["bundled", "steep"])
+def test_no_blob_above_h_on_a_c0_ridge(which):
+    # the bundled ridge part (a 0.46 rad convex crease; its regions meet the crease in slivers one or
+    # two pixels wide) and a steeper ridge (0.93 rad, five regions along the crease): the loop leaves
+    # no interior pixel above 1.04 h, by its own exact sweep and by an independent ball sweep
+    from tpath.example_surfaces import ridge_surface
+    from tpath.surface import Surface
+
+    if which == "bundled":
+        s = ridge_surface()
+    else:
+        s = Surface.from_function(lambda x, y: 60 - 0.5 * np.abs(x - 5) - x * x / 100 - y * y / 90,
+                                  (-40, 40), (-40, 40), 81, name="steep_ridge")
+    c, r = _ridge_plan(s)
+    h = c.tool.scallop_mm
+    assert r.metrics["n_regions"] >= 4 and r.metrics["supplementary_curves"] > 0
+    assert r.metrics["max_scallop_mm"] <= 1.04 * h
+    assert r.metrics["scallop_rounds"] <= c.planner.scallop_rounds
+    swept, gouge = _ball_sweep_scallop(r, c)
+    assert swept <= 1.04 * h
+    assert abs(swept - r.metrics["max_scallop_mm"]) <= 0.02
+    assert gouge <= 0.01
