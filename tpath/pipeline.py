@@ -224,7 +224,6 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
             crease=crease,
             nan_outside=True,  # smooth_theta's image
         )
-        step_all = config.tool.step_mm
         if config.tool.step_formula == "curvature" and len(regions):
             reach = config.tool.radius_mm * zm.resolution  # (a pixel more for the float32 distances' rounding)
             near_crease = (distance_field(crease, within=reach + 1.0) <= reach) if crease.any() else crease
@@ -233,7 +232,6 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
             steps = steps_for(kmax, radius_mm=config.tool.radius_mm, scallop_mm=config.tool.scallop_mm)
             regions["step_mm"] = steps
             regions["step_px"] = projected_step_px(steps, regions["theta_max_rad"], zm.resolution)
-            step_all = float(steps.min())
     with stages("distance"):
         field, regions["step_px"] = spacing_field(zm, diffs, labels, regions["step_px"], spacing=config.planner.spacing,
                                                   radius_mm=config.tool.radius_mm, scallop_mm=config.tool.scallop_mm)
@@ -314,7 +312,7 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
 
         for direction in ("x", "y"):
             with stages(f"isoplanar_{direction}"):
-                btp = isoplanar(zm_spec, diffs_spec, config, direction=direction, step_mm=step_all)
+                btp = isoplanar(zm_spec, diffs_spec, config, direction=direction)
                 bm = path_metrics(btp, config)
                 bm["n_curves"] = int(len(np.unique(btp.curve_id[btp.curve_id >= 0])))
                 bm["n_regions"] = 1
