@@ -8,7 +8,12 @@ blob's neighbourhood (half a step around it) inside that pixel's region.
 On a medial-axis corner of the level sets this is a short arc between the
 two passes; on a C0 crease or a region boundary, where the worst pixel lies
 on the boundary, it is a pass along the crease on that flank (the level is
-at least a tenth of a step). The curves join the others, all are oriented
+at least a tenth of a step). A blob that spans several regions is also
+cut into its pieces in each region, and a piece whose worst pixel no curve
+of the round passes within a quarter step of gets the level set through
+that pixel in its own region: where the regions of one flank meet a crease
+in slivers too narrow to hold a level, the pass runs along the crease on
+the other flank. The curves join the others, all are oriented
 and linked again, and the loop repeats until no blob exceeds h or
 ``planner.scallop_rounds`` rounds have added curves.
 
