@@ -124,17 +124,29 @@ def _blob_levels(blobs: np.ndarray, worst: np.ndarray, region: np.ndarray, keep:
     return extract_levels(field, ext, step_px=np.full(n, 1e12), offset_px=e)
 
 
-def _near_curves(pl, shape: tuple[int, int], at: np.ndarray, within_px: np.ndarray) -> np.ndarray:
-    """(n,) bool: whether a vertex of ``pl`` lies within ``within_px`` ((n,) px) of each pixel ``at`` (flat)."""
-    if not pl.points.shape[0] or not at.shape[0]:
-        return np.zeros(at.shape[0], dtype=bool)
-    h, w = shape
-    r = np.clip(np.rint(pl.points[:, 0]).astype(np.int64), 0, h - 1)
-    c = np.clip(np.rint(pl.points[:, 1]).astype(np.int64), 0, w - 1)
-    seeds = np.zeros(shape, dtype=bool)
-    seeds[r, c] = True
-    dist, _ = nearest_seed(seeds, within=float(within_px.max()) + 1.0)
-    return dist.ravel()[at] <= within_px + 0.5  # (rounding the vertices to pixels moves them by up to 0.71 px)
+def _near_curves(pl, worst: np.ndarray, group: np.ndarray, shape: tuple[int, int],
+                 within_px: np.ndarray) -> np.ndarray:
+    """(k,) bool: whether a vertex of a curve of ``pl`` labelled ``group[i]`` lies within ``within_px[i]`` px of
+    pixel ``worst[i]`` (flat index), for each of k pixels; vectorised over the (vertex, pixel) pairs of a group."""
+    k = int(worst.shape[0])
+    near = np.zeros(k, dtype=bool)
+    if not pl.points.shape[0] or k == 0:
+        return near
+    vg = np.repeat(pl.label, pl.count).astype(np.int64)  # each vertex's group
+    n_g = int(max(vg.max(), group.max())) + 1
+    by = np.argsort(group, kind="stable")
+    first = np.searchsorted(group[by], np.arange(n_g))
+    per = np.bincount(group, minlength=n_g)[vg]  # candidate pixels of each vertex's group
+    v_of = np.repeat(np.arange(vg.shape[0]), per)
+    if not v_of.shape[0]:
+        return near
+    off = np.arange(v_of.shape[0]) - np.repeat(np.cumsum(per) - per, per)
+    c_of = by[first[vg[v_of]] + off]
+    wr, wc = np.unravel_index(worst[c_of], shape)
+    d2 = (pl.points[v_of, 0] - wr) ** 2 + (pl.points[v_of, 1] - wc) ** 2
+    best = np.full(k, np.inf)
+    np.minimum.at(best, c_of, d2)
+    return best <= within_px**2
 
 
 def supplementary_curves(over: np.ndarray, scallop: np.ndarray, field: np.ndarray, labels: np.ndarray,
@@ -155,6 +167,7 @@ def supplementary_curves(over: np.ndarray, scallop: np.ndarray, field: np.ndarra
     at = np.flatnonzero(blobs >= 0)
     b_at = blobs.ravel()[at]
     sv = scallop.ravel()[at].astype(np.float64)
+    lab_at = labels.ravel()[at].astype(np.int64)
     worst, _ = _worst_pixels(at, b_at, sv, n)  # each blob's worst pixel: the one of largest scallop
     blob_region = labels.ravel()[worst].astype(np.int64)
     keep = blob_region >= 0
@@ -162,15 +175,25 @@ def supplementary_curves(over: np.ndarray, scallop: np.ndarray, field: np.ndarra
     parts = []
     if pl.start.shape[0]:
         parts.append((pl, blob_region[pl.label].astype(np.int32), np.ones(pl.start.shape[0], dtype=bool)))
-    # the blobs' pieces in each region, and the worst pixel of each
-    pieces, piece_region = islands(np.where(over & (labels >= 0), labels, -1).astype(np.int32))
-    m = int(piece_region.size)
-    if m > 1:
+    # the pieces of the blobs that span several regions, and the worst pixel of each
+    lo = np.full(n, np.iinfo(np.int64).max)
+    hi = np.full(n, -1)
+    np.minimum.at(lo, b_at, lab_at)
+    np.maximum.at(hi, b_at, lab_at)
+    multi = hi > lo
+    if multi.any():
+        pieces, piece_region = islands(np.where(over & (labels >= 0) & multi[np.maximum(blobs, 0)], labels, -1)
+                                       .astype(np.int32))
+        m = int(piece_region.size)
         pat = np.flatnonzero(pieces >= 0)
         p_at = pieces.ravel()[pat]
         pworst, _ = _worst_pixels(pat, p_at, scallop.ravel()[pat].astype(np.float64), m)
         region2 = piece_region.astype(np.int64)
-        keep2 = ~np.isin(pworst, worst[keep]) & ~_near_curves(pl, labels.shape, pworst, 0.25 * step[region2])
+        cand = np.flatnonzero(~np.isin(pworst, worst[keep]))  # the pieces that hold no blob's worst pixel
+        near = _near_curves(pl, pworst[cand], blobs.ravel()[pworst[cand]].astype(np.int64), labels.shape,
+                            0.25 * step[region2[cand]])
+        keep2 = np.zeros(m, dtype=bool)
+        keep2[cand[~near]] = True
         if keep2.any():
             pl2 = _blob_levels(pieces, pworst, region2, keep2, field, labels, step_px)
             if pl2.start.shape[0]:
