@@ -8,7 +8,12 @@ blob's neighbourhood (half a step around it) inside that pixel's region.
 On a medial-axis corner of the level sets this is a short arc between the
 two passes; on a C0 crease or a region boundary, where the worst pixel lies
 on the boundary, it is a pass along the crease on that flank (the level is
-at least a tenth of a step). The curves join the others, all are oriented
+at least a tenth of a step). A blob that spans several regions is also
+cut into its pieces in each region, and a piece whose worst pixel no curve
+of the round passes within a quarter step of gets the level set through
+that pixel in its own region: where the regions of one flank meet a crease
+in slivers too narrow to hold a level, the pass runs along the crease on
+the other flank. The curves join the others, all are oriented
 and linked again, and the loop repeats until no blob exceeds h or
 ``planner.scallop_rounds`` rounds have added curves.
 
@@ -89,39 +94,114 @@ def merge_curves(a: CCCurves, b: CCCurves) -> CCCurves:
     )
 
 
-def supplementary_curves(over: np.ndarray, scallop: np.ndarray, field: np.ndarray, labels: np.ndarray,
-                         step_px: np.ndarray, zm: ZMap, diffs: Differentials, config: Config) -> CCCurves | None:
-    """One supplementary curve set for the blobs of ``over`` ((H, W) bool), see the module docstring."""
+def _worst_pixels(at: np.ndarray, b_at: np.ndarray, value: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per blob (n,): the flat index of its pixel of largest ``value`` (the first in row-major order at a
+    tie) among ``at`` (flat indices) with blob ids ``b_at``, and whether the blob has one (-inf counts as none)."""
+    order = np.lexsort((at, -value, b_at))
+    pos = np.searchsorted(b_at[order], np.arange(n))
+    has = pos < order.shape[0]
+    pick = order[np.minimum(pos, order.shape[0] - 1)]
+    has &= (b_at[pick] == np.arange(n)) & np.isfinite(value[pick])
+    return at[pick], has
+
+
+def _blob_levels(blobs: np.ndarray, worst: np.ndarray, region: np.ndarray, keep: np.ndarray, field: np.ndarray,
+                 labels: np.ndarray, step_px: np.ndarray):
+    """The level set of ``field`` through each kept blob's ``worst`` pixel (at least a tenth of a step from the
+    boundary), in ``region`` ((n,) int64) within half a step of the blob: Polylines labelled by blob."""
     from . import runtime
     from .kernels import coverage
 
-    blobs, blob_value = islands(np.subtract(over, 1, dtype=np.int32))  # 0-based ids, -1 elsewhere
-    n = int(blob_value.size)
-    if n == 0:
-        return None
-    at = np.flatnonzero(blobs >= 0)
-    b_at = blobs.ravel()[at]
-    # each blob's worst pixel: the one of largest scallop (the first such pixel in row-major order)
-    sv = scallop.ravel()[at]
-    order = np.lexsort((at, -sv, b_at))
-    first = order[np.searchsorted(b_at[order], np.arange(n))]
-    worst = at[first]
-    blob_region = labels.ravel()[worst].astype(np.int64)
-    keep = blob_region >= 0
-    s = np.asarray(step_px, dtype=np.float64)[np.maximum(blob_region, 0)]
+    n = int(worst.shape[0])
+    s = np.asarray(step_px, dtype=np.float64)[np.maximum(region, 0)]
     e = np.maximum(field.ravel()[worst].astype(np.float64), 0.1 * s)
     reach = np.ascontiguousarray(np.where(keep, 0.5 * s + 1.0, 0.0))
     dist, flat = nearest_seed(blobs >= 0, within=float(reach.max()) + 1.0)
     ext = np.empty(labels.shape, dtype=np.int32)
     runtime.ensure_init()
     coverage.blob_reach(dist, flat, blobs, np.ascontiguousarray(labels, dtype=np.int32),
-                        np.maximum(blob_region, 0).astype(np.int32), reach, float(reach.max()), ext)
-    pl = extract_levels(field, ext, step_px=np.full(n, 1e12), offset_px=e)
-    if pl.start.shape[0] == 0:
+                        np.maximum(region, 0).astype(np.int32), reach, float(reach.max()), ext)
+    return extract_levels(field, ext, step_px=np.full(n, 1e12), offset_px=e)
+
+
+def _near_curves(pl, worst: np.ndarray, group: np.ndarray, shape: tuple[int, int],
+                 within_px: np.ndarray) -> np.ndarray:
+    """(k,) bool: whether a vertex of a curve of ``pl`` labelled ``group[i]`` lies within ``within_px[i]`` px of
+    pixel ``worst[i]`` (flat index), for each of k pixels; vectorised over the (vertex, pixel) pairs of a group."""
+    k = int(worst.shape[0])
+    near = np.zeros(k, dtype=bool)
+    if not pl.points.shape[0] or k == 0:
+        return near
+    vg = np.repeat(pl.label, pl.count).astype(np.int64)  # each vertex's group
+    n_g = int(max(vg.max(), group.max())) + 1
+    by = np.argsort(group, kind="stable")
+    first = np.searchsorted(group[by], np.arange(n_g))
+    per = np.bincount(group, minlength=n_g)[vg]  # candidate pixels of each vertex's group
+    v_of = np.repeat(np.arange(vg.shape[0]), per)
+    if not v_of.shape[0]:
+        return near
+    off = np.arange(v_of.shape[0]) - np.repeat(np.cumsum(per) - per, per)
+    c_of = by[first[vg[v_of]] + off]
+    wr, wc = np.unravel_index(worst[c_of], shape)
+    d2 = (pl.points[v_of, 0] - wr) ** 2 + (pl.points[v_of, 1] - wc) ** 2
+    best = np.full(k, np.inf)
+    np.minimum.at(best, c_of, d2)
+    return best <= within_px**2
+
+
+def supplementary_curves(over: np.ndarray, scallop: np.ndarray, field: np.ndarray, labels: np.ndarray,
+                         step_px: np.ndarray, zm: ZMap, diffs: Differentials, config: Config) -> CCCurves | None:
+    """One supplementary curve set for the blobs of ``over`` ((H, W) bool), see the module docstring.
+
+    Each blob gets the level set through its worst pixel in that pixel's region. A blob that spans
+    several regions (along a crease or a region boundary) is also cut into its pieces in each region:
+    a piece whose worst pixel no such curve passes within a quarter step of (the blob's region a sliver
+    too narrow to hold the level, the far side of a crease, the next region along it) gets the level
+    set through its own worst pixel in its own region, in the same round.
+    """
+    blobs, blob_value = islands(np.subtract(over, 1, dtype=np.int32))  # 0-based ids, -1 elsewhere
+    n = int(blob_value.size)
+    if n == 0:
         return None
-    reg = blob_region[pl.label].astype(np.int32)
-    return lift_curves(zm, diffs, [(pl, reg, np.ones(pl.start.shape[0], dtype=bool))],
-                       chordal_tolerance_mm=config.planner.chordal_tolerance_mm)
+    step = np.asarray(step_px, dtype=np.float64)
+    at = np.flatnonzero(blobs >= 0)
+    b_at = blobs.ravel()[at]
+    sv = scallop.ravel()[at].astype(np.float64)
+    lab_at = labels.ravel()[at].astype(np.int64)
+    worst, _ = _worst_pixels(at, b_at, sv, n)  # each blob's worst pixel: the one of largest scallop
+    blob_region = labels.ravel()[worst].astype(np.int64)
+    keep = blob_region >= 0
+    pl = _blob_levels(blobs, worst, blob_region, keep, field, labels, step_px)
+    parts = []
+    if pl.start.shape[0]:
+        parts.append((pl, blob_region[pl.label].astype(np.int32), np.ones(pl.start.shape[0], dtype=bool)))
+    # the pieces of the blobs that span several regions, and the worst pixel of each
+    lo = np.full(n, np.iinfo(np.int64).max)
+    hi = np.full(n, -1)
+    np.minimum.at(lo, b_at, lab_at)
+    np.maximum.at(hi, b_at, lab_at)
+    multi = hi > lo
+    if multi.any():
+        pieces, piece_region = islands(np.where(over & (labels >= 0) & multi[np.maximum(blobs, 0)], labels, -1)
+                                       .astype(np.int32))
+        m = int(piece_region.size)
+        pat = np.flatnonzero(pieces >= 0)
+        p_at = pieces.ravel()[pat]
+        pworst, _ = _worst_pixels(pat, p_at, scallop.ravel()[pat].astype(np.float64), m)
+        region2 = piece_region.astype(np.int64)
+        cand = np.flatnonzero(~np.isin(pworst, worst[keep]))  # the pieces that hold no blob's worst pixel
+        near = _near_curves(pl, pworst[cand], blobs.ravel()[pworst[cand]].astype(np.int64), labels.shape,
+                            0.25 * step[region2[cand]])
+        keep2 = np.zeros(m, dtype=bool)
+        keep2[cand[~near]] = True
+        if keep2.any():
+            pl2 = _blob_levels(pieces, pworst, region2, keep2, field, labels, step_px)
+            if pl2.start.shape[0]:
+                parts.append((pl2, region2[pl2.label].astype(np.int32), np.ones(pl2.start.shape[0], dtype=bool)))
+            log.debug("supplementary curves: %d blobs, %d more pieces in other regions", n, int(keep2.sum()))
+    if not parts:
+        return None
+    return lift_curves(zm, diffs, parts, chordal_tolerance_mm=config.planner.chordal_tolerance_mm)
 
 
 def new_segments(seg: np.ndarray, old: np.ndarray) -> np.ndarray:
