@@ -156,3 +156,20 @@ def test_chord_kernel_equals_the_sampled_drop_cutter(seed):
         assert want[0].size > 20  # a rough surface: many moves cut in
         for g, w in zip((got.seg, got.depth, got.t, got.cc, got.normal), want):
             assert np.array_equal(g, w)
+
+
+def test_moves_beside_walls_and_edges_are_sampled_finer():
+    # a plateau with a vertical wall: moves within a ball of the wall (or of the mask's edge) take the fine
+    # spacing, moves on the gentle slope far from both the coarse one
+    from tpath.chords import move_spacing
+
+    zm, X, Y = grid_zmap(lambda X, Y: np.where(X > 15.0, 6.0, 0.2 * X), xlim=(0, 30), ylim=(0, 30), resolution=5.0)
+    R = 2.0
+    y = np.full(4, 15.0)
+    a = np.c_[[7.0, 13.5, 20.0, 0.5], y, np.full(4, 5.0)]
+    b = a + [1.0, 0.0, 0.0]
+    sp = move_spacing(zm, a, b, R, 0.5, 0.125)
+    # far from the wall and the edges; within R of the wall; on the plateau beside it; at the mask's edge
+    assert sp.tolist() == [0.5, 0.125, 0.125, 0.125]
+    far = np.c_[[8.0], [15.0], [5.0]]
+    assert move_spacing(zm, far, far + [1.0, 0.0, 0.0], R, 0.5, 0.125).tolist() == [0.5]

@@ -214,7 +214,7 @@ def _hash(tp):
 def test_paper_spacing_is_todays_path():
     # the tool path of the bundled convex part with spacing = "paper", as it was before the iso-scallop spacing
     # (its curves and linking), thinned to the planner's tolerances and chord-refined as every path now is
-    # (samples every quarter pixel)
+    # (samples every half pixel, every eighth beside steep slopes and edges)
     from tpath.pipeline import plan
     from tpath.surface import load
 
@@ -222,7 +222,7 @@ def test_paper_spacing_is_todays_path():
     cfg = dataclasses.replace(c, planner=dataclasses.replace(c.planner, spacing="paper"),
                               evaluation=dataclasses.replace(c.evaluation, verify=False, benchmarks=False))
     r = plan(load(Path(__file__).resolve().parents[1] / "datasets" / "convex.stl", name="convex"), cfg)
-    assert _hash(r.toolpath) == "85199d8416a83d37b2ffd73743c53fde4cfabd4065a1cb1485e08b781c7a74c4"
+    assert _hash(r.toolpath) == "4a7e0abcd76fa5fc782dbaef761737b8170ce78ecad92a82dc1ea262c5dc1ee0"
     assert r.metrics["spacing"] == "paper" and r.metrics["scallop_rounds"] == 0
 
 

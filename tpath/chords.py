@@ -4,11 +4,12 @@ The drop-cutter (``tpath.gouge.lift_gouges``) keeps every ball of the path on
 or above the surface, but the straight move from one ball centre to the next
 can still dip into it where the surface bends up between them (a valley
 crossed, a ridge's far side, a chord over a convex bend). Every cutting or
-linking move of a path is sampled every ``spacing_px`` pixels (3D distance;
-a quarter pixel: beside a steep wall, where the wall meets the ball near its
-equator, the ball's height there changes fast between samples, and half a
-pixel missed gouges of 0.01 mm on a range scan's rims) and each sample's ball
-is dropped onto the Z-map with the same kernel (``kernels.dropcutter.chord_drop``); where
+linking move of a path is sampled (3D distance) every half pixel, or every
+eighth of a pixel where a surface steeper than 60 degrees or the mask's edge
+lies within a ball of it (a wall meets the ball near its equator, where the
+ball's height over a pixel changes fast between samples: half a pixel missed
+gouges of 0.01 mm on a range scan's rims), and each sample's ball is dropped
+onto the Z-map with the same kernel (``kernels.dropcutter.chord_drop``); where
 the sample's ball centre lies more than ``tol_mm`` below its drop height the
 move gouges (``refine_chords`` uses half of ``planner.gouge_tolerance_mm``, so
 that the ball sweep's samples, which fall between these, stay within it). Each gouging move gets one new point, at its deepest sample,
@@ -25,10 +26,12 @@ and their tool axis follows from them.
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from .arrays import run_offsets
 from .config import Config
 from .machine import tool_axis
 from .toolpath import CUT, LINK, Toolpath
@@ -50,8 +53,69 @@ class ChordCheck:
     normal: np.ndarray
 
 
+#: slope (rad) below which every surface pixel within a ball of a move must lie for its coarse samples
+STEEP_RAD = math.radians(60.0)
+STEEP_BLOCK = 8  # pixels per side of the blocks the steep test is kept on
+
+
+def steep_blocks(zm: ZMap, radius_mm: float) -> np.ndarray:
+    """(BH, BW) bool on STEEP_BLOCK-pixel blocks: True where a ball centred over the block may meet a pixel
+    steeper than STEEP_RAD or the mask's or the image's edge (the central-difference slope; an edge's NaN counts),
+    i.e. the steep blocks dilated by the ball's radius and a block. Kept on the ZMap (``_steep_cache``)."""
+    cached = getattr(zm, "_steep_cache", None)
+    if cached is not None and cached[0] is zm.z and cached[1] is zm.mask and cached[2] == radius_mm:
+        return cached[3]
+    z = np.where(np.asarray(zm.mask, dtype=bool), np.asarray(zm.z, dtype=np.float64), np.nan)
+    h, w = z.shape
+    if h < 2 or w < 2:
+        steep = np.ones((h, w), dtype=bool)
+    else:
+        gy, gx = np.gradient(z, 1.0 / float(zm.resolution))
+        steep = ~(gx * gx + gy * gy <= math.tan(STEEP_RAD) ** 2)  # NaN (an edge, no surface) is steep
+        steep[0, :] = steep[-1, :] = steep[:, 0] = steep[:, -1] = True  # the image's edge is the surface's too
+    b = STEEP_BLOCK
+    bh, bw = -(-h // b), -(-w // b)
+    pad = np.ones((bh * b, bw * b), dtype=bool)
+    pad[:h, :w] = steep
+    blk = pad.reshape(bh, b, bw, b).any(axis=(1, 3))
+    k = int(math.ceil(float(radius_mm) * float(zm.resolution) / b)) + 1
+    for axis in (0, 1):  # a square dilation by k blocks, one axis at a time
+        grown = blk.copy()
+        for o in range(1, k + 1):
+            if axis == 0:
+                grown[o:] |= blk[:-o]
+                grown[:-o] |= blk[o:]
+            else:
+                grown[:, o:] |= blk[:, :-o]
+                grown[:, :-o] |= blk[:, o:]
+        blk = grown
+    zm._steep_cache = (zm.z, zm.mask, radius_mm, blk)  # type: ignore[attr-defined]
+    return blk
+
+
+def move_spacing(zm: ZMap, a: np.ndarray, b: np.ndarray, radius_mm: float, coarse_px: float,
+                 fine_px: float) -> np.ndarray:
+    """(M,) sample spacing (px) of the moves a -> b ((M, 3) mm centres): ``coarse_px`` where every block the
+    move passes over is clear of steep pixels within a ball (:func:`steep_blocks`), else ``fine_px``."""
+    blk = steep_blocks(zm, radius_mm)
+    res = float(zm.resolution)
+    m = np.ceil(np.hypot(*(b - a)[:, :2].T) * res / STEEP_BLOCK).astype(np.int64) + 1  # probes <= a block apart
+    owner = np.repeat(np.arange(a.shape[0]), m)
+    t = run_offsets(m) / np.maximum(m[owner] - 1, 1)
+    p = a[owner, :2] + t[:, None] * (b - a)[owner, :2]
+    col = np.floor(((p[:, 0] - zm.origin_mm[0]) * res) / STEEP_BLOCK).astype(np.int64)
+    row = np.floor(((p[:, 1] - zm.origin_mm[1]) * res) / STEEP_BLOCK).astype(np.int64)
+    inside = (row >= 0) & (row < blk.shape[0]) & (col >= 0) & (col < blk.shape[1])
+    hit = np.ones(p.shape[0], dtype=bool)
+    hit[inside] = blk[row[inside], col[inside]]
+    steep = np.zeros(a.shape[0], dtype=bool)
+    np.logical_or.at(steep, owner, hit)
+    return np.where(steep, fine_px, coarse_px)
+
+
 def chord_gouges(zm: ZMap, center: np.ndarray, seg: np.ndarray, *, radius_mm: float, tol_mm: float,
-                 spacing_px: float = 0.25, normal: np.ndarray | None = None) -> ChordCheck:
+                 spacing_px: float | None = None, normal: np.ndarray | None = None, coarse_px: float = 0.5,
+                 fine_px: float = 0.125) -> ChordCheck:
     """The moves among ``seg`` (indices of their end points, center[seg - 1] -> center[seg]) whose swept
     ball enters the Z-map by more than ``tol_mm``, each with its deepest sample.
 
@@ -59,6 +123,13 @@ def chord_gouges(zm: ZMap, center: np.ndarray, seg: np.ndarray, *, radius_mm: fl
     move, at most ``spacing_px / zm.resolution`` mm apart (3D distance, as the
     ball sweep's: the drop height may jump at a cliff in the Z-map, and a
     steep move beside one must be sampled along its length, not its plan).
+    Without ``spacing_px`` each move takes its own (:func:`move_spacing`):
+    ``coarse_px`` where no surface pixel within a ball of it is steeper than
+    STEEP_RAD (the ball meets such a surface below 60 degrees from its
+    bottom, where a pixel's depth changes slowly between samples: half a
+    pixel leaves at most about 1e-3 mm between them), ``fine_px`` beside
+    steeper slopes and the mask's edges (a wall meets the ball near its
+    equator, where the depth changes fast between samples).
     normal : (N, 3) unit normals at the points (the balls' contact normals), or None; a sample's ball is
     dropped with the normal interpolated between its move's ends as the drop-cutter's hint (its
     tangent-plane test then skips the tiles far below; the result is the same with any hint).
@@ -71,7 +142,8 @@ def chord_gouges(zm: ZMap, center: np.ndarray, seg: np.ndarray, *, radius_mm: fl
     a, b = center[seg - 1], center[seg]
     d = b - a
     length = np.linalg.norm(d, axis=1)  # 3D, as the ball sweep samples: a steep move past a cliff gets its samples
-    n = np.maximum(np.ceil(length * zm.resolution / spacing_px).astype(np.int64) - 1, 0)
+    sp = move_spacing(zm, a, b, radius_mm, coarse_px, fine_px) if spacing_px is None else float(spacing_px)
+    n = np.maximum(np.ceil(length * zm.resolution / sp).astype(np.int64) - 1, 0)
     empty = ChordCheck(np.zeros(0, np.int64), np.zeros(0), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))
     if not n.any():
         return empty
@@ -109,7 +181,7 @@ def chord_gouges(zm: ZMap, center: np.ndarray, seg: np.ndarray, *, radius_mm: fl
     return ChordCheck(seg=seg[hit], depth=out[hit, 0], t=t, cc=new_c - radius_mm * nrm, normal=nrm)
 
 
-def refine_chords(zm: ZMap, tp: Toolpath, config: Config, *, rounds: int = 12, spacing_px: float = 0.25) -> Toolpath:
+def refine_chords(zm: ZMap, tp: Toolpath, config: Config, *, rounds: int = 12, spacing_px: float | None = None) -> Toolpath:
     """``tp`` with points inserted where its moves gouge (see the module docstring); ``tp`` itself when none does.
 
     The result carries ``n_refined`` (points inserted) and ``chord_gouge_mm``
