@@ -162,3 +162,22 @@ def test_touched_kernel_equals_lifting_every_tangent_ball():
     want[iy, ix] = ~np.any(cc2 != cc, axis=1)
     assert 0 < k < iy.size  # both kinds: balls that touch and balls raised off a valley's far side
     assert np.array_equal(got, want)
+
+
+def test_reach_surface_at_some_pixels_is_the_full_one_there():
+    # the scallop loop asks for the reachable surface only where it finds a scallop above h: at those pixels
+    # it is the whole part's reachable surface, elsewhere the Z-map itself
+    from tpath.inclination import differentials
+    from tpath.reach import reach_surface_at, reachable_zmap
+
+    R, k = 2.0, 1.5
+    zm, X, Y = grid_zmap(lambda X, Y: k * np.abs(X - 5.05) + 0.05 * Y, xlim=(0, 10.1), ylim=(0, 6), resolution=10.0)
+    d = differentials(zm.z, zm.mask, resolution=zm.resolution)
+    full = reachable_zmap(zm, (d.gx, d.gy), radius_mm=R)
+    where = np.zeros_like(zm.mask)
+    where[20:40, 30:70] = True  # a window across the groove's bottom and its flanks
+    surface, opened = reach_surface_at(zm, (d.gx, d.gy), where, radius_mm=R)
+    assert opened.any() and not opened[~where].any()
+    assert np.array_equal(surface[where], full.surface[where])
+    assert np.array_equal(surface[~where], zm.z[~where].astype(np.float32))
+    assert (full.residual[where] > full.tolerance_mm).any()  # the window holds residual

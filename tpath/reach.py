@@ -82,8 +82,10 @@ def dilate_ball(z: np.ndarray, *, radius_mm: float, resolution: float) -> np.nda
     return out
 
 
-def touched(zm, gradient_xy: tuple[np.ndarray, np.ndarray], *, radius_mm: float, tol_mm: float) -> np.ndarray:
-    """Mask pixels that the ball tangent there touches: (H, W) bool.
+def touched(zm, gradient_xy: tuple[np.ndarray, np.ndarray], *, radius_mm: float, tol_mm: float,
+            where: np.ndarray | None = None) -> np.ndarray:
+    """Mask pixels that the ball tangent there touches: (H, W) bool (only among ``where``, (H, W) bool, when
+    given; False elsewhere).
 
     The ball tangent at a pixel's surface point (centre p + R n, n from the
     gradient) is dropped onto the Z-map by the drop-cutter, one pixel a thread
@@ -104,7 +106,9 @@ def touched(zm, gradient_xy: tuple[np.ndarray, np.ndarray], *, radius_mm: float,
     xs, ys = centre_tables(zm)
     out = np.empty(zm.mask.shape, dtype=np.uint8)
     img = (np.ascontiguousarray(zm.z, dtype=np.float32), np.ascontiguousarray(gradient_xy[0], dtype=np.float32),
-           np.ascontiguousarray(gradient_xy[1], dtype=np.float32), mask_u8(zm.mask), float(tol_mm))
+           np.ascontiguousarray(gradient_xy[1], dtype=np.float32),
+           mask_u8(zm.mask if where is None else np.asarray(zm.mask, dtype=bool) & np.asarray(where, dtype=bool)),
+           float(tol_mm))
     args = (h, w, bmax, qmax, smax, qplane, bplane, splane, block, zm.origin_mm[0], zm.origin_mm[1], zm.resolution,
             float(radius_mm), out, xs, ys)
     if lanes:
@@ -114,6 +118,39 @@ def touched(zm, gradient_xy: tuple[np.ndarray, np.ndarray], *, radius_mm: float,
         with runtime.kernel_settings():
             dropcutter.tangent_touch(*img, z, *args)
     return out.view(bool)
+
+
+def reach_surface_at(zm, gradient_xy: tuple[np.ndarray, np.ndarray], where: np.ndarray, *,
+                     radius_mm: float) -> tuple[np.ndarray, np.ndarray]:
+    """The reachable surface at the pixels of ``where`` ((H, W) bool): (surface, opened).
+
+    surface : (H, W) float32 mm, z on the mask (NaN off it) except at the
+    pixels of ``where`` whose tangent ball does not touch (:func:`touched`
+    at the residual tolerance 1 / (res^2 R)), which get the opening
+    (:func:`reachable` on their window grown by 2R, all their reach depends
+    on); opened : (H, W) bool, those pixels. With ``where`` the mask this is
+    :func:`reachable_zmap`'s surface; the scallop loop asks only at the
+    pixels it finds above h, where alone the reachable surface can lower
+    the scallop below it.
+    """
+    mask = np.asarray(zm.mask, dtype=bool)
+    res = float(zm.resolution)
+    tol = 1.0 / (res ** 2 * float(radius_mm))
+    z = np.asarray(zm.z)
+    where = mask & np.asarray(where, dtype=bool)
+    free = touched(zm, gradient_xy, radius_mm=radius_mm, tol_mm=tol, where=where)
+    todo = where & ~free
+    surface = np.where(mask, z, np.nan).astype(np.float32)
+    if todo.any():
+        rows, cols = np.nonzero(todo.any(axis=1))[0], np.nonzero(todo.any(axis=0))[0]
+        grow = 2 * (int(np.floor(float(radius_mm) * res)) + 1)
+        r0, r1 = max(rows[0] - grow, 0), min(rows[-1] + grow + 1, mask.shape[0])
+        c0, c1 = max(cols[0] - grow, 0), min(cols[-1] + grow + 1, mask.shape[1])
+        win = reachable(z[r0:r1, c0:c1], mask[r0:r1, c0:c1], radius_mm=radius_mm, resolution=res)
+        sub = surface[r0:r1, c0:c1]
+        t = todo[r0:r1, c0:c1]
+        sub[t] = win.surface[t]
+    return surface, todo
 
 
 def reachable_zmap(zm, gradient_xy: tuple[np.ndarray, np.ndarray], *, radius_mm: float) -> Reach:
@@ -130,18 +167,7 @@ def reachable_zmap(zm, gradient_xy: tuple[np.ndarray, np.ndarray], *, radius_mm:
     res = float(zm.resolution)
     tol = 1.0 / (res ** 2 * float(radius_mm))
     z = np.asarray(zm.z)
-    free = touched(zm, gradient_xy, radius_mm=radius_mm, tol_mm=tol)
-    todo = mask & ~free
-    surface = np.where(mask, z, np.nan).astype(np.float32)
-    if todo.any():
-        rows, cols = np.nonzero(todo.any(axis=1))[0], np.nonzero(todo.any(axis=0))[0]
-        grow = 2 * (int(np.floor(float(radius_mm) * res)) + 1)
-        r0, r1 = max(rows[0] - grow, 0), min(rows[-1] + grow + 1, mask.shape[0])
-        c0, c1 = max(cols[0] - grow, 0), min(cols[-1] + grow + 1, mask.shape[1])
-        win = reachable(z[r0:r1, c0:c1], mask[r0:r1, c0:c1], radius_mm=radius_mm, resolution=res)
-        sub = surface[r0:r1, c0:c1]
-        t = todo[r0:r1, c0:c1]
-        sub[t] = win.surface[t]
+    surface, todo = reach_surface_at(zm, gradient_xy, mask, radius_mm=radius_mm)
     residual = np.where(mask, surface.astype(np.float64) - z, np.nan)
     over = mask & (residual > tol)
     area = float(np.count_nonzero(over)) / res ** 2
