@@ -13,6 +13,7 @@ from tpath.errors import PlanningError
 from tpath.pipeline import plan
 from tpath.surface import Surface
 from tpath.toolpath import CUT, LINK, RAPID, Toolpath
+from tpath.zmap import ZMap
 
 
 def terrain(X, Y, seed=3):
@@ -173,3 +174,31 @@ def test_moves_beside_walls_and_edges_are_sampled_finer():
     assert sp.tolist() == [0.5, 0.125, 0.125, 0.125]
     far = np.c_[[8.0], [15.0], [5.0]]
     assert move_spacing(zm, far, far + [1.0, 0.0, 0.0], R, 0.5, 0.125).tolist() == [0.5]
+
+
+def test_chord_results_are_kept_per_move_and_reused():
+    # relinking checks most moves again: a move checked before on the same Z-map (the same end centres)
+    # takes its kept result, the same bits as checking it afresh; a changed move is checked again
+    from tpath.chords import _ChordCache
+
+    zm, X, Y = grid_zmap(lambda X, Y: terrain(X, Y, seed=5), xlim=(0, 20), ylim=(0, 20), resolution=5.0)
+    rng = np.random.default_rng(5)
+    R = 2.0
+    xy = np.cumsum(np.r_[[[10.0, 10.0]], rng.normal(scale=0.6, size=(199, 2))], axis=0).clip(1, 19)
+    center = np.c_[xy, drop_centre_z(zm, xy[:, 0], xy[:, 1], radius_mm=R)]
+    seg = np.arange(1, 200)
+    first = chord_gouges(zm, center, seg, radius_mm=R, tol_mm=0.0025)
+    cache = zm._chord_cache[2][(R, 0.0025, None, 0.5, 0.125)]
+    assert cache.lookup(center[seg - 1], center[seg])[2].size == 0  # every move is known now
+    again = chord_gouges(zm, center, seg, radius_mm=R, tol_mm=0.0025)
+    moved = center.copy()
+    moved[100, 2] += 0.3  # two moves change
+    _, _, todo = cache.lookup(moved[seg - 1], moved[seg])
+    assert todo.tolist() == [99, 100]
+    fresh = chord_gouges(ZMap(z=zm.z.copy(), mask=zm.mask.copy(), origin_mm=zm.origin_mm, resolution=zm.resolution),
+                         center, seg, radius_mm=R, tol_mm=0.0025)
+    assert first.seg.size > 10
+    for x in (again, fresh):
+        for f in ("seg", "depth", "t", "cc", "normal"):
+            assert np.array_equal(getattr(x, f), getattr(first, f))
+    assert isinstance(cache, _ChordCache)

@@ -113,6 +113,58 @@ def move_spacing(zm: ZMap, a: np.ndarray, b: np.ndarray, radius_mm: float, coars
     return np.where(steep, fine_px, coarse_px)
 
 
+class _ChordCache:
+    """The chord kernel's result (depth, t, centre z; pixel) of every move checked on a Z-map, by the bits of
+    its two end centres (the result depends on nothing else for one radius, tolerance and spacing): the
+    scallop loop links the path again each round, and most of its moves come back unchanged. Kept on the
+    ZMap, tied to its ``z`` and ``mask`` arrays."""
+
+    def __init__(self) -> None:
+        self.hash = np.zeros(0, dtype=np.uint64)
+        self.key = np.zeros((0, 6), dtype=np.float64)
+        self.out = np.zeros((0, 3))
+        self.pix = np.zeros((0, 2), dtype=np.int32)
+
+    @staticmethod
+    def of(zm: ZMap, params: tuple) -> "_ChordCache":
+        table = getattr(zm, "_chord_cache", None)
+        if table is None or table[0] is not zm.z or table[1] is not zm.mask:
+            table = (zm.z, zm.mask, {})
+            zm._chord_cache = table  # type: ignore[attr-defined]
+        return table[2].setdefault(params, _ChordCache())
+
+    @staticmethod
+    def _keys(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        key = np.ascontiguousarray(np.concatenate([a, b], axis=1), dtype=np.float64)
+        v = key.view(np.uint64)
+        hsh = v[:, 0].copy()
+        for k in range(1, 6):
+            hsh = (hsh * np.uint64(0x100000001B3)) ^ v[:, k]
+        return key, hsh
+
+    def lookup(self, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(out (M, 3), pix (M, 2), todo): the known moves' results filled in, the indices of the others."""
+        key, hsh = self._keys(a, b)
+        m = a.shape[0]
+        out = np.empty((m, 3))
+        pix = np.empty((m, 2), dtype=np.int32)
+        found = np.zeros(m, dtype=bool)
+        if self.hash.size:
+            at = np.minimum(np.searchsorted(self.hash, hsh), self.hash.size - 1)
+            found = (self.hash[at] == hsh) & np.all(self.key[at].view(np.uint64) == key.view(np.uint64), axis=1)
+            out[found], pix[found] = self.out[at[found]], self.pix[at[found]]
+        return out, pix, np.flatnonzero(~found)
+
+    def add(self, a: np.ndarray, b: np.ndarray, out: np.ndarray, pix: np.ndarray) -> None:
+        key, hsh = self._keys(a, b)
+        hsh = np.concatenate([self.hash, hsh])
+        order = np.argsort(hsh, kind="stable")
+        self.hash = hsh[order]
+        self.key = np.concatenate([self.key, key])[order]
+        self.out = np.concatenate([self.out, out])[order]
+        self.pix = np.concatenate([self.pix, pix])[order]
+
+
 def chord_gouges(zm: ZMap, center: np.ndarray, seg: np.ndarray, *, radius_mm: float, tol_mm: float,
                  spacing_px: float | None = None, normal: np.ndarray | None = None, coarse_px: float = 0.5,
                  fine_px: float = 0.125) -> ChordCheck:
@@ -151,21 +203,28 @@ def chord_gouges(zm: ZMap, center: np.ndarray, seg: np.ndarray, *, radius_mm: fl
         na = nb = np.ascontiguousarray(np.tile([0.0, 0.0, 1.0], (seg.size, 1)))
     else:
         na, nb = np.ascontiguousarray(normal[seg - 1], dtype=np.float64), np.ascontiguousarray(normal[seg], dtype=np.float64)
-    runtime.ensure_init()
-    grid, lanes = drop_args(zm)
-    z, h, w, bmax, qmax, smax, qplane, bplane, splane, block = grid
-    xs, ys = centre_tables(zm)
-    out = np.empty((seg.size, 3))
-    pix = np.empty((seg.size, 2), dtype=np.int32)
-    args = (h, w, bmax, qmax, smax, qplane, bplane, splane, block, zm.origin_mm[0], zm.origin_mm[1], zm.resolution,
-            float(radius_mm), out, pix, xs, ys)
     a, d = np.ascontiguousarray(a, dtype=np.float64), np.ascontiguousarray(d, dtype=np.float64)
-    if lanes:
-        with runtime.kernel_settings(lanes=True):
-            dropcutter.chord_drop_lanes(a, d, na, nb, n, float(tol_mm), z, z, *args)
-    else:
-        with runtime.kernel_settings():
-            dropcutter.chord_drop(a, d, na, nb, n, float(tol_mm), z, *args)
+    cache = _ChordCache.of(zm, (float(radius_mm), float(tol_mm), spacing_px, coarse_px, fine_px))
+    out, pix, todo = cache.lookup(a, b)
+    if todo.size:  # the moves not checked before on this Z-map (relinking keeps most of a path's moves)
+        runtime.ensure_init()
+        grid, lanes = drop_args(zm)
+        z, h, w, bmax, qmax, smax, qplane, bplane, splane, block = grid
+        xs, ys = centre_tables(zm)
+        o = np.empty((todo.size, 3))
+        p = np.empty((todo.size, 2), dtype=np.int32)
+        args = (h, w, bmax, qmax, smax, qplane, bplane, splane, block, zm.origin_mm[0], zm.origin_mm[1],
+                zm.resolution, float(radius_mm), o, p, xs, ys)
+        sub = (np.ascontiguousarray(a[todo]), np.ascontiguousarray(d[todo]), np.ascontiguousarray(na[todo]),
+               np.ascontiguousarray(nb[todo]), np.ascontiguousarray(n[todo]), float(tol_mm))
+        if lanes:
+            with runtime.kernel_settings(lanes=True):
+                dropcutter.chord_drop_lanes(*sub, z, z, *args)
+        else:
+            with runtime.kernel_settings():
+                dropcutter.chord_drop(*sub, z, *args)
+        out[todo], pix[todo] = o, p
+        cache.add(a[todo], b[todo], o, p)
     hit = np.flatnonzero(out[:, 0] > tol_mm)
     if hit.size == 0:
         return empty
