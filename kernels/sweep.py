@@ -255,8 +255,10 @@ def _span(g: ti.template(), radius: ti.f64, r2: ti.f64, off_s: ti.f64, slope_s: 
 
 @ti.func
 def _pixel(g: ti.template(), iy: ti.i32, ix: ti.i32, radius: ti.f64, r2: ti.f64,
-           machined: ti.template(), xs: ti.template(), ys: ti.template(), atomic: ti.template()):
-    """Lower pixel (iy, ix) by the capsule of segment k if the pixel is in its gate."""
+           machined: ti.template(), xs: ti.template(), ys: ti.template(), atomic: ti.template(),
+           erase: ti.template(), flags: ti.template(), tile: ti.i32):
+    """Lower pixel (iy, ix) by the capsule of segment k if the pixel is in its gate; with ``erase``, empty it
+    instead where the capsule's value is not above it (and flag its tile of ``tile`` pixels in ``flags``)."""
     ux = g[6]
     uy = g[7]
     lxy = g[8]
@@ -284,7 +286,11 @@ def _pixel(g: ti.template(), iy: ti.i32, ix: ti.i32, radius: ti.f64, r2: ti.f64,
                 else:
                     vd = capsule_value(g, xs[ix], ys[iy], radius, r2)
                 v = ti.cast(vd, ti.f32)
-                if v < m:
+                if ti.static(erase):
+                    if v <= m:  # this capsule may be the pixel's lowest (the same value, the same bits)
+                        machined[iy, ix] = ti.cast(EMPTY, ti.f32)
+                        flags[iy // tile, ix // tile] = ti.u8(1)
+                elif v < m:
                     if ti.static(atomic):
                         ti.atomic_min(machined[iy, ix], v)
                     else:
@@ -315,7 +321,8 @@ def row_major(ux: ti.f64, uy: ti.f64) -> ti.i32:
 @ti.func
 def _capsule(seg: ti.template(), k: ti.i32, radius: ti.f64, r2: ti.f64, x0: ti.f64, y0: ti.f64, res: ti.f64,
              machined: ti.template(), xs: ti.template(), ys: ti.template(), ra: ti.i32, rb: ti.i32,
-             ca: ti.i32, cb: ti.i32, atomic: ti.template()):
+             ca: ti.i32, cb: ti.i32, atomic: ti.template(), erase: ti.template(), flags: ti.template(),
+             tile: ti.i32):
     """Lower ``machined`` by the capsule of segment k on the pixels of its gate, rows ra..rb, columns ca..cb.
 
     The gate (``tpath.verify.segments``): d^2 <= R^2 and w = s - a sin in [0, L_xy], or in
@@ -346,7 +353,7 @@ def _capsule(seg: ti.template(), k: ti.i32, radius: ti.f64, r2: ti.f64, x0: ti.f
                 i_lo = ti.max(c_lo, _clip_index(ax + lo, x0, res, w, 1))
                 i_hi = ti.min(c_hi, _clip_index(ax + hi, x0, res, w, 0))
                 for ix in range(i_lo, i_hi + 1):
-                    _pixel(g, iy, ix, radius, r2, machined, xs, ys, atomic)
+                    _pixel(g, iy, ix, radius, r2, machined, xs, ys, atomic, erase, flags, tile)
     else:  # columns: dy free
         for ix in range(c_lo, c_hi + 1):
             dx = xs[ix] - ax
@@ -355,7 +362,7 @@ def _capsule(seg: ti.template(), k: ti.i32, radius: ti.f64, r2: ti.f64, x0: ti.f
                 i_lo = ti.max(r_lo, _clip_index(ay + lo, y0, res, h, 1))
                 i_hi = ti.min(r_hi, _clip_index(ay + hi, y0, res, h, 0))
                 for iy in range(i_lo, i_hi + 1):
-                    _pixel(g, iy, ix, radius, r2, machined, xs, ys, atomic)
+                    _pixel(g, iy, ix, radius, r2, machined, xs, ys, atomic, erase, flags, tile)
 
 
 @ti.kernel
@@ -379,7 +386,8 @@ def sweep_capsules(
     r2 = radius * radius
     fill_centres(xs, ys, x0, y0, res)
     for k in range(seg.shape[0]):
-        _capsule(seg, k, radius, r2, x0, y0, res, machined, xs, ys, 0, h - 1, 0, machined.shape[1] - 1, True)
+        _capsule(seg, k, radius, r2, x0, y0, res, machined, xs, ys, 0, h - 1, 0, machined.shape[1] - 1, True, False,
+                 machined, 1)
 
 
 @ti.kernel
@@ -418,7 +426,8 @@ def sweep_capsule_bands(
         rb = ti.min(ra + band_rows, h) - 1
         k = row_start[bnd]
         while k < row_start[bnd + 1]:
-            _capsule(seg, row_segs[k], radius, r2, x0, y0, res, machined, xs, ys, ra, rb, 0, w - 1, False)
+            _capsule(seg, row_segs[k], radius, r2, x0, y0, res, machined, xs, ys, ra, rb, 0, w - 1, False, False,
+                     machined, 1)
             k += 1
     for t in range((col_start.shape[0] - 1) * rep):
         if t % rep != 0:
@@ -428,5 +437,35 @@ def sweep_capsule_bands(
         cb = ti.min(ca + band_rows, w) - 1
         k = col_start[bnd]
         while k < col_start[bnd + 1]:
-            _capsule(seg, col_segs[k], radius, r2, x0, y0, res, machined, xs, ys, 0, h - 1, ca, cb, False)
+            _capsule(seg, col_segs[k], radius, r2, x0, y0, res, machined, xs, ys, 0, h - 1, ca, cb, False, False,
+                     machined, 1)
             k += 1
+
+
+@ti.kernel
+def erase_capsules(
+    seg: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    radius: ti.f64,
+    x0: ti.f64,
+    y0: ti.f64,
+    res: ti.f64,
+    machined: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    xs: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    ys: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    flags: ti.types.ndarray(dtype=ti.u8, ndim=2),
+    tile: ti.i32,
+):
+    """Empty (``EMPTY``) every pixel of ``machined`` (H, W) float32 that a capsule of ``seg`` (N, SEG_COLUMNS) may
+    have set: in its gate, where its value (as :func:`sweep_capsules` rounds it) is not above the pixel. Sets
+    flags[iy // tile, ix // tile] = 1 (uint8, (ceil(H / tile), ceil(W / tile))) for every pixel emptied.
+
+    ``machined`` must hold the sweep of a set of rows that contains ``seg``: a pixel is emptied where one of
+    these rows was its minimum. A thread per segment; every writer writes the same values, so the outcome
+    does not depend on thread order.
+    """
+    h = machined.shape[0]
+    r2 = radius * radius
+    fill_centres(xs, ys, x0, y0, res)
+    for k in range(seg.shape[0]):
+        _capsule(seg, k, radius, r2, x0, y0, res, machined, xs, ys, 0, h - 1, 0, machined.shape[1] - 1, False, True,
+                 flags, tile)

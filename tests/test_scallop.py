@@ -1,51 +1,98 @@
-"""The scallop loop's sweep in parts: the curves' cutting moves and the links swept one onto the other."""
+"""The scallop loop's sweep kept exact as the path changes (tpath.verify.PathSweep)."""
 
 import numpy as np
 
+from tpath import runtime
 from tpath.config import MachineConfig
-from tpath.scallop import _split_segments, new_segments
+from tpath.kernels import sweep as ksweep
 from tpath.toolpath import CUT, LINK, RAPID, Toolpath
-from tpath.verify import segments, sweep_segments
+from tpath.verify import PathSweep, segments, sweep_segments
 
 from conftest import grid_zmap
 
+R = 3.0
 
-def _zigzag(offset_x=0.0, rows=6):
-    """Zigzag passes over a flat-ish 20 x 20 mm patch: CUT along each pass, a LINK (on the surface) into
-    each next pass, rapids at both ends."""
+
+def _surface(x, y):
+    return 0.02 * x + 0.01 * y * y / 20.0
+
+
+def _zigzag(rows=6, offset_x=0.0, bend=0.0, reverse=(), extra=None):
+    """Zigzag passes over a 20 x 20 mm patch: CUT along each pass, a LINK (on the surface) into each next
+    pass, rapids at both ends; ``bend`` moves pass 2's middle points across, passes in ``reverse`` run the
+    other way, ``extra`` (y) adds a pass after a rapid."""
     pts, mv = [], []
-    for k in range(rows):
-        y = 2.0 + 2.7 * k
+    ys = [2.0 + 2.7 * k for k in range(rows)] + ([extra] if extra is not None else [])
+    for k, y in enumerate(ys):
         xs = np.linspace(2.0 + offset_x, 18.0, 33)
-        xs = xs if k % 2 == 0 else xs[::-1]
+        xs = xs if (k % 2 == 0) != (k in reverse) else xs[::-1]
         for j, x in enumerate(xs):
-            pts.append((x, y, 0.02 * x + 0.01 * y * y / 20.0))
-            mv.append(LINK if j == 0 else CUT)
+            yy = y + (bend * np.sin(np.pi * j / 32) if k == 2 else 0.0)
+            pts.append((x, yy, _surface(x, yy)))
+            mv.append(RAPID if (k == rows and j == 0) else LINK if j == 0 else CUT)
     mv[0] = RAPID
     cc = np.array(pts)
     normal = np.tile([0.0, 0.0, 1.0], (cc.shape[0], 1))
-    return Toolpath.build(cc=cc, normal=normal, axis=normal, move=np.array(mv, np.uint8), radius_mm=3.0,
-                                machine=MachineConfig())
+    return Toolpath.build(cc=cc, normal=normal, axis=normal, move=np.array(mv, np.uint8), radius_mm=R,
+                          machine=MachineConfig())
 
 
-def test_cuts_then_links_is_the_whole_sweep():
-    zm, _, _ = grid_zmap(lambda x, y: 0.02 * x + 0.01 * y * y / 20.0 - 0.2)
-    tp = _zigzag()
-    kw = dict(radius_mm=3.0, origin_mm=zm.origin_mm, shape=zm.shape, resolution=zm.resolution)
-    whole = sweep_segments(segments(tp.center, tp.move, radius_mm=3.0), **kw)
-    cut, link = _split_segments(tp, 3.0)
-    assert cut.shape[0] == np.count_nonzero(tp.move == CUT) and link.shape[0] == np.count_nonzero(tp.move == LINK)
-    parts = sweep_segments(link, **kw, into=sweep_segments(cut, **kw))
-    assert np.array_equal(whole, parts, equal_nan=True)
+def _zm():
+    zm, _, _ = grid_zmap(lambda x, y: _surface(x, y) - 0.2)
+    return zm
 
 
-def test_new_segments_are_the_rows_an_earlier_path_lacks():
-    rng = np.random.default_rng(3)
-    old = rng.random((40, 21))
-    flipped = old[5:9].copy()
-    flipped[:, 0:6] = old[5:9][:, [3, 4, 5, 0, 1, 2]]  # the same moves the other way round
-    added = rng.random((7, 21))
-    seg = np.vstack([old[10:30], flipped, added, old[:3]])
-    out = new_segments(seg, old)
-    assert np.array_equal(out, added)
-    assert new_segments(old, old).shape == (0, 21)
+def test_updated_sweep_is_the_new_paths_own_sweep():
+    # each change of the path (moves added, moved, run the other way, removed) leaves the kept image equal,
+    # bit for bit, to a fresh sweep of the new path, and sweeps fewer rows than that would
+    zm = _zm()
+    kw = dict(radius_mm=R, origin_mm=zm.origin_mm, shape=zm.shape, resolution=zm.resolution)
+    paths = [_zigzag(), _zigzag(extra=9.3), _zigzag(extra=9.3, bend=0.6), _zigzag(extra=9.3, bend=0.6, reverse=(4,)),
+             _zigzag(rows=5, bend=0.6), _zigzag(offset_x=0.05)]
+    ps = PathSweep(zm, segments(paths[0].center, paths[0].move, radius_mm=R), radius_mm=R)
+    assert np.array_equal(ps.machined(), sweep_segments(ps.seg, **kw), equal_nan=True)
+    for tp in paths[1:]:
+        seg = segments(tp.center, tp.move, radius_mm=R)
+        before = ps.n_swept
+        ps.update(seg)
+        assert np.array_equal(ps.machined(), sweep_segments(seg, **kw), equal_nan=True)
+        assert np.array_equal(ps.seg, seg)
+        if tp is not paths[-1]:  # a local change sweeps only part of the path again
+            assert ps.n_swept - before < seg.shape[0]
+    ps.update(ps.seg)  # no change: nothing swept
+    n = ps.n_swept
+    ps.update(ps.seg.copy())
+    assert ps.n_swept == n
+
+
+def test_erase_empties_where_the_rows_may_be_lowest():
+    # erasing a set X of rows from the sweep of S: every pixel where X alone is lowest is emptied, and only
+    # pixels where X's own sweep equals the image are
+    zm = _zm()
+    kw = dict(radius_mm=R, origin_mm=zm.origin_mm, shape=zm.shape, resolution=zm.resolution)
+    tp = _zigzag(bend=0.6)
+    seg = segments(tp.center, tp.move, radius_mm=R)
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        pick = rng.random(seg.shape[0]) < 0.2
+        x, rest = np.ascontiguousarray(seg[pick]), np.ascontiguousarray(seg[~pick])
+        whole = sweep_segments(seg, **kw)
+        img = np.where(np.isnan(whole), np.float32(ksweep.EMPTY), whole).astype(np.float32)
+        t = 8
+        flags = np.zeros((-(-img.shape[0] // t), -(-img.shape[1] // t)), np.uint8)
+        runtime.ensure_init()
+        with runtime.kernel_settings():
+            ksweep.erase_capsules(x, R, float(zm.origin_mm[0]), float(zm.origin_mm[1]), float(zm.resolution), img,
+                                  np.empty(img.shape[1]), np.empty(img.shape[0]), flags, t)
+        erased = img >= np.float32(ksweep.EMPTY)
+        reached = ~np.isnan(whole)
+        own = sweep_segments(x, **kw)
+        others = sweep_segments(rest, **kw)
+        assert erased[reached].any()
+        assert np.all(own[erased & reached] == whole[erased & reached])
+        only_x = reached & (np.isnan(others) | (others > whole))
+        assert np.all(erased[only_x])
+        assert np.array_equal(img[~erased], whole[~erased])  # the rest untouched
+        rows, cols = np.nonzero(erased & reached)
+        assert np.all(flags[rows // t, cols // t] == 1)
+        assert flags.sum() == len(set(zip((rows // t).tolist(), (cols // t).tolist())))

@@ -38,7 +38,7 @@ from .inclination import Differentials
 from .islands import islands
 from .linking import link_toolpath
 from .orientation import orient_curves
-from .toolpath import CUT, LINK, Toolpath
+from .toolpath import Toolpath
 from .verify import VerifyResult
 from .zmap import ZMap
 
@@ -124,42 +124,6 @@ def supplementary_curves(over: np.ndarray, scallop: np.ndarray, field: np.ndarra
                        chordal_tolerance_mm=config.planner.chordal_tolerance_mm)
 
 
-def new_segments(seg: np.ndarray, old: np.ndarray) -> np.ndarray:
-    """The rows of ``seg`` ((M, SEG_COLUMNS) float64, :func:`tpath.verify.segments`) whose ends A, B (in
-    either order) are not those of a row of ``old``: what a path adds to an earlier one."""
-    def key(a: np.ndarray) -> np.ndarray:
-        return np.ascontiguousarray(a, dtype=np.float64).view(np.dtype((np.void, 48))).ravel()
-
-    known = np.concatenate([key(old[:, 0:6]), key(old[:, [3, 4, 5, 0, 1, 2]])])
-    return np.ascontiguousarray(seg[~np.isin(key(seg[:, 0:6]), known)])
-
-
-def _split_segments(tp: Toolpath, radius_mm: float) -> tuple[np.ndarray, np.ndarray]:
-    """The capsule rows (:func:`tpath.verify.segments`) of a path's CUT moves and of its LINK moves.
-
-    The rows come from the whole path, so each carries the gate its neighbours give it; the sweep of
-    the two sets one onto the other has the minima of the sweep of all rows."""
-    from .verify import segments
-
-    seg = segments(tp.center, tp.move, radius_mm=radius_mm)
-    c = np.asarray(tp.center, dtype=np.float64)
-    mv = np.asarray(tp.move).reshape(-1)
-    swept = np.zeros(mv.shape[0], dtype=bool)  # the points segments() makes a row for, in its order
-    if mv.shape[0] > 1:
-        swept[1:] = ((mv[1:] == CUT) | (mv[1:] == LINK)) & np.isfinite(c[1:]).all(axis=1) \
-            & np.isfinite(c[:-1]).all(axis=1)
-    is_cut = mv[swept] == CUT
-    return np.ascontiguousarray(seg[is_cut]), np.ascontiguousarray(seg[~is_cut])
-
-
-def _with_links(zm: ZMap, cuts: np.ndarray, link_seg: np.ndarray, radius_mm: float) -> np.ndarray:
-    """The cutting moves' image ``cuts`` lowered by the links' capsules (a new image)."""
-    from .verify import sweep_segments
-
-    return sweep_segments(link_seg, radius_mm=radius_mm, origin_mm=zm.origin_mm, shape=zm.shape,
-                          resolution=zm.resolution, into=cuts)
-
-
 def _normal_scallop(zm: ZMap, machined: np.ndarray, interior: np.ndarray, cos_t: np.ndarray) -> tuple[np.ndarray, float]:
     """The scallop along the normal ((H, W) float64 mm, -inf off the interior pixels a ball reaches) and its
     largest value (NaN when there are none): what :func:`tpath.verify.assess` reports as max_scallop_mm."""
@@ -179,19 +143,18 @@ def close_scallop(curves: CCCurves, tp: Toolpath, field: np.ndarray, regions: np
     rounds_max = config.planner.scallop_rounds
     if config.planner.spacing == "paper" or rounds_max == 0 or not tp.n_points:
         return ScallopLoop(curves, tp, 0, 0, float("nan"))
-    from .verify import assess, check, sweep_segments
+    from .verify import PathSweep, assess, capsule_balls, segments
 
     h = config.tool.scallop_mm
     r = config.tool.radius_mm
     grad = (diffs.gx, diffs.gy)
     cos_t = None
     rounds = added = 0
-    # the sweep in two parts: the curves' cutting moves, kept from round to round (a round adds curves and
-    # only their moves are swept into it), and the links, swept again onto it each round (relinking changes them)
-    cut_seg, link_seg = _split_segments(tp, r)
-    cuts = sweep_segments(cut_seg, radius_mm=r, origin_mm=zm.origin_mm, shape=zm.shape, resolution=zm.resolution)
-    v = assess(zm, _with_links(zm, cuts, link_seg, r), scallop_mm=h, step_mm=config.tool.step_mm, gradient_xy=grad)
-    exact = True  # v is the exact sweep of tp (the same minima as one sweep of all its moves)
+    # the sweep of the path, kept exact as the path changes: a round sweeps again only where its moves changed
+    swept = PathSweep(zm, segments(tp.center, tp.move, radius_mm=r), radius_mm=r)
+    v = assess(zm, swept.machined(), scallop_mm=h, step_mm=config.tool.step_mm, gradient_xy=grad,
+               n_balls=capsule_balls(tp.move, swept.seg.shape[0]), n_segments=swept.seg.shape[0])
+    changed = False  # whether v is still the assessment of the last path's sweep
     worst = v.max_scallop_mm
     normal_scallop = None
     while worst > h and rounds < rounds_max:
@@ -209,15 +172,10 @@ def close_scallop(curves: CCCurves, tp: Toolpath, field: np.ndarray, regions: np
         tp = orient_and_link(curves, regions, zm, diffs, labels, config)
         log.debug("scallop round %d: %d supplementary curves (largest scallop was %.4f mm)", rounds,
                   extra.n_curves, worst)
-        # the cutting moves the last path did not have (the supplementary curves; moves of a curve that
-        # linking now lifts off a gouge): a cutting move the new path no longer has (its unlifted twin)
-        # stays in ``cuts``, the only way this image can differ from the new path's own sweep
-        new_cut, link_seg = _split_segments(tp, r)
-        cuts = sweep_segments(new_segments(new_cut, cut_seg), radius_mm=r, origin_mm=zm.origin_mm, shape=zm.shape,
-                              resolution=zm.resolution, into=cuts)
-        cut_seg = new_cut
-        normal_scallop, worst = _normal_scallop(zm, _with_links(zm, cuts, link_seg, r), v.interior, cos_t)
-        exact = False
-    if not exact:  # the reported scallop (and the verification's) from one exact sweep of the final path
-        v = check(zm, tp, radius_mm=r, scallop_mm=h, step_mm=config.tool.step_mm, gradient_xy=grad)
+        swept.update(segments(tp.center, tp.move, radius_mm=r))
+        normal_scallop, worst = _normal_scallop(zm, swept.machined(), v.interior, cos_t)
+        changed = True
+    if changed:  # the reported scallop (and the verification's) from the final path's sweep
+        v = assess(zm, swept.machined(), scallop_mm=h, step_mm=config.tool.step_mm, gradient_xy=grad,
+                   n_balls=capsule_balls(tp.move, swept.seg.shape[0]), n_segments=swept.seg.shape[0])
     return ScallopLoop(curves, tp, rounds, added, float(v.max_scallop_mm), v)

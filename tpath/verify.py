@@ -276,10 +276,6 @@ def sweep_segments(
     """
     from .kernels import sweep as ksweep
 
-    if not radius_mm > 0:
-        raise ConfigError(f"tool.radius_mm: expected > 0, got {radius_mm!r}")
-    runtime.ensure_init()
-    seg = np.ascontiguousarray(seg, dtype=np.float64).reshape(-1, ksweep.SEG_COLUMNS)
     h, w = int(shape[0]), int(shape[1])
     if into is None:
         out = np.full((h, w), ksweep.EMPTY, dtype=np.float32)
@@ -287,6 +283,25 @@ def sweep_segments(
         if into.shape != (h, w):
             raise ValueError(f"into: expected shape {(h, w)}, got {into.shape}")
         out = np.where(np.isnan(into), np.float32(ksweep.EMPTY), into).astype(np.float32)
+    lower_segments(out, seg, radius_mm=radius_mm, origin_mm=origin_mm, resolution=resolution)
+    out[out >= np.float32(ksweep.EMPTY)] = np.nan
+    return out
+
+
+def lower_segments(out: np.ndarray, seg: np.ndarray, *, radius_mm: float, origin_mm: tuple[float, float],
+                   resolution: float) -> np.ndarray:
+    """Lower ``out`` ((H, W) float32 mm, ``kernels.sweep.EMPTY`` where nothing reaches yet, C-contiguous) in place by
+    the capsules of ``seg`` (:func:`segments`); returns ``out``. :func:`sweep_segments` without the NaN conversions,
+    for a caller that keeps an image from sweep to sweep (:class:`PathSweep`)."""
+    from .kernels import sweep as ksweep
+
+    if not radius_mm > 0:
+        raise ConfigError(f"tool.radius_mm: expected > 0, got {radius_mm!r}")
+    if out.dtype != np.float32 or not out.flags.c_contiguous:
+        raise ValueError("out: expected a C-contiguous float32 image")
+    runtime.ensure_init()
+    seg = np.ascontiguousarray(seg, dtype=np.float64).reshape(-1, ksweep.SEG_COLUMNS)
+    h, w = out.shape
     if seg.shape[0] and h and w:
         args = (seg, float(radius_mm), float(origin_mm[0]), float(origin_mm[1]), float(resolution), out,
                 np.empty(w), np.empty(h))
@@ -303,8 +318,114 @@ def sweep_segments(
                     start, items = _bands_of(lo, hi, float(o), float(resolution), n)
                     bands += [start, np.ascontiguousarray(idx[items])]
                 ksweep.sweep_capsule_bands(*args, ksweep.BAND_ROWS, *bands, runtime.loop_rep())
-    out[out >= np.float32(ksweep.EMPTY)] = np.nan
     return out
+
+
+#: pixels per side of the tiles :class:`PathSweep` sweeps again
+RESWEEP_TILE = 8
+
+
+def _row_keys(seg: np.ndarray) -> np.ndarray:
+    """A 64-bit hash of every row's bits ((M,) uint64): equal rows, equal keys (a match is then checked bit for bit)."""
+    bits = np.ascontiguousarray(seg, dtype=np.float64).view(np.uint64)
+    mult = (np.arange(1, bits.shape[1] + 1, dtype=np.uint64) * np.uint64(0x9E3779B97F4A7C15)) | np.uint64(1)
+    with np.errstate(over="ignore"):
+        return np.bitwise_xor.reduce(bits * mult, axis=1)
+
+
+def _in_rows(seg: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """(M,) bool: row i of ``seg`` equals (bit for bit) some row of ``table``."""
+    out = np.zeros(seg.shape[0], dtype=bool)
+    if seg.shape[0] == 0 or table.shape[0] == 0:
+        return out
+    tk = _row_keys(table)
+    order = np.argsort(tk, kind="stable")
+    tk = tk[order]
+    k = _row_keys(seg)
+    pos = np.minimum(np.searchsorted(tk, k), tk.shape[0] - 1)
+    cand = tk[pos] == k
+    # rows of equal key are compared bit for bit (a key shared by different rows counts as no match: swept again)
+    i = np.flatnonzero(cand)
+    same = np.all(seg[i].view(np.uint64) == table[order[pos[i]]].view(np.uint64), axis=1)
+    out[i[same]] = True
+    return out
+
+
+def _reach_tiles(seg: np.ndarray, radius_mm: float, origin_mm: tuple[float, float], resolution: float,
+                 shape: tuple[int, int], tile: int) -> tuple[np.ndarray, ...]:
+    """The tile range (rows t0..t1, columns u0..u1, inclusive, (M,) int64 each) of the pixels each capsule of ``seg``
+    may lower: its bounding box widened by R, two pixels wider each side than the kernels' bounds."""
+    h, w = shape
+    out = []
+    for lo_col, o, n in ((1, origin_mm[1], h), (0, origin_mm[0], w)):
+        lo = np.minimum(seg[:, lo_col], seg[:, lo_col + 3]) - radius_mm
+        hi = np.maximum(seg[:, lo_col], seg[:, lo_col + 3]) + radius_mm
+        p_lo = np.clip(np.floor((lo - o) * resolution - 0.5) - 2.0, 0.0, float(n - 1)).astype(np.int64)
+        p_hi = np.clip(np.ceil((hi - o) * resolution - 0.5) + 2.0, 0.0, float(n - 1)).astype(np.int64)
+        out += [p_lo // tile, p_hi // tile]
+    return tuple(out)
+
+
+class PathSweep:
+    """The exact sweep of a path kept as the path changes: :meth:`update` sweeps again only where it changed.
+
+    ``image`` is (H, W) float32 mm with ``kernels.sweep.EMPTY`` where nothing reaches (:meth:`machined`
+    gives the NaN form), always the sweep of exactly the capsule rows ``seg`` (:func:`segments`),
+    bit for bit: every pixel holds the minimum over the rows that reach it. A new path's rows are
+    compared with the last ones bit for bit (a row whose gate changed with its neighbours counts as
+    changed). The pixels where a removed row may have been the minimum are emptied
+    (``kernels.sweep.erase_capsules``) and swept again by every new row that may reach their tiles of
+    ``RESWEEP_TILE`` pixels, and the added rows are swept into the rest (a minimum is idempotent: a row
+    swept again changes no pixel it had lowered already).
+    """
+
+    def __init__(self, zm: ZMap, seg: np.ndarray, *, radius_mm: float):
+        from .kernels import sweep as ksweep
+
+        self.origin_mm, self.shape, self.resolution = zm.origin_mm, tuple(zm.shape), zm.resolution
+        self.radius_mm = float(radius_mm)
+        self.seg = np.ascontiguousarray(seg, dtype=np.float64)
+        self.image = np.full(self.shape, ksweep.EMPTY, dtype=np.float32)
+        self.n_swept = 0  # rows swept so far, the first sweep included
+        self._lower(self.seg)
+
+    def _lower(self, seg: np.ndarray) -> None:
+        lower_segments(self.image, seg, radius_mm=self.radius_mm, origin_mm=self.origin_mm, resolution=self.resolution)
+        self.n_swept += int(seg.shape[0])
+
+    def update(self, seg: np.ndarray) -> None:
+        """Make ``image`` the sweep of the rows ``seg`` ((M, SEG_COLUMNS) float64) instead of the last ones."""
+        from .kernels import sweep as ksweep
+
+        seg = np.ascontiguousarray(seg, dtype=np.float64)
+        removed = self.seg[~_in_rows(self.seg, seg)]
+        added = ~_in_rows(seg, self.seg)
+        self.seg = seg
+        if removed.shape[0]:
+            t = RESWEEP_TILE
+            h, w = self.shape
+            flags = np.zeros((-(-h // t), -(-w // t)), dtype=np.uint8)
+            runtime.ensure_init()
+            with runtime.kernel_settings():  # the values as the sweep rounded them
+                ksweep.erase_capsules(np.ascontiguousarray(removed), self.radius_mm, float(self.origin_mm[0]),
+                                      float(self.origin_mm[1]), float(self.resolution), self.image, np.empty(w),
+                                      np.empty(h), flags, t)
+            # the new rows that may reach an emptied pixel's tile: a summed-area table of the flagged tiles
+            sat = np.zeros((flags.shape[0] + 1, flags.shape[1] + 1), dtype=np.int64)
+            sat[1:, 1:] = np.cumsum(np.cumsum(flags, axis=0, dtype=np.int64), axis=1)
+            s0, s1, v0, v1 = _reach_tiles(seg, self.radius_mm, self.origin_mm, self.resolution, self.shape, t)
+            hits = sat[s1 + 1, v1 + 1] - sat[s0, v1 + 1] - sat[s1 + 1, v0] + sat[s0, v0]
+            added |= hits > 0
+        if added.any():
+            self._lower(np.ascontiguousarray(seg[added]))
+
+    def machined(self) -> np.ndarray:
+        """The image in :func:`sweep_segments`' form: (H, W) float32 mm, NaN where no capsule reaches (a new array)."""
+        from .kernels import sweep as ksweep
+
+        out = self.image.copy()
+        out[out >= np.float32(ksweep.EMPTY)] = np.nan
+        return out
 
 
 def sweep(zm: ZMap, toolpath: Toolpath, *, radius_mm: float, spacing_px: float = 0.5, method: str = "capsules",
@@ -340,11 +461,16 @@ def _sweep(zm: ZMap, toolpath: Toolpath, *, radius_mm: float, spacing_px: float,
     seg = segments(toolpath.center, toolpath.move, radius_mm=radius_mm)
     img = sweep_segments(seg, radius_mm=radius_mm, origin_mm=zm.origin_mm, shape=zm.shape, resolution=zm.resolution,
                          into=into)
-    mv = np.asarray(toolpath.move).reshape(-1)
+    return img, capsule_balls(toolpath.move, int(seg.shape[0])), int(seg.shape[0])
+
+
+def capsule_balls(move: np.ndarray, n_segments: int) -> int:
+    """The ball positions of an exact sweep of ``n_segments`` capsule rows of a path with these move codes ((N,)
+    uint8): each row's end ball, and the first ball of every run of swept moves (``VerifyResult.n_balls``)."""
+    mv = np.asarray(move).reshape(-1)
     swept = np.zeros(mv.shape[0] + 1, dtype=bool)
     swept[2:] = (mv[1:] == CUT) | (mv[1:] == LINK)
-    n_runs = int(np.count_nonzero(swept[1:] & ~swept[:-1]))  # each run of swept moves adds its first ball
-    return img, int(seg.shape[0]) + n_runs, int(seg.shape[0])
+    return int(n_segments) + int(np.count_nonzero(swept[1:] & ~swept[:-1]))
 
 
 def interior_mask(mask: np.ndarray, *, min_distance_px: float) -> np.ndarray:
