@@ -375,3 +375,45 @@ def test_tangent_balls_in_a_bowl_do_not_gouge():
     assert res.max_gouge_mm <= 4 * EPS32 * 4.1
     assert res.uncut_area_mm2 == 0.0
     assert 0.0 < res.max_scallop_mm <= 0.25
+
+
+@settings(deadline=None, max_examples=40)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 50), st.integers(1, 50), st.booleans(), st.booleans(),
+       st.sampled_from([-np.inf, 0.1, 0.25]))
+def test_assess_kernel_equals_numpy_twin(seed, h, w, with_reference, nan_gradient, normal_from):
+    """kernels.assess (verify.assess) against its numpy twin, bit for bit: unreached pixels (NaN and EMPTY),
+    pixels off the mask, non-finite design, gouges, a reference surface, NaN gradients inside."""
+    from tpath.kernels import sweep as ksweep
+    from tpath.verify import assess
+
+    rng = np.random.default_rng(seed)
+    design = rng.uniform(-2, 2, (h, w)).astype(np.float32)
+    design[rng.random((h, w)) < 0.05] = np.nan
+    machined = (design + rng.uniform(-0.05, 0.4, (h, w))).astype(np.float32)
+    machined[rng.random((h, w)) < 0.1] = np.nan
+    machined[rng.random((h, w)) < 0.1] = np.float32(ksweep.EMPTY)
+    mask = rng.random((h, w)) < 0.85
+    gx = rng.normal(0, 1, (h, w)).astype(np.float32)
+    gy = rng.normal(0, 1, (h, w)).astype(np.float32)
+    if nan_gradient:
+        gx[rng.random((h, w)) < 0.02] = np.nan
+    reference = (design + rng.uniform(0, 0.1, (h, w))).astype(np.float32) if with_reference else None
+    zm = ZMap(z=design, mask=mask, origin_mm=(0.0, 0.0), resolution=2.0)
+    step_mm = float(rng.choice([0.0, 0.6, 2.0]))
+    got = assess(zm, machined, scallop_mm=0.25, step_mm=step_mm, gradient_xy=(gx, gy), reference=reference,
+                 normal=True, normal_from_mm=normal_from)
+    want = ref.assess_reference(machined, design, mask, got.interior, gx, gy, reference, normal_from)
+    assert np.array_equal(got.interior, interior_mask(mask, min_distance_px=step_mm * 2.0))
+    for name in ("machined", "scallop"):
+        assert getattr(got, name).dtype == np.float32
+        assert np.array_equal(getattr(got, name).view(np.uint32), want[name].view(np.uint32))  # NaNs' bits too
+    np.testing.assert_array_equal(got.normal_scallop, want["normal"])
+    for name in ("max_scallop_mm", "max_scallop_vertical_mm"):
+        assert (getattr(got, name) == want[name]) or (getattr(got, name) != getattr(got, name) and want[name] != want[name])
+    assert got.max_gouge_mm == max(0.0, -want["gouge_min"])
+    assert got.uncut_area_mm2 == want["uncut"] * zm.pixel_area_mm2
+    plain = assess(zm, machined, scallop_mm=0.25, step_mm=step_mm, gradient_xy=(gx, gy), reference=reference)
+    assert plain.normal_scallop is None
+    for name in ("max_scallop_mm", "max_scallop_vertical_mm", "max_gouge_mm", "uncut_area_mm2"):
+        a, b = getattr(plain, name), getattr(got, name)
+        assert a == b or (a != a and b != b)

@@ -127,6 +127,38 @@ def capsule_sweep_reference(
     return out
 
 
+def assess_reference(machined, design, mask, interior, gx, gy, reference=None, normal_from=-np.inf):
+    """Twin of ``tpath.kernels.assess.assess_rows`` (``tpath.verify.assess``): numpy, whole-image.
+
+    machined (H, W) float32 mm, NaN or >= ``kernels.sweep.EMPTY`` where no ball reaches; design, gx, gy
+    (H, W) float32; mask, interior (H, W) bool; reference (H, W) or None (the design). Returns a dict:
+    machined (NaN where not reached), scallop (float32, NaN off the reached mask pixels), normal
+    (float64, -inf off the interior reached pixels whose gap exceeds normal_from), max_scallop_mm, max_scallop_vertical_mm (NaN with
+    no interior reached pixel), gouge_min (0.0 with no reached pixel), uncut (interior pixels not reached).
+    """
+    empty = np.float32(3.0e38)
+    machined = np.where(np.asarray(machined) >= empty, np.float32(np.nan), machined).astype(np.float32)
+    mask = np.asarray(mask, dtype=bool)
+    design = np.asarray(design, dtype=np.float32)
+    reached = mask & np.isfinite(machined) & np.isfinite(design)
+    scallop = np.full(machined.shape, np.nan, dtype=np.float32)
+    scallop[reached] = machined[reached] - design[reached]
+    gouge_min = float(scallop[reached].min()) if reached.any() else 0.0
+    inner = interior & reached
+    cos_all = 1.0 / np.sqrt(1.0 + np.asarray(gx).astype(np.float64) ** 2 + np.asarray(gy).astype(np.float64) ** 2)
+    normal = np.where(inner & (scallop > normal_from), scallop * cos_all, -np.inf)
+    if reference is not None:
+        scallop[reached] = machined[reached] - np.asarray(reference, dtype=np.float32)[reached]
+    if inner.any():
+        cos_theta = 1.0 / np.sqrt(1.0 + gx[inner].astype(np.float64) ** 2 + gy[inner].astype(np.float64) ** 2)
+        max_v = float(scallop[inner].max())
+        max_n = float(np.max(scallop[inner] * cos_theta))
+    else:
+        max_v = max_n = float("nan")
+    return dict(machined=machined, scallop=scallop, normal=normal, max_scallop_mm=max_n, max_scallop_vertical_mm=max_v,
+                gouge_min=gouge_min, uncut=int(np.count_nonzero(interior & ~np.isfinite(machined))))
+
+
 # --------------------------------------------------------------------------- raster (Z-map)
 def rasterise_reference(vertices, faces, *, origin_mm, shape, resolution):
     """Numpy twin of kernels/raster.py: same fill rule (canonical edges, top-left), float64.

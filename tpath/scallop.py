@@ -12,14 +12,15 @@ at least a tenth of a step). The curves join the others, all are oriented
 and linked again, and the loop repeats until no blob exceeds h or
 ``planner.scallop_rounds`` rounds have added curves.
 
-The sweep is kept in two parts: the image of the curves' cutting moves, to
-which a round sweeps only the moves it adds, and the links, swept onto it
-again each round since relinking changes them. A round's image then differs
-from the new path's own sweep only where linking lifts a curve's moves off a
-gouge (the unlifted moves stay in it), and by float rounding where a curve
-is now run the other way (its moves stay in it as first swept); when the
-loop has added curves, one exact sweep of the final path gives the scallop
-it reports, and the verification stage reuses it.
+The sweep is kept exact as the path changes (``tpath.verify.PathSweep``): a
+round compares the new path's capsule rows with the last path's, empties the
+pixels where a removed row may have been lowest and sweeps them again with
+the rows that reach them, and sweeps the added rows in. Each round's image
+is then the new path's own sweep, bit for bit, without sweeping the whole
+path again; the last one gives the scallop the loop reports, and the
+verification stage reuses it. Each image is assessed in one pixel pass
+(``tpath.verify.assess``, which also gives the normal scallop image the
+blobs are found in).
 """
 
 from __future__ import annotations
@@ -124,15 +125,6 @@ def supplementary_curves(over: np.ndarray, scallop: np.ndarray, field: np.ndarra
                        chordal_tolerance_mm=config.planner.chordal_tolerance_mm)
 
 
-def _normal_scallop(zm: ZMap, machined: np.ndarray, interior: np.ndarray, cos_t: np.ndarray) -> tuple[np.ndarray, float]:
-    """The scallop along the normal ((H, W) float64 mm, -inf off the interior pixels a ball reaches) and its
-    largest value (NaN when there are none): what :func:`tpath.verify.assess` reports as max_scallop_mm."""
-    design = np.asarray(zm.z, dtype=np.float32)
-    inner = interior & np.asarray(zm.mask, dtype=bool) & np.isfinite(machined) & np.isfinite(design)
-    ns = np.where(inner, (machined - design) * cos_t, -np.inf)
-    return ns, float(ns.max()) if inner.any() else float("nan")
-
-
 def close_scallop(curves: CCCurves, tp: Toolpath, field: np.ndarray, regions: np.ndarray, zm: ZMap,
                   diffs: Differentials, labels: np.ndarray, config: Config) -> ScallopLoop:
     """Supplementary curves until the swept scallop is within h (see the module docstring).
@@ -147,23 +139,16 @@ def close_scallop(curves: CCCurves, tp: Toolpath, field: np.ndarray, regions: np
 
     h = config.tool.scallop_mm
     r = config.tool.radius_mm
-    grad = (diffs.gx, diffs.gy)
-    cos_t = None
     rounds = added = 0
     # the sweep of the path, kept exact as the path changes: a round sweeps again only where its moves changed
     swept = PathSweep(zm, segments(tp.center, tp.move, radius_mm=r), radius_mm=r)
-    v = assess(zm, swept.machined(), scallop_mm=h, step_mm=config.tool.step_mm, gradient_xy=grad,
-               n_balls=capsule_balls(tp.move, swept.seg.shape[0]), n_segments=swept.seg.shape[0])
-    changed = False  # whether v is still the assessment of the last path's sweep
-    worst = v.max_scallop_mm
-    normal_scallop = None
-    while worst > h and rounds < rounds_max:
-        if cos_t is None:
-            cos_t = 1.0 / np.sqrt(1.0 + diffs.gx.astype(np.float64) ** 2 + diffs.gy.astype(np.float64) ** 2)
-        if normal_scallop is None:
-            normal_scallop = np.where(v.interior & np.isfinite(v.scallop), v.scallop * cos_t, -np.inf)
-        extra = supplementary_curves(normal_scallop > h, normal_scallop, field, labels, regions["step_px"],
-                                     zm, diffs, config)
+    while True:
+        v = assess(zm, swept.image, scallop_mm=h, step_mm=config.tool.step_mm, gradient_xy=(diffs.gx, diffs.gy),
+                   n_balls=capsule_balls(tp.move, swept.seg.shape[0]), n_segments=swept.seg.shape[0], normal=True, normal_from_mm=h)
+        if not (v.max_scallop_mm > h and rounds < rounds_max):
+            break
+        ns = v.normal_scallop
+        extra = supplementary_curves(ns > h, ns, field, labels, regions["step_px"], zm, diffs, config)
         if extra is None or extra.n_curves == 0:
             break
         rounds += 1
@@ -171,11 +156,7 @@ def close_scallop(curves: CCCurves, tp: Toolpath, field: np.ndarray, regions: np
         curves = merge_curves(curves, extra)
         tp = orient_and_link(curves, regions, zm, diffs, labels, config)
         log.debug("scallop round %d: %d supplementary curves (largest scallop was %.4f mm)", rounds,
-                  extra.n_curves, worst)
+                  extra.n_curves, v.max_scallop_mm)
         swept.update(segments(tp.center, tp.move, radius_mm=r))
-        normal_scallop, worst = _normal_scallop(zm, swept.machined(), v.interior, cos_t)
-        changed = True
-    if changed:  # the reported scallop (and the verification's) from the final path's sweep
-        v = assess(zm, swept.machined(), scallop_mm=h, step_mm=config.tool.step_mm, gradient_xy=grad,
-                   n_balls=capsule_balls(tp.move, swept.seg.shape[0]), n_segments=swept.seg.shape[0])
+    v.normal_scallop = None  # the loop's own; the check is the verification's
     return ScallopLoop(curves, tp, rounds, added, float(v.max_scallop_mm), v)

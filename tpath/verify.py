@@ -71,6 +71,9 @@ class VerifyResult:
     n_balls : number of ball positions swept (the sampled balls, or the path points at the ends
         of the capsules of the exact sweep).
     n_segments : number of segments swept as capsules (0 for the sampled sweep).
+    normal_scallop : (H, W) float64 mm, the vertical gap machined - design times cos(theta) on the
+        interior reached pixels (where that gap exceeds ``normal_from_mm``), -inf elsewhere, when asked
+        for (``assess(normal=True)``); else None.
     """
 
     machined: np.ndarray
@@ -83,6 +86,7 @@ class VerifyResult:
     scallop_limit_mm: float
     n_balls: int
     n_segments: int = 0
+    normal_scallop: np.ndarray | None = None
 
     @property
     def within_scallop(self) -> bool:
@@ -539,32 +543,54 @@ def assess(
     n_balls: int = 0,
     n_segments: int = 0,
     reference: np.ndarray | None = None,
+    normal: bool = False,
+    normal_from_mm: float = -np.inf,
 ) -> VerifyResult:
-    """The scallop and gouge of a machined height image ((H, W) float32 mm on the Z-map's grid, NaN
-    where no ball reaches; :func:`sweep`) against the Z-map, as :func:`check` reports them.
+    """The scallop and gouge of a machined height image ((H, W) float32 mm on the Z-map's grid, NaN or
+    ``kernels.sweep.EMPTY`` where no ball reaches; :func:`sweep`, :class:`PathSweep`) against the Z-map, as
+    :func:`check` reports them: one pass of ``kernels.assess.assess_rows`` (its numpy twin is
+    ``tpath._reference.assess_reference``, the same bits).
 
     ``check`` is ``assess`` of its own sweep: a sweep made elsewhere (the scallop loop's last one, on
     the same pixel grid) gives the same numbers without sweeping again. reference : as in :func:`check`.
+    normal : also the image of the scallop along the normal (``VerifyResult.normal_scallop``), on the
+    pixels whose vertical gap exceeds ``normal_from_mm`` (-inf elsewhere; the normal scallop is never
+    above the vertical gap, so ``normal_from_mm = h`` keeps every pixel above h).
+    gradient_xy is read as float32 (the Z-map's own, ``tpath.inclination``).
     """
-    mask = np.asarray(zm.mask, dtype=bool)
-    design = np.asarray(zm.z, dtype=np.float32)
-    reached = mask & np.isfinite(machined) & np.isfinite(design)
-    scallop = np.full(machined.shape, np.nan, dtype=np.float32)
-    scallop[reached] = machined[reached] - design[reached]
-    gouge_min = float(scallop[reached].min()) if reached.any() else 0.0
-    if reference is not None:
-        scallop[reached] = machined[reached] - np.asarray(reference, dtype=np.float32)[reached]
+    from .arrays import mask_u8
+    from .kernels import assess as ka
+    from .kernels import sweep as ksweep
+
+    design = np.ascontiguousarray(zm.z, dtype=np.float32)
+    shape = design.shape
+    if machined.shape != shape:
+        raise ValueError(f"machined: expected shape {shape}, got {machined.shape}")
     interior = _interior(zm, step_mm * zm.resolution)
-    inner = interior & reached
-    if inner.any():
-        gx, gy = gradient(design, mask, resolution=zm.resolution) if gradient_xy is None else gradient_xy
-        cos_theta = 1.0 / np.sqrt(1.0 + gx[inner].astype(np.float64) ** 2 + gy[inner].astype(np.float64) ** 2)
-        max_scallop_v = float(scallop[inner].max())
-        max_scallop = float(np.max(scallop[inner] * cos_theta))
+    gx, gy = gradient(design, zm.mask, resolution=zm.resolution) if gradient_xy is None else gradient_xy
+    ref = design if reference is None else np.ascontiguousarray(reference, dtype=np.float32)
+    out = np.empty(shape, dtype=np.float32)
+    scallop = np.empty(shape, dtype=np.float32)
+    ns = np.empty(shape if normal else (1, 1), dtype=np.float64)
+    stats = np.empty((shape[0], ka.STATS))
+    runtime.ensure_init()
+    with runtime.kernel_settings():  # float64 in numpy's order: the twin's bits
+        ka.assess_rows(np.ascontiguousarray(machined, dtype=np.float32), design, ref, mask_u8(zm.mask),
+                       mask_u8(interior), np.ascontiguousarray(gx, dtype=np.float32),
+                       np.ascontiguousarray(gy, dtype=np.float32), np.float32(ksweep.EMPTY), out, scallop, ns,
+                       int(normal), float(normal_from_mm), stats)
+    machined = out
+    reached_rows = stats[:, ka.N_REACHED] > 0
+    gouge_min = float(stats[reached_rows, ka.GOUGE_MIN].min()) if reached_rows.any() else 0.0
+    inner_rows = stats[:, ka.N_INNER] > 0
+    if inner_rows.any():
+        st = stats[inner_rows]
+        max_scallop_v = float("nan") if st[:, ka.NAN_VERTICAL].any() else float(st[:, ka.MAX_VERTICAL].max())
+        max_scallop = float("nan") if st[:, ka.NAN_NORMAL].any() else float(st[:, ka.MAX_NORMAL].max())
     else:
         max_scallop_v = max_scallop = float("nan")
     max_gouge = max(0.0, -gouge_min)
-    uncut = float(np.count_nonzero(interior & ~np.isfinite(machined))) * zm.pixel_area_mm2
+    uncut = float(stats[:, ka.UNCUT].sum()) * zm.pixel_area_mm2
     log.info(
         "verify: max scallop %.4f mm (vertical %.4f), max gouge %.5f mm, uncut %.2f mm^2",
         max_scallop,
@@ -583,4 +609,5 @@ def assess(
         scallop_limit_mm=float(scallop_mm),
         n_balls=n_balls,
         n_segments=n_segments,
+        normal_scallop=ns if normal else None,
     )
