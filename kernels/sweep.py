@@ -233,6 +233,15 @@ def _outer(g: ti.template(), col: ti.template(), dx: ti.f64, dy: ti.f64, r2: ti.
 
 
 @ti.func
+def _free_b(g: ti.template()) -> ti.f64:
+    """1.0 when the end B of segment row g is free (no turn there: its outer direction is zero), else 0.0."""
+    out = 0.0
+    if g[16] == 0.0 and g[17] == 0.0 and g[18] == 0.0:
+        out = 1.0
+    return out
+
+
+@ti.func
 def _span(g: ti.template(), radius: ti.f64, r2: ti.f64, off_s: ti.f64, slope_s: ti.f64, inv_s: ti.f64,
           off_d: ti.f64, slope_d: ti.f64, inv_d: ti.f64, lim: ti.f64):
     """The range of a free coordinate t (mm from A along a row or a column) where the gate of
@@ -240,9 +249,8 @@ def _span(g: ti.template(), radius: ti.f64, r2: ti.f64, off_s: ti.f64, slope_s: 
     reciprocals, 0 for a zero slope), with twice the slack."""
     lxy = g[8]
     sn = g[9]
-    e = ti.max(g[11], g[12])
-    v0 = -e - 2.0 * GATE_SLACK
-    v1 = lxy + e + 2.0 * GATE_SLACK
+    v0 = -g[11] - 2.0 * GATE_SLACK
+    v1 = ti.max(ti.max(lxy, g[11]), lxy + _free_b(g) * g[12]) + 2.0 * GATE_SLACK
     rr = radius + 2.0 * GATE_SLACK
     lo, hi = _interval(-lim, lim, off_d, slope_d, inv_d, -rr, rr)
     lo, hi = _interval(lo, hi, off_s, slope_s, inv_s, v0 + ti.min(0.0, radius * sn), v1 + ti.max(0.0, radius * sn))
@@ -272,10 +280,14 @@ def _pixel(g: ti.template(), iy: ti.i32, ix: ti.i32, radius: ti.f64, r2: ti.f64,
         if ti.min(g[2], g[5]) - a < ti.cast(m, ti.f64):  # else the capsule lies above m here
             ws = dx * ux + dy * uy - a * g[9]
             inside = ws >= -GATE_SLACK and ws <= lxy + GATE_SLACK
-            if not inside:
-                e = ti.max(g[11], g[12]) + GATE_SLACK
-                if ws >= -e and ws <= lxy + e:
-                    inside = _outer(g, 13, dx, dy, r2) == 1 or _outer(g, 16, xs[ix] - g[3], ys[iy] - g[4], r2) == 1
+            if not inside:  # the zone of the end ball A (the turn into this segment), or of a free end B
+                ea = g[11] + GATE_SLACK
+                if ws >= -ea and ws <= ea:
+                    inside = _outer(g, 13, dx, dy, r2) == 1
+                if not inside and _free_b(g) == 1.0:
+                    eb = g[12] + GATE_SLACK
+                    if ws >= lxy - eb and ws <= lxy + eb:
+                        inside = _outer(g, 16, xs[ix] - g[3], ys[iy] - g[4], r2) == 1
             if inside:
                 vd = 0.0
                 c = g[10]
@@ -325,10 +337,11 @@ def _capsule(seg: ti.template(), k: ti.i32, radius: ti.f64, r2: ti.f64, x0: ti.f
              tile: ti.i32):
     """Lower ``machined`` by the capsule of segment k on the pixels of its gate, rows ra..rb, columns ca..cb.
 
-    The gate (``tpath.verify.segments``): d^2 <= R^2 and w = s - a sin in [0, L_xy], or in
-    [-E, L_xy + E], E = max(E_A, E_B), with the lowest point of an end ball on the outer side of
-    that end's turn (all with GATE_SLACK): the pixels where this capsule can be the lowest of the
-    path's. The pixels go by lines along the segment's main axis (rows when it runs more along
+    The gate (``tpath.verify.segments``): d^2 <= R^2 and w = s - a sin in [0, L_xy], or
+    |w| <= E_A with the lowest point of ball A on the outer side of A's turn, or, at a free end B,
+    |w - L_xy| <= E_B (all with GATE_SLACK): the pixels where this capsule can be the lowest of
+    the path's that no other segment's gate takes (the zone of a turn's ball goes to the
+    segment after it). The pixels go by lines along the segment's main axis (rows when it runs more along
     x, columns otherwise), on each line only where s = w + a sin can reach the gate for the
     range of a there; a pixel whose capsule cannot go below the image (its lowest end minus a)
     is skipped.

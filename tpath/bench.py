@@ -644,6 +644,7 @@ def bench_evaluation(*, repeats: int) -> list[Row]:
                         extra={"scallop_mm": va.max_scallop_mm, "scallop_balls_mm": vb.max_scallop_mm,
                                "gouge_mm": va.max_gouge_mm, "gouge_balls_mm": vb.max_gouge_mm,
                                "n_balls_sampled": vb.n_balls}))
+    rows += _loop_sweep_rows(s, cfg, zm, diffs, ref, repeats=repeats)
     step_all = float(np.min(ref.regions["step_mm"])) if len(ref.regions) else step
     for direction in ("x", "y"):
         def build(method, direction=direction):
@@ -669,6 +670,58 @@ def bench_evaluation(*, repeats: int) -> list[Row]:
                     exact=f"{times_ratio:.2f}x the region path alone ({r.median_s * 1e3:.0f} ms, same run)",
                     extra={"region_only_s": r.median_s, "ratio_to_region": times_ratio,
                            "stage_seconds_warm": stages_warm}))
+    return rows
+
+
+def _loop_sweep_rows(s, cfg, zm, diffs, ref, *, repeats: int) -> list[Row]:
+    """The scallop loop's sweep: its last round's update of the kept sweep (``verify.PathSweep``) against
+    sweeping the whole new path (the previous self), and the assessment of the image in one kernel pass
+    against its numpy twin (``_reference.assess_reference``), on the region path of the default plan."""
+    from ._reference import assess_reference
+    from .pipeline import plan
+    from .verify import PathSweep, assess, segments, sweep_segments
+
+    rows: list[Row] = []
+    radius, h, step = cfg.tool.radius_mm, cfg.tool.scallop_mm, cfg.tool.step_mm
+    kw = dict(radius_mm=radius, origin_mm=zm.origin_mm, shape=zm.shape, resolution=zm.resolution)
+    tp = ref.toolpath
+    seg = segments(tp.center, tp.move, radius_mm=radius)
+    rounds = int(ref.metrics.get("scallop_rounds", 0))
+    if rounds > 0:
+        # the path one round earlier: the same part planned with one round fewer
+        prev = plan(s, cfg.replace(**{"planner.scallop_rounds": rounds - 1,
+                                      "evaluation.verify": False, "evaluation.benchmarks": False})).toolpath
+        prev_seg = segments(prev.center, prev.move, radius_mm=radius)
+
+        def update():
+            ps = PathSweep(zm, prev_seg, radius_mm=radius)  # (not timed: the loop has it from its last round)
+            t0 = time.perf_counter()
+            ps.update(seg)
+            return time.perf_counter() - t0, ps
+
+        upd = [update() for _ in range(max(1, repeats) + 1)]
+        fresh = timed(lambda: sweep_segments(seg, **kw), repeats=repeats)
+        t_upd = statistics.median([u[0] for u in upd[1:]])
+        ps = upd[-1][1]
+        same = bool(np.array_equal(ps.machined(), fresh.result, equal_nan=True))
+        swept = ps.n_swept - prev_seg.shape[0]
+        rows.append(Row("verify", f"scallop loop, last round ({rounds}): the kept sweep updated, {swept:,} of "
+                        f"{seg.shape[0]:,} segments swept", t_upd, "the whole new path swept (previous self)",
+                        fresh.median_s, _ratio(fresh.median_s, t_upd), target="the same image, bit for bit",
+                        met=same, exact="bit for bit" if same else "differs",
+                        extra={"segments_swept": swept, "segments": int(seg.shape[0])}))
+    img = sweep_segments(seg, **kw)
+    grad = (diffs.gx, diffs.gy)
+    a, b = paired(lambda: assess(zm, img, scallop_mm=h, step_mm=step, gradient_xy=grad),
+                  lambda: assess_reference(img, zm.z, zm.mask, assess(zm, img, scallop_mm=h, step_mm=step,
+                                                                      gradient_xy=grad).interior, *grad),
+                  repeats=repeats)
+    same = a.result.max_scallop_mm == b.result["max_scallop_mm"] and np.array_equal(
+        a.result.scallop.view(np.uint32), b.result["scallop"].view(np.uint32))
+    rows.append(Row("verify", f"assessment of a sweep ({zm.shape[0]}x{zm.shape[1]} px): one kernel pass", a.median_s,
+                    "numpy twin (whole-image passes)", b.median_s, _ratio(b.median_s, a.median_s),
+                    target="the same numbers and image, bit for bit", met=bool(same),
+                    exact="bit for bit" if same else "differs", compile_s=a.compile_s))
     return rows
 
 

@@ -214,11 +214,13 @@ def segments(center: np.ndarray, move: np.ndarray, *, radius_mm: float) -> np.nd
     elevation phi, with s - s_V = a sin(psi) (q_z = -a cos(psi)), eta = a sin(psi - phi), so
     |w - w_V| = a |sin(psi) - sin(phi)| <= |eta| (1 + |sin|) / cos =: E (for |psi - phi| <= pi/2
     it is at most |eta| (1 + |sin|); beyond, a <= |eta| / cos and it is at most a (1 + |sin|)).
-    The gate is d^2 <= R^2 and w in [0, L_xy], or w in [-E, L_xy + E] with E = max(E_A, E_B)
-    and an end ball's lowest point on the outer side of that end's turn: V's zone then lies in
-    the gate of the segment before V (and of the one after). A path's first and last ball,
-    ends next to a rapid, a zero-length or a vertical segment (cos < ``CMIN``: its capsule is
-    its two balls), get E = 2 R and no side: their whole ball.
+    The gate is d^2 <= R^2 and w in [0, L_xy], or |w| <= E_A with the lowest point of ball A on
+    the outer side of A's turn, or, where B is a free end (no turn there), |w - L_xy| <= E_B: V's
+    zone lies in the gate of the segment after V, which has V as its A (the segment before V
+    has the same ball V, which the one after evaluates with the same bits, so it leaves V's
+    zone out). A path's first and last ball, ends next to a rapid, a zero-length or a vertical
+    segment (cos < ``CMIN``: its capsule is its two balls), get E = 2 R and no side: their
+    whole ball.
     """
     from .kernels import sweep as ksweep
 
