@@ -360,15 +360,28 @@ def _in_rows(seg: np.ndarray, table: np.ndarray) -> np.ndarray:
 def _reach_tiles(seg: np.ndarray, radius_mm: float, origin_mm: tuple[float, float], resolution: float,
                  shape: tuple[int, int], tile: int) -> tuple[np.ndarray, ...]:
     """The tile range (rows t0..t1, columns u0..u1, inclusive, (M,) int64 each) of the pixels each capsule of ``seg``
-    may lower: its bounding box widened by R, two pixels wider each side than the kernels' bounds."""
+    may lower: the bounding box of its gate's slab (s in the range the kernels' ``_span`` allows for any a, |d| <=
+    R, with their slack) within its bounding box widened by R, two pixels wider each side."""
+    from .kernels import sweep as ksweep
+
     h, w = shape
+    r = float(radius_mm)
+    slack = 2.0 * ksweep.GATE_SLACK
+    ux, uy, lxy, sn = seg[:, 6], seg[:, 7], seg[:, 8], seg[:, 9]
+    free_b = np.all(seg[:, 16:19] == 0.0, axis=1)
+    v0 = -seg[:, 11] - slack + np.minimum(0.0, r * sn)
+    v1 = np.maximum(np.maximum(lxy, seg[:, 11]), lxy + np.where(free_b, seg[:, 12], 0.0)) + slack + np.maximum(0.0, r * sn)
+    rr = r + slack
     out = []
-    for lo_col, o, n in ((1, origin_mm[1], h), (0, origin_mm[0], w)):
-        lo = np.minimum(seg[:, lo_col], seg[:, lo_col + 3]) - radius_mm
-        hi = np.maximum(seg[:, lo_col], seg[:, lo_col + 3]) + radius_mm
+    for lo_col, o, n, along, across in ((1, origin_mm[1], h, uy, ux), (0, origin_mm[0], w, ux, uy)):
+        box_lo = np.minimum(seg[:, lo_col], seg[:, lo_col + 3]) - r
+        box_hi = np.maximum(seg[:, lo_col], seg[:, lo_col + 3]) + r
+        slab_lo = seg[:, lo_col] + np.minimum(v0 * along, v1 * along) - rr * np.abs(across)
+        slab_hi = seg[:, lo_col] + np.maximum(v0 * along, v1 * along) + rr * np.abs(across)
+        lo, hi = np.maximum(box_lo, slab_lo), np.minimum(box_hi, slab_hi)
         p_lo = np.clip(np.floor((lo - o) * resolution - 0.5) - 2.0, 0.0, float(n - 1)).astype(np.int64)
         p_hi = np.clip(np.ceil((hi - o) * resolution - 0.5) + 2.0, 0.0, float(n - 1)).astype(np.int64)
-        out += [p_lo // tile, p_hi // tile]
+        out += [p_lo // tile, np.maximum(p_hi, p_lo) // tile]
     return tuple(out)
 
 
