@@ -417,3 +417,26 @@ def test_assess_kernel_equals_numpy_twin(seed, h, w, with_reference, nan_gradien
     for name in ("max_scallop_mm", "max_scallop_vertical_mm", "max_gouge_mm", "uncut_area_mm2"):
         a, b = getattr(plain, name), getattr(got, name)
         assert a == b or (a != a and b != b)
+
+
+@settings(deadline=None, max_examples=40)
+@given(capsule_paths())
+def test_capsule_kernels_thread_per_segment_and_banded_agree(case):
+    """The GPU's capsule kernel (a thread per segment, atomic minima), run here on the CPU, gives the banded
+    kernel's image bit for bit."""
+    from tpath import runtime
+    from tpath.kernels import sweep as ksweep
+    from tpath.verify import segments, sweep_segments
+
+    pts, move, radius, res, shape, origin = case
+    normal = np.tile([0.0, 0.0, 1.0], (pts.shape[0], 1))
+    tp = path(pts - radius * normal, normal, move, radius)
+    seg = segments(tp.center, tp.move, radius_mm=radius)
+    banded = sweep_segments(seg, radius_mm=radius, origin_mm=origin, shape=shape, resolution=res)
+    out = np.full(shape, ksweep.EMPTY, dtype=np.float32)
+    runtime.ensure_init()
+    with runtime.kernel_settings():
+        ksweep.sweep_capsules(seg, float(radius), float(origin[0]), float(origin[1]), float(res), out,
+                              np.empty(shape[1]), np.empty(shape[0]))
+    out[out >= np.float32(ksweep.EMPTY)] = np.nan
+    np.testing.assert_array_equal(out, banded)
