@@ -334,7 +334,7 @@ def row_major(ux: ti.f64, uy: ti.f64) -> ti.i32:
 def _capsule(seg: ti.template(), k: ti.i32, radius: ti.f64, r2: ti.f64, x0: ti.f64, y0: ti.f64, res: ti.f64,
              machined: ti.template(), xs: ti.template(), ys: ti.template(), ra: ti.i32, rb: ti.i32,
              ca: ti.i32, cb: ti.i32, atomic: ti.template(), erase: ti.template(), flags: ti.template(),
-             tile: ti.i32):
+             tile: ti.i32, masked: ti.template() = False):
     """Lower ``machined`` by the capsule of segment k on the pixels of its gate, rows ra..rb, columns ca..cb.
 
     The gate (``tpath.verify.segments``): d^2 <= R^2 and w = s - a sin in [0, L_xy], or
@@ -365,8 +365,15 @@ def _capsule(seg: ti.template(), k: ti.i32, radius: ti.f64, r2: ti.f64, x0: ti.f
             if lo <= hi:
                 i_lo = ti.max(c_lo, _clip_index(ax + lo, x0, res, w, 1))
                 i_hi = ti.min(c_hi, _clip_index(ax + hi, x0, res, w, 0))
-                for ix in range(i_lo, i_hi + 1):
-                    _pixel(g, iy, ix, radius, r2, machined, xs, ys, atomic, erase, flags, tile)
+                if ti.static(masked):  # only the pixels of the flagged tiles
+                    if i_lo <= i_hi:
+                        for tc in range(i_lo // tile, i_hi // tile + 1):
+                            if flags[iy // tile, tc] != 0:
+                                for ix in range(ti.max(i_lo, tc * tile), ti.min(i_hi, tc * tile + tile - 1) + 1):
+                                    _pixel(g, iy, ix, radius, r2, machined, xs, ys, atomic, erase, flags, tile)
+                else:
+                    for ix in range(i_lo, i_hi + 1):
+                        _pixel(g, iy, ix, radius, r2, machined, xs, ys, atomic, erase, flags, tile)
     else:  # columns: dy free
         for ix in range(c_lo, c_hi + 1):
             dx = xs[ix] - ax
@@ -374,8 +381,15 @@ def _capsule(seg: ti.template(), k: ti.i32, radius: ti.f64, r2: ti.f64, x0: ti.f
             if lo <= hi:
                 i_lo = ti.max(r_lo, _clip_index(ay + lo, y0, res, h, 1))
                 i_hi = ti.min(r_hi, _clip_index(ay + hi, y0, res, h, 0))
-                for iy in range(i_lo, i_hi + 1):
-                    _pixel(g, iy, ix, radius, r2, machined, xs, ys, atomic, erase, flags, tile)
+                if ti.static(masked):
+                    if i_lo <= i_hi:
+                        for tr in range(i_lo // tile, i_hi // tile + 1):
+                            if flags[tr, ix // tile] != 0:
+                                for iy in range(ti.max(i_lo, tr * tile), ti.min(i_hi, tr * tile + tile - 1) + 1):
+                                    _pixel(g, iy, ix, radius, r2, machined, xs, ys, atomic, erase, flags, tile)
+                else:
+                    for iy in range(i_lo, i_hi + 1):
+                        _pixel(g, iy, ix, radius, r2, machined, xs, ys, atomic, erase, flags, tile)
 
 
 @ti.kernel
@@ -452,6 +466,56 @@ def sweep_capsule_bands(
         while k < col_start[bnd + 1]:
             _capsule(seg, col_segs[k], radius, r2, x0, y0, res, machined, xs, ys, 0, h - 1, ca, cb, False, False,
                      machined, 1)
+            k += 1
+
+
+@ti.kernel
+def sweep_capsule_tiles(
+    seg: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    radius: ti.f64,
+    x0: ti.f64,
+    y0: ti.f64,
+    res: ti.f64,
+    machined: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    xs: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    ys: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    band_rows: ti.i32,
+    row_start: ti.types.ndarray(dtype=ti.i64, ndim=1),
+    row_segs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    col_start: ti.types.ndarray(dtype=ti.i64, ndim=1),
+    col_segs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    rep: ti.i32,
+    flags: ti.types.ndarray(dtype=ti.u8, ndim=2),
+    tile: ti.i32,
+):
+    """:func:`sweep_capsule_bands` on the pixels of the flagged tiles only: flags (ceil(H / tile), ceil(W / tile))
+    uint8, nonzero for a tile of ``tile`` x ``tile`` pixels to lower (the rest of the image is not touched). For
+    sweeping again, after :func:`erase_capsules`, the rows that may reach the tiles it emptied."""
+    h = machined.shape[0]
+    w = machined.shape[1]
+    r2 = radius * radius
+    fill_centres(xs, ys, x0, y0, res)
+    for t in range((row_start.shape[0] - 1) * rep):
+        if t % rep != 0:
+            continue
+        bnd = t // rep
+        ra = bnd * band_rows
+        rb = ti.min(ra + band_rows, h) - 1
+        k = row_start[bnd]
+        while k < row_start[bnd + 1]:
+            _capsule(seg, row_segs[k], radius, r2, x0, y0, res, machined, xs, ys, ra, rb, 0, w - 1, False, False,
+                     flags, tile, True)
+            k += 1
+    for t in range((col_start.shape[0] - 1) * rep):
+        if t % rep != 0:
+            continue
+        bnd = t // rep
+        ca = bnd * band_rows
+        cb = ti.min(ca + band_rows, w) - 1
+        k = col_start[bnd]
+        while k < col_start[bnd + 1]:
+            _capsule(seg, col_segs[k], radius, r2, x0, y0, res, machined, xs, ys, 0, h - 1, ca, cb, False, False,
+                     flags, tile, True)
             k += 1
 
 

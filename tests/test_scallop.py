@@ -96,3 +96,23 @@ def test_erase_empties_where_the_rows_may_be_lowest():
         rows, cols = np.nonzero(erased & reached)
         assert np.all(flags[rows // t, cols // t] == 1)
         assert flags.sum() == len(set(zip((rows // t).tolist(), (cols // t).tolist())))
+
+
+def test_tiles_sweep_lowers_only_the_flagged_tiles():
+    # the sweep restricted to flagged tiles gives the full sweep's pixels there and leaves the rest as it was
+    from tpath.verify import RESWEEP_TILE, lower_segments
+
+    zm = _zm()
+    kw = dict(radius_mm=R, origin_mm=zm.origin_mm, resolution=zm.resolution)
+    tp = _zigzag(bend=0.6)
+    seg = segments(tp.center, tp.move, radius_mm=R)
+    full = lower_segments(np.full(zm.shape, ksweep.EMPTY, dtype=np.float32), seg, **kw)
+    t = RESWEEP_TILE
+    rng = np.random.default_rng(2)
+    flags = (rng.random((-(-zm.shape[0] // t), -(-zm.shape[1] // t))) < 0.3).astype(np.uint8)
+    start = np.full(zm.shape, np.float32(7.0))
+    got = lower_segments(start.copy(), seg, **kw, tiles=flags)
+    on = np.kron(flags, np.ones((t, t), np.uint8))[: zm.shape[0], : zm.shape[1]].astype(bool)
+    assert np.array_equal(got[on], np.minimum(full, np.float32(7.0))[on])
+    assert np.all(got[~on] == np.float32(7.0))
+    assert (got[on] < 7.0).any()

@@ -295,10 +295,11 @@ def sweep_segments(
 
 
 def lower_segments(out: np.ndarray, seg: np.ndarray, *, radius_mm: float, origin_mm: tuple[float, float],
-                   resolution: float) -> np.ndarray:
+                   resolution: float, tiles: np.ndarray | None = None) -> np.ndarray:
     """Lower ``out`` ((H, W) float32 mm, ``kernels.sweep.EMPTY`` where nothing reaches yet, C-contiguous) in place by
     the capsules of ``seg`` (:func:`segments`); returns ``out``. :func:`sweep_segments` without the NaN conversions,
-    for a caller that keeps an image from sweep to sweep (:class:`PathSweep`)."""
+    for a caller that keeps an image from sweep to sweep (:class:`PathSweep`). tiles : (ceil(H / T), ceil(W / T))
+    uint8, T = ``RESWEEP_TILE``: lower only the pixels of the nonzero tiles (on the CPU; a GPU lowers all)."""
     from .kernels import sweep as ksweep
 
     if not radius_mm > 0:
@@ -323,7 +324,11 @@ def lower_segments(out: np.ndarray, seg: np.ndarray, *, radius_mm: float, origin
                     hi = np.maximum(seg[idx, lo_col], seg[idx, lo_col + 3]) + radius_mm
                     start, items = _bands_of(lo, hi, float(o), float(resolution), n)
                     bands += [start, np.ascontiguousarray(idx[items])]
-                ksweep.sweep_capsule_bands(*args, ksweep.BAND_ROWS, *bands, runtime.loop_rep())
+                if tiles is None:
+                    ksweep.sweep_capsule_bands(*args, ksweep.BAND_ROWS, *bands, runtime.loop_rep())
+                else:
+                    ksweep.sweep_capsule_tiles(*args, ksweep.BAND_ROWS, *bands, runtime.loop_rep(),
+                                               np.ascontiguousarray(tiles, dtype=np.uint8), RESWEEP_TILE)
     return out
 
 
@@ -393,9 +398,10 @@ class PathSweep:
     bit for bit: every pixel holds the minimum over the rows that reach it. A new path's rows are
     compared with the last ones bit for bit (a row whose gate changed with its neighbours counts as
     changed). The pixels where a removed row may have been the minimum are emptied
-    (``kernels.sweep.erase_capsules``) and swept again by every new row that may reach their tiles of
-    ``RESWEEP_TILE`` pixels, and the added rows are swept into the rest (a minimum is idempotent: a row
-    swept again changes no pixel it had lowered already).
+    (``kernels.sweep.erase_capsules``), the added rows are swept in, and every kept row that may reach
+    an emptied pixel's tile of ``RESWEEP_TILE`` pixels is swept again on those tiles only
+    (``kernels.sweep.sweep_capsule_tiles``; a minimum is idempotent: a row swept again changes no pixel
+    it had lowered already).
     """
 
     def __init__(self, zm: ZMap, seg: np.ndarray, *, radius_mm: float):
@@ -408,8 +414,9 @@ class PathSweep:
         self.n_swept = 0  # rows swept so far, the first sweep included
         self._lower(self.seg)
 
-    def _lower(self, seg: np.ndarray) -> None:
-        lower_segments(self.image, seg, radius_mm=self.radius_mm, origin_mm=self.origin_mm, resolution=self.resolution)
+    def _lower(self, seg: np.ndarray, flags: np.ndarray | None = None) -> None:
+        lower_segments(self.image, seg, radius_mm=self.radius_mm, origin_mm=self.origin_mm, resolution=self.resolution,
+                       tiles=flags)
         self.n_swept += int(seg.shape[0])
 
     def update(self, seg: np.ndarray) -> None:
@@ -433,8 +440,9 @@ class PathSweep:
             sat = np.zeros((flags.shape[0] + 1, flags.shape[1] + 1), dtype=np.int64)
             sat[1:, 1:] = np.cumsum(np.cumsum(flags, axis=0, dtype=np.int64), axis=1)
             s0, s1, v0, v1 = _reach_tiles(seg, self.radius_mm, self.origin_mm, self.resolution, self.shape, t)
-            hits = sat[s1 + 1, v1 + 1] - sat[s0, v1 + 1] - sat[s1 + 1, v0] + sat[s0, v0]
-            added |= hits > 0
+            hits = (sat[s1 + 1, v1 + 1] - sat[s0, v1 + 1] - sat[s1 + 1, v0] + sat[s0, v0] > 0) & ~added
+            if hits.any():  # the rows kept, on the emptied tiles only
+                self._lower(np.ascontiguousarray(seg[hits]), flags=flags)
         if added.any():
             self._lower(np.ascontiguousarray(seg[added]))
 
