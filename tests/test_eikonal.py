@@ -214,6 +214,7 @@ def _hash(tp):
 def test_paper_spacing_is_todays_path():
     # the tool path of the bundled convex part with spacing = "paper", as it was before the iso-scallop spacing
     # (its curves and linking), thinned to the planner's tolerances and chord-refined as every path now is
+    # (samples every half pixel, every eighth beside steep slopes and edges)
     from tpath.pipeline import plan
     from tpath.surface import load
 
@@ -221,7 +222,7 @@ def test_paper_spacing_is_todays_path():
     cfg = dataclasses.replace(c, planner=dataclasses.replace(c.planner, spacing="paper"),
                               evaluation=dataclasses.replace(c.evaluation, verify=False, benchmarks=False))
     r = plan(load(Path(__file__).resolve().parents[1] / "datasets" / "convex.stl", name="convex"), cfg)
-    assert _hash(r.toolpath) == "2428be0097b3cb001e745bc5938cbff5b8f11f9363a2600c6cd6e6ea0d3736d6"
+    assert _hash(r.toolpath) == "4a7e0abcd76fa5fc782dbaef761737b8170ce78ecad92a82dc1ea262c5dc1ee0"
     assert r.metrics["spacing"] == "paper" and r.metrics["scallop_rounds"] == 0
 
 

@@ -138,3 +138,46 @@ def test_touched_prefilter_skips_the_opening_on_a_convex_cap():
     assert touched(zm, g, radius_mm=2.0, tol_mm=0.005)[zm.mask].all()
     r = reachable_zmap(zm, g, radius_mm=2.0)
     assert r.residual_area_mm2 == 0.0 and np.nanmax(r.residual) == 0.0
+
+
+def test_touched_kernel_equals_lifting_every_tangent_ball():
+    # tpath.reach.touched drops every pixel's tangent ball in one kernel: the same pixels as building the
+    # balls in numpy and lifting them with tpath.gouge.lift_gouges (held to the brute-force drop height)
+    from tpath.gouge import lift_gouges
+    from tpath.inclination import differentials
+    from tpath.reach import touched
+
+    zm, X, Y = grid_zmap(lambda X, Y: 0.6 * np.sin(1.7 * X) * np.cos(1.3 * Y) + 0.1 * X, xlim=(0, 12), ylim=(0, 9),
+                         resolution=8.0, mask_fn=lambda X, Y: (X - 6) ** 2 + (Y - 4.5) ** 2 < 16)
+    d = differentials(zm.z, zm.mask, resolution=zm.resolution)
+    got = touched(zm, (d.gx, d.gy), radius_mm=1.0, tol_mm=1e-3)
+    iy, ix = np.nonzero(zm.mask)
+    x, y = zm.xy_of(iy, ix)
+    gx, gy = d.gx[iy, ix].astype(np.float64), d.gy[iy, ix].astype(np.float64)
+    cc = np.stack([x, y, zm.z[iy, ix].astype(np.float64)], 1)
+    n = np.stack([-gx, -gy, np.ones_like(gx)], 1)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    cc2, _, k = lift_gouges(zm, cc, n, np.ones(iy.size, bool), radius_mm=1.0, tol_mm=1e-3)
+    want = np.zeros_like(zm.mask)
+    want[iy, ix] = ~np.any(cc2 != cc, axis=1)
+    assert 0 < k < iy.size  # both kinds: balls that touch and balls raised off a valley's far side
+    assert np.array_equal(got, want)
+
+
+def test_reach_surface_at_some_pixels_is_the_full_one_there():
+    # the scallop loop asks for the reachable surface only where it finds a scallop above h: at those pixels
+    # it is the whole part's reachable surface, elsewhere the Z-map itself
+    from tpath.inclination import differentials
+    from tpath.reach import reach_surface_at, reachable_zmap
+
+    R, k = 2.0, 1.5
+    zm, X, Y = grid_zmap(lambda X, Y: k * np.abs(X - 5.05) + 0.05 * Y, xlim=(0, 10.1), ylim=(0, 6), resolution=10.0)
+    d = differentials(zm.z, zm.mask, resolution=zm.resolution)
+    full = reachable_zmap(zm, (d.gx, d.gy), radius_mm=R)
+    where = np.zeros_like(zm.mask)
+    where[20:40, 30:70] = True  # a window across the groove's bottom and its flanks
+    surface, opened = reach_surface_at(zm, (d.gx, d.gy), where, radius_mm=R)
+    assert opened.any() and not opened[~where].any()
+    assert np.array_equal(surface[where], full.surface[where])
+    assert np.array_equal(surface[~where], zm.z[~where].astype(np.float32))
+    assert (full.residual[where] > full.tolerance_mm).any()  # the window holds residual
