@@ -233,6 +233,15 @@ def _outer(g: ti.template(), col: ti.template(), dx: ti.f64, dy: ti.f64, r2: ti.
 
 
 @ti.func
+def _free_b(g: ti.template()) -> ti.f64:
+    """1.0 when the end B of segment row g is free (no turn there: its outer direction is zero), else 0.0."""
+    out = 0.0
+    if g[16] == 0.0 and g[17] == 0.0 and g[18] == 0.0:
+        out = 1.0
+    return out
+
+
+@ti.func
 def _span(g: ti.template(), radius: ti.f64, r2: ti.f64, off_s: ti.f64, slope_s: ti.f64, inv_s: ti.f64,
           off_d: ti.f64, slope_d: ti.f64, inv_d: ti.f64, lim: ti.f64):
     """The range of a free coordinate t (mm from A along a row or a column) where the gate of
@@ -240,9 +249,8 @@ def _span(g: ti.template(), radius: ti.f64, r2: ti.f64, off_s: ti.f64, slope_s: 
     reciprocals, 0 for a zero slope), with twice the slack."""
     lxy = g[8]
     sn = g[9]
-    e = ti.max(g[11], g[12])
-    v0 = -e - 2.0 * GATE_SLACK
-    v1 = lxy + e + 2.0 * GATE_SLACK
+    v0 = -g[11] - 2.0 * GATE_SLACK
+    v1 = ti.max(ti.max(lxy, g[11]), lxy + _free_b(g) * g[12]) + 2.0 * GATE_SLACK
     rr = radius + 2.0 * GATE_SLACK
     lo, hi = _interval(-lim, lim, off_d, slope_d, inv_d, -rr, rr)
     lo, hi = _interval(lo, hi, off_s, slope_s, inv_s, v0 + ti.min(0.0, radius * sn), v1 + ti.max(0.0, radius * sn))
@@ -255,8 +263,10 @@ def _span(g: ti.template(), radius: ti.f64, r2: ti.f64, off_s: ti.f64, slope_s: 
 
 @ti.func
 def _pixel(g: ti.template(), iy: ti.i32, ix: ti.i32, radius: ti.f64, r2: ti.f64,
-           machined: ti.template(), xs: ti.template(), ys: ti.template(), atomic: ti.template()):
-    """Lower pixel (iy, ix) by the capsule of segment k if the pixel is in its gate."""
+           machined: ti.template(), xs: ti.template(), ys: ti.template(), atomic: ti.template(),
+           erase: ti.template(), flags: ti.template(), tile: ti.i32):
+    """Lower pixel (iy, ix) by the capsule of segment k if the pixel is in its gate; with ``erase``, empty it
+    instead where the capsule's value is not above it (and flag its tile of ``tile`` pixels in ``flags``)."""
     ux = g[6]
     uy = g[7]
     lxy = g[8]
@@ -270,10 +280,14 @@ def _pixel(g: ti.template(), iy: ti.i32, ix: ti.i32, radius: ti.f64, r2: ti.f64,
         if ti.min(g[2], g[5]) - a < ti.cast(m, ti.f64):  # else the capsule lies above m here
             ws = dx * ux + dy * uy - a * g[9]
             inside = ws >= -GATE_SLACK and ws <= lxy + GATE_SLACK
-            if not inside:
-                e = ti.max(g[11], g[12]) + GATE_SLACK
-                if ws >= -e and ws <= lxy + e:
-                    inside = _outer(g, 13, dx, dy, r2) == 1 or _outer(g, 16, xs[ix] - g[3], ys[iy] - g[4], r2) == 1
+            if not inside:  # the zone of the end ball A (the turn into this segment), or of a free end B
+                ea = g[11] + GATE_SLACK
+                if ws >= -ea and ws <= ea:
+                    inside = _outer(g, 13, dx, dy, r2) == 1
+                if not inside and _free_b(g) == 1.0:
+                    eb = g[12] + GATE_SLACK
+                    if ws >= lxy - eb and ws <= lxy + eb:
+                        inside = _outer(g, 16, xs[ix] - g[3], ys[iy] - g[4], r2) == 1
             if inside:
                 vd = 0.0
                 c = g[10]
@@ -284,7 +298,11 @@ def _pixel(g: ti.template(), iy: ti.i32, ix: ti.i32, radius: ti.f64, r2: ti.f64,
                 else:
                     vd = capsule_value(g, xs[ix], ys[iy], radius, r2)
                 v = ti.cast(vd, ti.f32)
-                if v < m:
+                if ti.static(erase):
+                    if v <= m:  # this capsule may be the pixel's lowest (the same value, the same bits)
+                        machined[iy, ix] = ti.cast(EMPTY, ti.f32)
+                        flags[iy // tile, ix // tile] = ti.u8(1)
+                elif v < m:
                     if ti.static(atomic):
                         ti.atomic_min(machined[iy, ix], v)
                     else:
@@ -315,13 +333,15 @@ def row_major(ux: ti.f64, uy: ti.f64) -> ti.i32:
 @ti.func
 def _capsule(seg: ti.template(), k: ti.i32, radius: ti.f64, r2: ti.f64, x0: ti.f64, y0: ti.f64, res: ti.f64,
              machined: ti.template(), xs: ti.template(), ys: ti.template(), ra: ti.i32, rb: ti.i32,
-             ca: ti.i32, cb: ti.i32, atomic: ti.template()):
+             ca: ti.i32, cb: ti.i32, atomic: ti.template(), erase: ti.template(), flags: ti.template(),
+             tile: ti.i32, masked: ti.template() = False):
     """Lower ``machined`` by the capsule of segment k on the pixels of its gate, rows ra..rb, columns ca..cb.
 
-    The gate (``tpath.verify.segments``): d^2 <= R^2 and w = s - a sin in [0, L_xy], or in
-    [-E, L_xy + E], E = max(E_A, E_B), with the lowest point of an end ball on the outer side of
-    that end's turn (all with GATE_SLACK): the pixels where this capsule can be the lowest of the
-    path's. The pixels go by lines along the segment's main axis (rows when it runs more along
+    The gate (``tpath.verify.segments``): d^2 <= R^2 and w = s - a sin in [0, L_xy], or
+    |w| <= E_A with the lowest point of ball A on the outer side of A's turn, or, at a free end B,
+    |w - L_xy| <= E_B (all with GATE_SLACK): the pixels where this capsule can be the lowest of
+    the path's that no other segment's gate takes (the zone of a turn's ball goes to the
+    segment after it). The pixels go by lines along the segment's main axis (rows when it runs more along
     x, columns otherwise), on each line only where s = w + a sin can reach the gate for the
     range of a there; a pixel whose capsule cannot go below the image (its lowest end minus a)
     is skipped.
@@ -345,8 +365,15 @@ def _capsule(seg: ti.template(), k: ti.i32, radius: ti.f64, r2: ti.f64, x0: ti.f
             if lo <= hi:
                 i_lo = ti.max(c_lo, _clip_index(ax + lo, x0, res, w, 1))
                 i_hi = ti.min(c_hi, _clip_index(ax + hi, x0, res, w, 0))
-                for ix in range(i_lo, i_hi + 1):
-                    _pixel(g, iy, ix, radius, r2, machined, xs, ys, atomic)
+                if ti.static(masked):  # only the pixels of the flagged tiles
+                    if i_lo <= i_hi:
+                        for tc in range(i_lo // tile, i_hi // tile + 1):
+                            if flags[iy // tile, tc] != 0:
+                                for ix in range(ti.max(i_lo, tc * tile), ti.min(i_hi, tc * tile + tile - 1) + 1):
+                                    _pixel(g, iy, ix, radius, r2, machined, xs, ys, atomic, erase, flags, tile)
+                else:
+                    for ix in range(i_lo, i_hi + 1):
+                        _pixel(g, iy, ix, radius, r2, machined, xs, ys, atomic, erase, flags, tile)
     else:  # columns: dy free
         for ix in range(c_lo, c_hi + 1):
             dx = xs[ix] - ax
@@ -354,8 +381,15 @@ def _capsule(seg: ti.template(), k: ti.i32, radius: ti.f64, r2: ti.f64, x0: ti.f
             if lo <= hi:
                 i_lo = ti.max(r_lo, _clip_index(ay + lo, y0, res, h, 1))
                 i_hi = ti.min(r_hi, _clip_index(ay + hi, y0, res, h, 0))
-                for iy in range(i_lo, i_hi + 1):
-                    _pixel(g, iy, ix, radius, r2, machined, xs, ys, atomic)
+                if ti.static(masked):
+                    if i_lo <= i_hi:
+                        for tr in range(i_lo // tile, i_hi // tile + 1):
+                            if flags[tr, ix // tile] != 0:
+                                for iy in range(ti.max(i_lo, tr * tile), ti.min(i_hi, tr * tile + tile - 1) + 1):
+                                    _pixel(g, iy, ix, radius, r2, machined, xs, ys, atomic, erase, flags, tile)
+                else:
+                    for iy in range(i_lo, i_hi + 1):
+                        _pixel(g, iy, ix, radius, r2, machined, xs, ys, atomic, erase, flags, tile)
 
 
 @ti.kernel
@@ -379,7 +413,8 @@ def sweep_capsules(
     r2 = radius * radius
     fill_centres(xs, ys, x0, y0, res)
     for k in range(seg.shape[0]):
-        _capsule(seg, k, radius, r2, x0, y0, res, machined, xs, ys, 0, h - 1, 0, machined.shape[1] - 1, True)
+        _capsule(seg, k, radius, r2, x0, y0, res, machined, xs, ys, 0, h - 1, 0, machined.shape[1] - 1, True, False,
+                 machined, 1)
 
 
 @ti.kernel
@@ -418,7 +453,8 @@ def sweep_capsule_bands(
         rb = ti.min(ra + band_rows, h) - 1
         k = row_start[bnd]
         while k < row_start[bnd + 1]:
-            _capsule(seg, row_segs[k], radius, r2, x0, y0, res, machined, xs, ys, ra, rb, 0, w - 1, False)
+            _capsule(seg, row_segs[k], radius, r2, x0, y0, res, machined, xs, ys, ra, rb, 0, w - 1, False, False,
+                     machined, 1)
             k += 1
     for t in range((col_start.shape[0] - 1) * rep):
         if t % rep != 0:
@@ -428,5 +464,85 @@ def sweep_capsule_bands(
         cb = ti.min(ca + band_rows, w) - 1
         k = col_start[bnd]
         while k < col_start[bnd + 1]:
-            _capsule(seg, col_segs[k], radius, r2, x0, y0, res, machined, xs, ys, 0, h - 1, ca, cb, False)
+            _capsule(seg, col_segs[k], radius, r2, x0, y0, res, machined, xs, ys, 0, h - 1, ca, cb, False, False,
+                     machined, 1)
             k += 1
+
+
+@ti.kernel
+def sweep_capsule_tiles(
+    seg: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    radius: ti.f64,
+    x0: ti.f64,
+    y0: ti.f64,
+    res: ti.f64,
+    machined: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    xs: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    ys: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    band_rows: ti.i32,
+    row_start: ti.types.ndarray(dtype=ti.i64, ndim=1),
+    row_segs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    col_start: ti.types.ndarray(dtype=ti.i64, ndim=1),
+    col_segs: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    rep: ti.i32,
+    flags: ti.types.ndarray(dtype=ti.u8, ndim=2),
+    tile: ti.i32,
+):
+    """:func:`sweep_capsule_bands` on the pixels of the flagged tiles only: flags (ceil(H / tile), ceil(W / tile))
+    uint8, nonzero for a tile of ``tile`` x ``tile`` pixels to lower (the rest of the image is not touched). For
+    sweeping again, after :func:`erase_capsules`, the rows that may reach the tiles it emptied."""
+    h = machined.shape[0]
+    w = machined.shape[1]
+    r2 = radius * radius
+    fill_centres(xs, ys, x0, y0, res)
+    for t in range((row_start.shape[0] - 1) * rep):
+        if t % rep != 0:
+            continue
+        bnd = t // rep
+        ra = bnd * band_rows
+        rb = ti.min(ra + band_rows, h) - 1
+        k = row_start[bnd]
+        while k < row_start[bnd + 1]:
+            _capsule(seg, row_segs[k], radius, r2, x0, y0, res, machined, xs, ys, ra, rb, 0, w - 1, False, False,
+                     flags, tile, True)
+            k += 1
+    for t in range((col_start.shape[0] - 1) * rep):
+        if t % rep != 0:
+            continue
+        bnd = t // rep
+        ca = bnd * band_rows
+        cb = ti.min(ca + band_rows, w) - 1
+        k = col_start[bnd]
+        while k < col_start[bnd + 1]:
+            _capsule(seg, col_segs[k], radius, r2, x0, y0, res, machined, xs, ys, 0, h - 1, ca, cb, False, False,
+                     flags, tile, True)
+            k += 1
+
+
+@ti.kernel
+def erase_capsules(
+    seg: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    radius: ti.f64,
+    x0: ti.f64,
+    y0: ti.f64,
+    res: ti.f64,
+    machined: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    xs: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    ys: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    flags: ti.types.ndarray(dtype=ti.u8, ndim=2),
+    tile: ti.i32,
+):
+    """Empty (``EMPTY``) every pixel of ``machined`` (H, W) float32 that a capsule of ``seg`` (N, SEG_COLUMNS) may
+    have set: in its gate, where its value (as :func:`sweep_capsules` rounds it) is not above the pixel. Sets
+    flags[iy // tile, ix // tile] = 1 (uint8, (ceil(H / tile), ceil(W / tile))) for every pixel emptied.
+
+    ``machined`` must hold the sweep of a set of rows that contains ``seg``: a pixel is emptied where one of
+    these rows was its minimum. A thread per segment; every writer writes the same values, so the outcome
+    does not depend on thread order.
+    """
+    h = machined.shape[0]
+    r2 = radius * radius
+    fill_centres(xs, ys, x0, y0, res)
+    for k in range(seg.shape[0]):
+        _capsule(seg, k, radius, r2, x0, y0, res, machined, xs, ys, 0, h - 1, 0, machined.shape[1] - 1, False, True,
+                 flags, tile)

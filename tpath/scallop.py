@@ -17,14 +17,15 @@ the other flank. The curves join the others, all are oriented
 and linked again, and the loop repeats until no blob exceeds h or
 ``planner.scallop_rounds`` rounds have added curves.
 
-The sweep is kept in two parts: the image of the curves' cutting moves, to
-which a round sweeps only the moves it adds, and the links, swept onto it
-again each round since relinking changes them. A round's image then differs
-from the new path's own sweep only where linking lifts a curve's moves off a
-gouge (the unlifted moves stay in it), and by float rounding where a curve
-is now run the other way (its moves stay in it as first swept); when the
-loop has added curves, one exact sweep of the final path gives the scallop
-it reports, and the verification stage reuses it.
+The sweep is kept exact as the path changes (``tpath.verify.PathSweep``): a
+round compares the new path's capsule rows with the last path's, empties the
+pixels where a removed row may have been lowest and sweeps them again with
+the rows that reach them, and sweeps the added rows in. Each round's image
+is then the new path's own sweep, bit for bit, without sweeping the whole
+path again; the last one gives the scallop the loop reports, and the
+verification stage reuses it. Each image is assessed in one pixel pass
+(``tpath.verify.assess``, which also gives the normal scallop image the
+blobs are found in).
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ from .inclination import Differentials
 from .islands import islands
 from .linking import link_toolpath
 from .orientation import orient_curves
-from .toolpath import CUT, LINK, Toolpath
+from .toolpath import Toolpath
 from .verify import VerifyResult
 from .zmap import ZMap
 
@@ -204,51 +205,6 @@ def supplementary_curves(over: np.ndarray, scallop: np.ndarray, field: np.ndarra
     return lift_curves(zm, diffs, parts, chordal_tolerance_mm=config.planner.chordal_tolerance_mm)
 
 
-def new_segments(seg: np.ndarray, old: np.ndarray) -> np.ndarray:
-    """The rows of ``seg`` ((M, SEG_COLUMNS) float64, :func:`tpath.verify.segments`) whose ends A, B (in
-    either order) are not those of a row of ``old``: what a path adds to an earlier one."""
-    def key(a: np.ndarray) -> np.ndarray:
-        return np.ascontiguousarray(a, dtype=np.float64).view(np.dtype((np.void, 48))).ravel()
-
-    known = np.concatenate([key(old[:, 0:6]), key(old[:, [3, 4, 5, 0, 1, 2]])])
-    return np.ascontiguousarray(seg[~np.isin(key(seg[:, 0:6]), known)])
-
-
-def _split_segments(tp: Toolpath, radius_mm: float) -> tuple[np.ndarray, np.ndarray]:
-    """The capsule rows (:func:`tpath.verify.segments`) of a path's CUT moves and of its LINK moves.
-
-    The rows come from the whole path, so each carries the gate its neighbours give it; the sweep of
-    the two sets one onto the other has the minima of the sweep of all rows."""
-    from .verify import segments
-
-    seg = segments(tp.center, tp.move, radius_mm=radius_mm)
-    c = np.asarray(tp.center, dtype=np.float64)
-    mv = np.asarray(tp.move).reshape(-1)
-    swept = np.zeros(mv.shape[0], dtype=bool)  # the points segments() makes a row for, in its order
-    if mv.shape[0] > 1:
-        swept[1:] = ((mv[1:] == CUT) | (mv[1:] == LINK)) & np.isfinite(c[1:]).all(axis=1) \
-            & np.isfinite(c[:-1]).all(axis=1)
-    is_cut = mv[swept] == CUT
-    return np.ascontiguousarray(seg[is_cut]), np.ascontiguousarray(seg[~is_cut])
-
-
-def _with_links(zm: ZMap, cuts: np.ndarray, link_seg: np.ndarray, radius_mm: float) -> np.ndarray:
-    """The cutting moves' image ``cuts`` lowered by the links' capsules (a new image)."""
-    from .verify import sweep_segments
-
-    return sweep_segments(link_seg, radius_mm=radius_mm, origin_mm=zm.origin_mm, shape=zm.shape,
-                          resolution=zm.resolution, into=cuts)
-
-
-def _normal_scallop(zm: ZMap, machined: np.ndarray, interior: np.ndarray, cos_t: np.ndarray) -> tuple[np.ndarray, float]:
-    """The scallop along the normal ((H, W) float64 mm, -inf off the interior pixels a ball reaches) and its
-    largest value (NaN when there are none): what :func:`tpath.verify.assess` reports as max_scallop_mm."""
-    design = np.asarray(zm.z, dtype=np.float32)
-    inner = interior & np.asarray(zm.mask, dtype=bool) & np.isfinite(machined) & np.isfinite(design)
-    ns = np.where(inner, (machined - design) * cos_t, -np.inf)
-    return ns, float(ns.max()) if inner.any() else float("nan")
-
-
 def close_scallop(curves: CCCurves, tp: Toolpath, field: np.ndarray, regions: np.ndarray, zm: ZMap,
                   diffs: Differentials, labels: np.ndarray, config: Config) -> ScallopLoop:
     """Supplementary curves until the swept scallop is within h (see the module docstring).
@@ -259,28 +215,21 @@ def close_scallop(curves: CCCurves, tp: Toolpath, field: np.ndarray, regions: np
     rounds_max = config.planner.scallop_rounds
     if config.planner.spacing == "paper" or rounds_max == 0 or not tp.n_points:
         return ScallopLoop(curves, tp, 0, 0, float("nan"))
-    from .verify import assess, check, sweep_segments
+    from .verify import PathSweep, assess, capsule_balls, segments
 
     h = config.tool.scallop_mm
     r = config.tool.radius_mm
-    grad = (diffs.gx, diffs.gy)
-    cos_t = None
     rounds = added = 0
-    # the sweep in two parts: the curves' cutting moves, kept from round to round (a round adds curves and
-    # only their moves are swept into it), and the links, swept again onto it each round (relinking changes them)
-    cut_seg, link_seg = _split_segments(tp, r)
-    cuts = sweep_segments(cut_seg, radius_mm=r, origin_mm=zm.origin_mm, shape=zm.shape, resolution=zm.resolution)
-    v = assess(zm, _with_links(zm, cuts, link_seg, r), scallop_mm=h, step_mm=config.tool.step_mm, gradient_xy=grad)
-    exact = True  # v is the exact sweep of tp (the same minima as one sweep of all its moves)
-    worst = v.max_scallop_mm
-    normal_scallop = None
-    while worst > h and rounds < rounds_max:
-        if cos_t is None:
-            cos_t = 1.0 / np.sqrt(1.0 + diffs.gx.astype(np.float64) ** 2 + diffs.gy.astype(np.float64) ** 2)
-        if normal_scallop is None:
-            normal_scallop = np.where(v.interior & np.isfinite(v.scallop), v.scallop * cos_t, -np.inf)
-        extra = supplementary_curves(normal_scallop > h, normal_scallop, field, labels, regions["step_px"],
-                                     zm, diffs, config)
+    # the sweep of the path, kept exact as the path changes: a round sweeps again only where its moves changed
+    swept = PathSweep(zm, segments(tp.center, tp.move, radius_mm=r), radius_mm=r)
+    while True:
+        v = assess(zm, swept.image, scallop_mm=h, step_mm=config.tool.step_mm, gradient_xy=(diffs.gx, diffs.gy),
+                   n_balls=capsule_balls(tp.move, swept.seg.shape[0]), n_segments=swept.seg.shape[0],
+                   normal=True, normal_from_mm=h)  # the normal scallop image where it may exceed h
+        if not (v.max_scallop_mm > h and rounds < rounds_max):
+            break
+        ns = v.normal_scallop
+        extra = supplementary_curves(ns > h, ns, field, labels, regions["step_px"], zm, diffs, config)
         if extra is None or extra.n_curves == 0:
             break
         rounds += 1
@@ -288,16 +237,7 @@ def close_scallop(curves: CCCurves, tp: Toolpath, field: np.ndarray, regions: np
         curves = merge_curves(curves, extra)
         tp = orient_and_link(curves, regions, zm, diffs, labels, config)
         log.debug("scallop round %d: %d supplementary curves (largest scallop was %.4f mm)", rounds,
-                  extra.n_curves, worst)
-        # the cutting moves the last path did not have (the supplementary curves; moves of a curve that
-        # linking now lifts off a gouge): a cutting move the new path no longer has (its unlifted twin)
-        # stays in ``cuts``, the only way this image can differ from the new path's own sweep
-        new_cut, link_seg = _split_segments(tp, r)
-        cuts = sweep_segments(new_segments(new_cut, cut_seg), radius_mm=r, origin_mm=zm.origin_mm, shape=zm.shape,
-                              resolution=zm.resolution, into=cuts)
-        cut_seg = new_cut
-        normal_scallop, worst = _normal_scallop(zm, _with_links(zm, cuts, link_seg, r), v.interior, cos_t)
-        exact = False
-    if not exact:  # the reported scallop (and the verification's) from one exact sweep of the final path
-        v = check(zm, tp, radius_mm=r, scallop_mm=h, step_mm=config.tool.step_mm, gradient_xy=grad)
+                  extra.n_curves, v.max_scallop_mm)
+        swept.update(segments(tp.center, tp.move, radius_mm=r))
+    v.normal_scallop = None  # the loop's own; the check is the verification's
     return ScallopLoop(curves, tp, rounds, added, float(v.max_scallop_mm), v)

@@ -71,6 +71,9 @@ class VerifyResult:
     n_balls : number of ball positions swept (the sampled balls, or the path points at the ends
         of the capsules of the exact sweep).
     n_segments : number of segments swept as capsules (0 for the sampled sweep).
+    normal_scallop : (H, W) float64 mm, the vertical gap machined - design times cos(theta) on the
+        interior reached pixels (where that gap exceeds ``normal_from_mm``), -inf elsewhere, when asked
+        for (``assess(normal=True)``); else None.
     """
 
     machined: np.ndarray
@@ -83,6 +86,7 @@ class VerifyResult:
     scallop_limit_mm: float
     n_balls: int
     n_segments: int = 0
+    normal_scallop: np.ndarray | None = None
 
     @property
     def within_scallop(self) -> bool:
@@ -210,11 +214,13 @@ def segments(center: np.ndarray, move: np.ndarray, *, radius_mm: float) -> np.nd
     elevation phi, with s - s_V = a sin(psi) (q_z = -a cos(psi)), eta = a sin(psi - phi), so
     |w - w_V| = a |sin(psi) - sin(phi)| <= |eta| (1 + |sin|) / cos =: E (for |psi - phi| <= pi/2
     it is at most |eta| (1 + |sin|); beyond, a <= |eta| / cos and it is at most a (1 + |sin|)).
-    The gate is d^2 <= R^2 and w in [0, L_xy], or w in [-E, L_xy + E] with E = max(E_A, E_B)
-    and an end ball's lowest point on the outer side of that end's turn: V's zone then lies in
-    the gate of the segment before V (and of the one after). A path's first and last ball,
-    ends next to a rapid, a zero-length or a vertical segment (cos < ``CMIN``: its capsule is
-    its two balls), get E = 2 R and no side: their whole ball.
+    The gate is d^2 <= R^2 and w in [0, L_xy], or |w| <= E_A with the lowest point of ball A on
+    the outer side of A's turn, or, where B is a free end (no turn there), |w - L_xy| <= E_B: V's
+    zone lies in the gate of the segment after V, which has V as its A (the segment before V
+    has the same ball V, which the one after evaluates with the same bits, so it leaves V's
+    zone out). A path's first and last ball, ends next to a rapid, a zero-length or a vertical
+    segment (cos < ``CMIN``: its capsule is its two balls), get E = 2 R and no side: their
+    whole ball.
     """
     from .kernels import sweep as ksweep
 
@@ -276,10 +282,6 @@ def sweep_segments(
     """
     from .kernels import sweep as ksweep
 
-    if not radius_mm > 0:
-        raise ConfigError(f"tool.radius_mm: expected > 0, got {radius_mm!r}")
-    runtime.ensure_init()
-    seg = np.ascontiguousarray(seg, dtype=np.float64).reshape(-1, ksweep.SEG_COLUMNS)
     h, w = int(shape[0]), int(shape[1])
     if into is None:
         out = np.full((h, w), ksweep.EMPTY, dtype=np.float32)
@@ -287,6 +289,26 @@ def sweep_segments(
         if into.shape != (h, w):
             raise ValueError(f"into: expected shape {(h, w)}, got {into.shape}")
         out = np.where(np.isnan(into), np.float32(ksweep.EMPTY), into).astype(np.float32)
+    lower_segments(out, seg, radius_mm=radius_mm, origin_mm=origin_mm, resolution=resolution)
+    out[out >= np.float32(ksweep.EMPTY)] = np.nan
+    return out
+
+
+def lower_segments(out: np.ndarray, seg: np.ndarray, *, radius_mm: float, origin_mm: tuple[float, float],
+                   resolution: float, tiles: np.ndarray | None = None) -> np.ndarray:
+    """Lower ``out`` ((H, W) float32 mm, ``kernels.sweep.EMPTY`` where nothing reaches yet, C-contiguous) in place by
+    the capsules of ``seg`` (:func:`segments`); returns ``out``. :func:`sweep_segments` without the NaN conversions,
+    for a caller that keeps an image from sweep to sweep (:class:`PathSweep`). tiles : (ceil(H / T), ceil(W / T))
+    uint8, T = ``RESWEEP_TILE``: lower only the pixels of the nonzero tiles (on the CPU; a GPU lowers all)."""
+    from .kernels import sweep as ksweep
+
+    if not radius_mm > 0:
+        raise ConfigError(f"tool.radius_mm: expected > 0, got {radius_mm!r}")
+    if out.dtype != np.float32 or not out.flags.c_contiguous:
+        raise ValueError("out: expected a C-contiguous float32 image")
+    runtime.ensure_init()
+    seg = np.ascontiguousarray(seg, dtype=np.float64).reshape(-1, ksweep.SEG_COLUMNS)
+    h, w = out.shape
     if seg.shape[0] and h and w:
         args = (seg, float(radius_mm), float(origin_mm[0]), float(origin_mm[1]), float(resolution), out,
                 np.empty(w), np.empty(h))
@@ -302,9 +324,135 @@ def sweep_segments(
                     hi = np.maximum(seg[idx, lo_col], seg[idx, lo_col + 3]) + radius_mm
                     start, items = _bands_of(lo, hi, float(o), float(resolution), n)
                     bands += [start, np.ascontiguousarray(idx[items])]
-                ksweep.sweep_capsule_bands(*args, ksweep.BAND_ROWS, *bands, runtime.loop_rep())
-    out[out >= np.float32(ksweep.EMPTY)] = np.nan
+                if tiles is None:
+                    ksweep.sweep_capsule_bands(*args, ksweep.BAND_ROWS, *bands, runtime.loop_rep())
+                else:
+                    ksweep.sweep_capsule_tiles(*args, ksweep.BAND_ROWS, *bands, runtime.loop_rep(),
+                                               np.ascontiguousarray(tiles, dtype=np.uint8), RESWEEP_TILE)
     return out
+
+
+#: pixels per side of the tiles :class:`PathSweep` sweeps again
+RESWEEP_TILE = 8
+
+
+def _row_keys(seg: np.ndarray) -> np.ndarray:
+    """A 64-bit hash of every row's bits ((M,) uint64): equal rows, equal keys (a match is then checked bit for bit)."""
+    bits = np.ascontiguousarray(seg, dtype=np.float64).view(np.uint64)
+    mult = (np.arange(1, bits.shape[1] + 1, dtype=np.uint64) * np.uint64(0x9E3779B97F4A7C15)) | np.uint64(1)
+    with np.errstate(over="ignore"):
+        return np.bitwise_xor.reduce(bits * mult, axis=1)
+
+
+def _in_rows(seg: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """(M,) bool: row i of ``seg`` equals (bit for bit) some row of ``table``."""
+    out = np.zeros(seg.shape[0], dtype=bool)
+    if seg.shape[0] == 0 or table.shape[0] == 0:
+        return out
+    tk = _row_keys(table)
+    order = np.argsort(tk, kind="stable")
+    tk = tk[order]
+    k = _row_keys(seg)
+    pos = np.minimum(np.searchsorted(tk, k), tk.shape[0] - 1)
+    cand = tk[pos] == k
+    # rows of equal key are compared bit for bit (a key shared by different rows counts as no match: swept again)
+    i = np.flatnonzero(cand)
+    same = np.all(seg[i].view(np.uint64) == table[order[pos[i]]].view(np.uint64), axis=1)
+    out[i[same]] = True
+    return out
+
+
+def _reach_tiles(seg: np.ndarray, radius_mm: float, origin_mm: tuple[float, float], resolution: float,
+                 shape: tuple[int, int], tile: int) -> tuple[np.ndarray, ...]:
+    """The tile range (rows t0..t1, columns u0..u1, inclusive, (M,) int64 each) of the pixels each capsule of ``seg``
+    may lower: the bounding box of its gate's slab (s in the range the kernels' ``_span`` allows for any a, |d| <=
+    R, with their slack) within its bounding box widened by R, two pixels wider each side."""
+    from .kernels import sweep as ksweep
+
+    h, w = shape
+    r = float(radius_mm)
+    slack = 2.0 * ksweep.GATE_SLACK
+    ux, uy, lxy, sn = seg[:, 6], seg[:, 7], seg[:, 8], seg[:, 9]
+    free_b = np.all(seg[:, 16:19] == 0.0, axis=1)
+    v0 = -seg[:, 11] - slack + np.minimum(0.0, r * sn)
+    v1 = np.maximum(np.maximum(lxy, seg[:, 11]), lxy + np.where(free_b, seg[:, 12], 0.0)) + slack + np.maximum(0.0, r * sn)
+    rr = r + slack
+    out = []
+    for lo_col, o, n, along, across in ((1, origin_mm[1], h, uy, ux), (0, origin_mm[0], w, ux, uy)):
+        box_lo = np.minimum(seg[:, lo_col], seg[:, lo_col + 3]) - r
+        box_hi = np.maximum(seg[:, lo_col], seg[:, lo_col + 3]) + r
+        slab_lo = seg[:, lo_col] + np.minimum(v0 * along, v1 * along) - rr * np.abs(across)
+        slab_hi = seg[:, lo_col] + np.maximum(v0 * along, v1 * along) + rr * np.abs(across)
+        lo, hi = np.maximum(box_lo, slab_lo), np.minimum(box_hi, slab_hi)
+        p_lo = np.clip(np.floor((lo - o) * resolution - 0.5) - 2.0, 0.0, float(n - 1)).astype(np.int64)
+        p_hi = np.clip(np.ceil((hi - o) * resolution - 0.5) + 2.0, 0.0, float(n - 1)).astype(np.int64)
+        out += [p_lo // tile, np.maximum(p_hi, p_lo) // tile]
+    return tuple(out)
+
+
+class PathSweep:
+    """The exact sweep of a path kept as the path changes: :meth:`update` sweeps again only where it changed.
+
+    ``image`` is (H, W) float32 mm with ``kernels.sweep.EMPTY`` where nothing reaches (:meth:`machined`
+    gives the NaN form), always the sweep of exactly the capsule rows ``seg`` (:func:`segments`),
+    bit for bit: every pixel holds the minimum over the rows that reach it. A new path's rows are
+    compared with the last ones bit for bit (a row whose gate changed with its neighbours counts as
+    changed). The pixels where a removed row may have been the minimum are emptied
+    (``kernels.sweep.erase_capsules``), the added rows are swept in, and every kept row that may reach
+    an emptied pixel's tile of ``RESWEEP_TILE`` pixels is swept again on those tiles only
+    (``kernels.sweep.sweep_capsule_tiles``; a minimum is idempotent: a row swept again changes no pixel
+    it had lowered already).
+    """
+
+    def __init__(self, zm: ZMap, seg: np.ndarray, *, radius_mm: float):
+        from .kernels import sweep as ksweep
+
+        self.origin_mm, self.shape, self.resolution = zm.origin_mm, tuple(zm.shape), zm.resolution
+        self.radius_mm = float(radius_mm)
+        self.seg = np.ascontiguousarray(seg, dtype=np.float64)
+        self.image = np.full(self.shape, ksweep.EMPTY, dtype=np.float32)
+        self.n_swept = 0  # rows swept so far, the first sweep included
+        self._lower(self.seg)
+
+    def _lower(self, seg: np.ndarray, flags: np.ndarray | None = None) -> None:
+        lower_segments(self.image, seg, radius_mm=self.radius_mm, origin_mm=self.origin_mm, resolution=self.resolution,
+                       tiles=flags)
+        self.n_swept += int(seg.shape[0])
+
+    def update(self, seg: np.ndarray) -> None:
+        """Make ``image`` the sweep of the rows ``seg`` ((M, SEG_COLUMNS) float64) instead of the last ones."""
+        from .kernels import sweep as ksweep
+
+        seg = np.ascontiguousarray(seg, dtype=np.float64)
+        removed = self.seg[~_in_rows(self.seg, seg)]
+        added = ~_in_rows(seg, self.seg)
+        self.seg = seg
+        if removed.shape[0]:
+            t = RESWEEP_TILE
+            h, w = self.shape
+            flags = np.zeros((-(-h // t), -(-w // t)), dtype=np.uint8)
+            runtime.ensure_init()
+            with runtime.kernel_settings():  # the values as the sweep rounded them
+                ksweep.erase_capsules(np.ascontiguousarray(removed), self.radius_mm, float(self.origin_mm[0]),
+                                      float(self.origin_mm[1]), float(self.resolution), self.image, np.empty(w),
+                                      np.empty(h), flags, t)
+            # the new rows that may reach an emptied pixel's tile: a summed-area table of the flagged tiles
+            sat = np.zeros((flags.shape[0] + 1, flags.shape[1] + 1), dtype=np.int64)
+            sat[1:, 1:] = np.cumsum(np.cumsum(flags, axis=0, dtype=np.int64), axis=1)
+            s0, s1, v0, v1 = _reach_tiles(seg, self.radius_mm, self.origin_mm, self.resolution, self.shape, t)
+            hits = (sat[s1 + 1, v1 + 1] - sat[s0, v1 + 1] - sat[s1 + 1, v0] + sat[s0, v0] > 0) & ~added
+            if hits.any():  # the rows kept, on the emptied tiles only
+                self._lower(np.ascontiguousarray(seg[hits]), flags=flags)
+        if added.any():
+            self._lower(np.ascontiguousarray(seg[added]))
+
+    def machined(self) -> np.ndarray:
+        """The image in :func:`sweep_segments`' form: (H, W) float32 mm, NaN where no capsule reaches (a new array)."""
+        from .kernels import sweep as ksweep
+
+        out = self.image.copy()
+        out[out >= np.float32(ksweep.EMPTY)] = np.nan
+        return out
 
 
 def sweep(zm: ZMap, toolpath: Toolpath, *, radius_mm: float, spacing_px: float = 0.5, method: str = "capsules",
@@ -340,11 +488,16 @@ def _sweep(zm: ZMap, toolpath: Toolpath, *, radius_mm: float, spacing_px: float,
     seg = segments(toolpath.center, toolpath.move, radius_mm=radius_mm)
     img = sweep_segments(seg, radius_mm=radius_mm, origin_mm=zm.origin_mm, shape=zm.shape, resolution=zm.resolution,
                          into=into)
-    mv = np.asarray(toolpath.move).reshape(-1)
+    return img, capsule_balls(toolpath.move, int(seg.shape[0])), int(seg.shape[0])
+
+
+def capsule_balls(move: np.ndarray, n_segments: int) -> int:
+    """The ball positions of an exact sweep of ``n_segments`` capsule rows of a path with these move codes ((N,)
+    uint8): each row's end ball, and the first ball of every run of swept moves (``VerifyResult.n_balls``)."""
+    mv = np.asarray(move).reshape(-1)
     swept = np.zeros(mv.shape[0] + 1, dtype=bool)
     swept[2:] = (mv[1:] == CUT) | (mv[1:] == LINK)
-    n_runs = int(np.count_nonzero(swept[1:] & ~swept[:-1]))  # each run of swept moves adds its first ball
-    return img, int(seg.shape[0]) + n_runs, int(seg.shape[0])
+    return int(n_segments) + int(np.count_nonzero(swept[1:] & ~swept[:-1]))
 
 
 def interior_mask(mask: np.ndarray, *, min_distance_px: float) -> np.ndarray:
@@ -413,32 +566,54 @@ def assess(
     n_balls: int = 0,
     n_segments: int = 0,
     reference: np.ndarray | None = None,
+    normal: bool = False,
+    normal_from_mm: float = -np.inf,
 ) -> VerifyResult:
-    """The scallop and gouge of a machined height image ((H, W) float32 mm on the Z-map's grid, NaN
-    where no ball reaches; :func:`sweep`) against the Z-map, as :func:`check` reports them.
+    """The scallop and gouge of a machined height image ((H, W) float32 mm on the Z-map's grid, NaN or
+    ``kernels.sweep.EMPTY`` where no ball reaches; :func:`sweep`, :class:`PathSweep`) against the Z-map, as
+    :func:`check` reports them: one pass of ``kernels.assess.assess_rows`` (its numpy twin is
+    ``tpath._reference.assess_reference``, the same bits).
 
     ``check`` is ``assess`` of its own sweep: a sweep made elsewhere (the scallop loop's last one, on
     the same pixel grid) gives the same numbers without sweeping again. reference : as in :func:`check`.
+    normal : also the image of the scallop along the normal (``VerifyResult.normal_scallop``), on the
+    pixels whose vertical gap exceeds ``normal_from_mm`` (-inf elsewhere; the normal scallop is never
+    above the vertical gap, so ``normal_from_mm = h`` keeps every pixel above h).
+    gradient_xy is read as float32 (the Z-map's own, ``tpath.inclination``).
     """
-    mask = np.asarray(zm.mask, dtype=bool)
-    design = np.asarray(zm.z, dtype=np.float32)
-    reached = mask & np.isfinite(machined) & np.isfinite(design)
-    scallop = np.full(machined.shape, np.nan, dtype=np.float32)
-    scallop[reached] = machined[reached] - design[reached]
-    gouge_min = float(scallop[reached].min()) if reached.any() else 0.0
-    if reference is not None:
-        scallop[reached] = machined[reached] - np.asarray(reference, dtype=np.float32)[reached]
+    from .arrays import mask_u8
+    from .kernels import assess as ka
+    from .kernels import sweep as ksweep
+
+    design = np.ascontiguousarray(zm.z, dtype=np.float32)
+    shape = design.shape
+    if machined.shape != shape:
+        raise ValueError(f"machined: expected shape {shape}, got {machined.shape}")
     interior = _interior(zm, step_mm * zm.resolution)
-    inner = interior & reached
-    if inner.any():
-        gx, gy = gradient(design, mask, resolution=zm.resolution) if gradient_xy is None else gradient_xy
-        cos_theta = 1.0 / np.sqrt(1.0 + gx[inner].astype(np.float64) ** 2 + gy[inner].astype(np.float64) ** 2)
-        max_scallop_v = float(scallop[inner].max())
-        max_scallop = float(np.max(scallop[inner] * cos_theta))
+    gx, gy = gradient(design, zm.mask, resolution=zm.resolution) if gradient_xy is None else gradient_xy
+    ref = design if reference is None else np.ascontiguousarray(reference, dtype=np.float32)
+    out = np.empty(shape, dtype=np.float32)
+    scallop = np.empty(shape, dtype=np.float32)
+    ns = np.empty(shape if normal else (1, 1), dtype=np.float64)
+    stats = np.empty((shape[0], ka.STATS))
+    runtime.ensure_init()
+    with runtime.kernel_settings():  # float64 in numpy's order: the twin's bits
+        ka.assess_rows(np.ascontiguousarray(machined, dtype=np.float32), design, ref, mask_u8(zm.mask),
+                       mask_u8(interior), np.ascontiguousarray(gx, dtype=np.float32),
+                       np.ascontiguousarray(gy, dtype=np.float32), np.float32(ksweep.EMPTY), out, scallop, ns,
+                       int(normal), float(normal_from_mm), stats)
+    machined = out
+    reached_rows = stats[:, ka.N_REACHED] > 0
+    gouge_min = float(stats[reached_rows, ka.GOUGE_MIN].min()) if reached_rows.any() else 0.0
+    inner_rows = stats[:, ka.N_INNER] > 0
+    if inner_rows.any():
+        st = stats[inner_rows]
+        max_scallop_v = float("nan") if st[:, ka.NAN_VERTICAL].any() else float(st[:, ka.MAX_VERTICAL].max())
+        max_scallop = float("nan") if st[:, ka.NAN_NORMAL].any() else float(st[:, ka.MAX_NORMAL].max())
     else:
         max_scallop_v = max_scallop = float("nan")
     max_gouge = max(0.0, -gouge_min)
-    uncut = float(np.count_nonzero(interior & ~np.isfinite(machined))) * zm.pixel_area_mm2
+    uncut = float(stats[:, ka.UNCUT].sum()) * zm.pixel_area_mm2
     log.info(
         "verify: max scallop %.4f mm (vertical %.4f), max gouge %.5f mm, uncut %.2f mm^2",
         max_scallop,
@@ -457,4 +632,5 @@ def assess(
         scallop_limit_mm=float(scallop_mm),
         n_balls=n_balls,
         n_segments=n_segments,
+        normal_scallop=ns if normal else None,
     )
