@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from tpath import runtime
-from tpath.config import MachineConfig
+from tpath.config import Config, MachineConfig
 from tpath.kernels import sweep as ksweep
 from tpath.toolpath import CUT, LINK, RAPID, Toolpath
 from tpath.verify import PathSweep, segments, sweep_segments
@@ -165,3 +165,20 @@ def test_no_blob_above_h_on_a_c0_ridge(which):
     assert swept <= 1.04 * h
     assert abs(swept - r.metrics["max_scallop_mm"]) <= 0.02
     assert gouge <= 0.01
+
+
+def test_loop_measures_the_scallop_against_the_reachable_surface():
+    # a V-groove narrower than the ball: its bottom is out of reach, so against the Z-map the loop would see
+    # over a millimetre "above h" there; it measures, and warns, against the reachable surface, as the check does
+    import tpath
+    from tpath.surface import Surface
+
+    f = lambda x, y: 3.0 + 0.9 * np.abs(x - 10.0) ** 1.2  # noqa: E731
+    s = Surface.from_function(lambda x, y: np.minimum(f(x, y), 8.0), (0, 20), (0, 12), 81)
+    r = tpath.plan(s, Config().replace(**{"image.resolution_px_per_mm": 5.0}))
+    m = r.metrics
+    assert m["max_residual_mm"] > 0.5  # the groove's bottom: material no ball reaches
+    assert m["max_scallop_mm"] < 0.5 * m["max_residual_mm"]
+    loop_said = [w for w in r.warnings if "remains after" in w]
+    for w in loop_said:  # the loop's figure is the check's
+        assert f"{m['max_scallop_mm']:.3f} mm" in w

@@ -205,12 +205,42 @@ def supplementary_curves(over: np.ndarray, scallop: np.ndarray, field: np.ndarra
     return lift_curves(zm, diffs, parts, chordal_tolerance_mm=config.planner.chordal_tolerance_mm)
 
 
+class _ReachAtBlobs:
+    """The reachable surface (``tpath.reach.reach_surface_at``) at the pixels the loop finds above h, grown
+    as rounds find more: z elsewhere (``surface`` None until some pixel stands above z). A pixel above h
+    against z may be material no ball reaches (a valley narrower than the ball); against the reachable
+    surface, which is z wherever the tangent ball touches, it is scallop only if the path leaves it."""
+
+    def __init__(self, zm: ZMap, gradient_xy, radius_mm: float) -> None:
+        self.zm, self.grad, self.radius = zm, gradient_xy, radius_mm
+        self.asked = np.zeros(zm.mask.shape, dtype=bool)
+        self.surface: np.ndarray | None = None
+
+    def extend(self, pixels: np.ndarray) -> bool:
+        """Ask at ``pixels`` ((H, W) bool) too; True when the surface changed (a new pixel stands above z)."""
+        from .reach import reach_surface_at
+
+        new = np.asarray(pixels, dtype=bool) & ~self.asked
+        if not new.any():
+            return False
+        self.asked |= new
+        surf, opened = reach_surface_at(self.zm, self.grad, new, radius_mm=self.radius)
+        if not opened.any():
+            return False
+        if self.surface is None:
+            self.surface = surf
+        else:
+            self.surface[opened] = surf[opened]
+        return True
+
+
 def close_scallop(curves: CCCurves, tp: Toolpath, field: np.ndarray, regions: np.ndarray, zm: ZMap,
                   diffs: Differentials, labels: np.ndarray, config: Config) -> ScallopLoop:
     """Supplementary curves until the swept scallop is within h (see the module docstring).
 
     Runs only for ``planner.spacing = "iso-scallop"`` and ``planner.scallop_rounds`` > 0; otherwise
-    the curves and path come back unchanged.
+    the curves and path come back unchanged. The scallop is measured against the reachable surface at
+    the pixels found above h (``_ReachAtBlobs``), as the verification measures it.
     """
     rounds_max = config.planner.scallop_rounds
     if config.planner.spacing == "paper" or rounds_max == 0 or not tp.n_points:
@@ -222,10 +252,16 @@ def close_scallop(curves: CCCurves, tp: Toolpath, field: np.ndarray, regions: np
     rounds = added = 0
     # the sweep of the path, kept exact as the path changes: a round sweeps again only where its moves changed
     swept = PathSweep(zm, segments(tp.center, tp.move, radius_mm=r), radius_mm=r)
+    reach = _ReachAtBlobs(zm, (diffs.gx, diffs.gy), r)
     while True:
         v = assess(zm, swept.image, scallop_mm=h, step_mm=config.tool.step_mm, gradient_xy=(diffs.gx, diffs.gy),
                    n_balls=capsule_balls(tp.move, swept.seg.shape[0]), n_segments=swept.seg.shape[0],
-                   normal=True, normal_from_mm=h)  # the normal scallop image where it may exceed h
+                   normal=True, normal_from_mm=h, reference=reach.surface)  # the normal scallop where it may exceed h
+        if v.max_scallop_mm > h and reach.extend(v.normal_scallop > h):
+            # some pixels above h lie where the ball cannot reach: measured against what it can, as the check does
+            v = assess(zm, swept.image, scallop_mm=h, step_mm=config.tool.step_mm, gradient_xy=(diffs.gx, diffs.gy),
+                       n_balls=capsule_balls(tp.move, swept.seg.shape[0]), n_segments=swept.seg.shape[0],
+                       normal=True, normal_from_mm=h, reference=reach.surface)
         if not (v.max_scallop_mm > h and rounds < rounds_max):
             break
         ns = v.normal_scallop
