@@ -202,3 +202,29 @@ def test_chord_results_are_kept_per_move_and_reused():
         for f in ("seg", "depth", "t", "cc", "normal"):
             assert np.array_equal(getattr(x, f), getattr(first, f))
     assert isinstance(cache, _ChordCache)
+
+
+def test_one_pixel_kernels_equal_the_lanes_kernels(monkeypatch):
+    # the chord check and the tangent-ball test have a one-pixel variant (the GPU's, and the CPU's for tiles
+    # off 64-byte boundaries): the same results, bit for bit, as the lanes kernels
+    import tpath.gouge as gouge
+    from tpath.inclination import differentials
+    from tpath.reach import touched
+
+    zm, X, Y = grid_zmap(lambda X, Y: terrain(X, Y, seed=11), xlim=(0, 20), ylim=(0, 20), resolution=5.0)
+    rng = np.random.default_rng(11)
+    R = 2.0
+    xy = np.cumsum(np.r_[[[10.0, 10.0]], rng.normal(scale=0.6, size=(199, 2))], axis=0).clip(1, 19)
+    center = np.c_[xy, drop_centre_z(zm, xy[:, 0], xy[:, 1], radius_mm=R)]
+    seg = np.arange(1, 200)
+    d = differentials(zm.z, zm.mask, resolution=zm.resolution)
+    assert gouge.drop_args(zm)[1]  # this Z-map's tiles take the lanes kernels
+    lanes = (chord_gouges(zm, center, seg, radius_mm=R, tol_mm=0.0025), touched(zm, (d.gx, d.gy), radius_mm=R, tol_mm=1e-3))
+    real = gouge.drop_args
+    monkeypatch.setattr(gouge, "drop_args", lambda z: (real(z)[0], False))
+    zm2 = ZMap(z=zm.z.copy(), mask=zm.mask.copy(), origin_mm=zm.origin_mm, resolution=zm.resolution)  # no kept results
+    one = (chord_gouges(zm2, center, seg, radius_mm=R, tol_mm=0.0025), touched(zm2, (d.gx, d.gy), radius_mm=R, tol_mm=1e-3))
+    assert lanes[0].seg.size > 10 and 0 < lanes[1].sum() < zm.mask.sum()
+    for f in ("seg", "depth", "t", "cc", "normal"):
+        assert np.array_equal(getattr(one[0], f), getattr(lanes[0], f))
+    assert np.array_equal(one[1], lanes[1])
