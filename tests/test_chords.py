@@ -188,7 +188,7 @@ def test_chord_results_are_kept_per_move_and_reused():
     center = np.c_[xy, drop_centre_z(zm, xy[:, 0], xy[:, 1], radius_mm=R)]
     seg = np.arange(1, 200)
     first = chord_gouges(zm, center, seg, radius_mm=R, tol_mm=0.0025)
-    cache = zm._chord_cache[2][(R, 0.0025, None, 0.5, 0.125)]
+    cache = _ChordCache.of(zm, (R, 0.0025, None, 0.5, 0.125))
     assert cache.lookup(center[seg - 1], center[seg])[2].size == 0  # every move is known now
     again = chord_gouges(zm, center, seg, radius_mm=R, tol_mm=0.0025)
     moved = center.copy()
@@ -218,10 +218,9 @@ def test_one_pixel_kernels_equal_the_lanes_kernels(monkeypatch):
     center = np.c_[xy, drop_centre_z(zm, xy[:, 0], xy[:, 1], radius_mm=R)]
     seg = np.arange(1, 200)
     d = differentials(zm.z, zm.mask, resolution=zm.resolution)
-    assert gouge.drop_args(zm)[1]  # this Z-map's tiles take the lanes kernels
+    assert gouge.tiles_take_lanes(gouge._drop_grid(zm)[0], 8)  # this Z-map's tiles take the lanes kernels
     lanes = (chord_gouges(zm, center, seg, radius_mm=R, tol_mm=0.0025), touched(zm, (d.gx, d.gy), radius_mm=R, tol_mm=1e-3))
-    real = gouge.drop_args
-    monkeypatch.setattr(gouge, "drop_args", lambda z: (real(z)[0], False))
+    monkeypatch.setattr(gouge, "tiles_take_lanes", lambda tiles, block: False)
     zm2 = ZMap(z=zm.z.copy(), mask=zm.mask.copy(), origin_mm=zm.origin_mm, resolution=zm.resolution)  # no kept results
     one = (chord_gouges(zm2, center, seg, radius_mm=R, tol_mm=0.0025), touched(zm2, (d.gx, d.gy), radius_mm=R, tol_mm=1e-3))
     assert lanes[0].seg.size > 10 and 0 < lanes[1].sum() < zm.mask.sum()

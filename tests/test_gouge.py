@@ -175,3 +175,20 @@ def test_surface_top_is_the_highest_masked_height():
     zm = ZMap(z=z, mask=mask, origin_mm=(0.0, 0.0), resolution=1.0)
     assert surface_top(zm) == float(z[mask].max())
     assert surface_top(ZMap(z=z, mask=np.zeros_like(mask), origin_mm=(0.0, 0.0), resolution=1.0)) == 0.0
+
+
+def test_grids_are_kept_per_zmap_arrays():
+    # the drop-cutter's grid is made once per Z-map and made again for new height or mask arrays
+    from tpath.zmap import kept
+
+    rng = np.random.default_rng(2)
+    zm = ZMap(z=rng.normal(size=(20, 24)).astype(np.float32), mask=np.ones((20, 24), bool), origin_mm=(0.0, 0.0),
+              resolution=1.0)
+    first = _drop_grid(zm)
+    assert _drop_grid(zm) is first
+    zm.z = zm.z + np.float32(1.0)
+    again = _drop_grid(zm)
+    assert again is not first and np.array_equal(again[1], first[1] + np.float32(1.0))
+    calls = []
+    assert kept(zm, "x", lambda: calls.append(1) or 5, key=1) == 5 == kept(zm, "x", lambda: calls.append(1) or 6, key=1)
+    assert kept(zm, "x", lambda: 7, key=2) == 7 and calls == [1]

@@ -35,7 +35,7 @@ from .arrays import run_offsets
 from .config import Config
 from .machine import tool_axis
 from .toolpath import CUT, LINK, Toolpath
-from .zmap import ZMap
+from .zmap import ZMap, kept
 
 log = logging.getLogger(__name__)
 
@@ -61,10 +61,13 @@ STEEP_BLOCK = 8  # pixels per side of the blocks the steep test is kept on
 def steep_blocks(zm: ZMap, radius_mm: float) -> np.ndarray:
     """(BH, BW) bool on STEEP_BLOCK-pixel blocks: True where a ball centred over the block may meet a pixel
     steeper than STEEP_RAD or the mask's or the image's edge (the central-difference slope; an edge's NaN counts),
-    i.e. the steep blocks dilated by the ball's radius and a block. Kept on the ZMap (``_steep_cache``)."""
-    cached = getattr(zm, "_steep_cache", None)
-    if cached is not None and cached[0] is zm.z and cached[1] is zm.mask and cached[2] == radius_mm:
-        return cached[3]
+    i.e. the steep blocks dilated by the ball's radius and a block. Made once per Z-map (``tpath.zmap.kept``)."""
+    return kept(zm, "steep_blocks", lambda: _make_steep_blocks(zm, radius_mm), key=float(radius_mm))
+
+
+def _make_steep_blocks(zm: ZMap, radius_mm: float) -> np.ndarray:
+    from scipy import ndimage
+
     z = np.where(np.asarray(zm.mask, dtype=bool), np.asarray(zm.z, dtype=np.float64), np.nan)
     h, w = z.shape
     if h < 2 or w < 2:
@@ -79,18 +82,7 @@ def steep_blocks(zm: ZMap, radius_mm: float) -> np.ndarray:
     pad[:h, :w] = steep
     blk = pad.reshape(bh, b, bw, b).any(axis=(1, 3))
     k = int(math.ceil(float(radius_mm) * float(zm.resolution) / b)) + 1
-    for axis in (0, 1):  # a square dilation by k blocks, one axis at a time
-        grown = blk.copy()
-        for o in range(1, k + 1):
-            if axis == 0:
-                grown[o:] |= blk[:-o]
-                grown[:-o] |= blk[o:]
-            else:
-                grown[:, o:] |= blk[:, :-o]
-                grown[:, :-o] |= blk[:, o:]
-        blk = grown
-    zm._steep_cache = (zm.z, zm.mask, radius_mm, blk)  # type: ignore[attr-defined]
-    return blk
+    return ndimage.binary_dilation(blk, structure=np.ones((2 * k + 1, 2 * k + 1), dtype=bool))
 
 
 def move_spacing(zm: ZMap, a: np.ndarray, b: np.ndarray, radius_mm: float, coarse_px: float,
@@ -127,11 +119,7 @@ class _ChordCache:
 
     @staticmethod
     def of(zm: ZMap, params: tuple) -> "_ChordCache":
-        table = getattr(zm, "_chord_cache", None)
-        if table is None or table[0] is not zm.z or table[1] is not zm.mask:
-            table = (zm.z, zm.mask, {})
-            zm._chord_cache = table  # type: ignore[attr-defined]
-        return table[2].setdefault(params, _ChordCache())
+        return kept(zm, "chord_cache", _ChordCache, key=params)
 
     @staticmethod
     def _keys(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -186,9 +174,7 @@ def chord_gouges(zm: ZMap, center: np.ndarray, seg: np.ndarray, *, radius_mm: fl
     dropped with the normal interpolated between its move's ends as the drop-cutter's hint (its
     tangent-plane test then skips the tiles far below; the result is the same with any hint).
     """
-    from . import runtime
-    from .gouge import centre_tables, drop_args
-    from .kernels import dropcutter
+    from .gouge import launch_drop
 
     seg = np.asarray(seg, dtype=np.int64)
     a, b = center[seg - 1], center[seg]
@@ -207,22 +193,11 @@ def chord_gouges(zm: ZMap, center: np.ndarray, seg: np.ndarray, *, radius_mm: fl
     cache = _ChordCache.of(zm, (float(radius_mm), float(tol_mm), spacing_px, coarse_px, fine_px))
     out, pix, todo = cache.lookup(a, b)
     if todo.size:  # the moves not checked before on this Z-map (relinking keeps most of a path's moves)
-        runtime.ensure_init()
-        grid, lanes = drop_args(zm)
-        z, h, w, bmax, qmax, smax, qplane, bplane, splane, block = grid
-        xs, ys = centre_tables(zm)
         o = np.empty((todo.size, 3))
         p = np.empty((todo.size, 2), dtype=np.int32)
-        args = (h, w, bmax, qmax, smax, qplane, bplane, splane, block, zm.origin_mm[0], zm.origin_mm[1],
-                zm.resolution, float(radius_mm), o, p, xs, ys)
-        sub = (np.ascontiguousarray(a[todo]), np.ascontiguousarray(d[todo]), np.ascontiguousarray(na[todo]),
-               np.ascontiguousarray(nb[todo]), np.ascontiguousarray(n[todo]), float(tol_mm))
-        if lanes:
-            with runtime.kernel_settings(lanes=True):
-                dropcutter.chord_drop_lanes(*sub, z, z, *args)
-        else:
-            with runtime.kernel_settings():
-                dropcutter.chord_drop(*sub, z, *args)
+        lead = (np.ascontiguousarray(a[todo]), np.ascontiguousarray(d[todo]), np.ascontiguousarray(na[todo]),
+                np.ascontiguousarray(nb[todo]), np.ascontiguousarray(n[todo]), float(tol_mm))
+        launch_drop("chord_drop", zm, lead, radius_mm, (o, p))
         out[todo], pix[todo] = o, p
         cache.add(a[todo], b[todo], o, p)
     hit = np.flatnonzero(out[:, 0] > tol_mm)

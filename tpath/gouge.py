@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from .arrays import aligned_empty, mask_u8
-from .zmap import ZMap
+from .zmap import ZMap, kept
 
 
 BLOCK = 8  # pixels per side of the drop-cutter's pruning blocks
@@ -26,9 +26,10 @@ def _drop_grid(zm: ZMap) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     same Z-map; the grid is kept on the ZMap object, tied to its ``z`` and
     ``mask`` arrays (a new array means a new grid).
     """
-    cached = getattr(zm, "_drop_grid_cache", None)
-    if cached is not None and cached[0] is zm.z and cached[1] is zm.mask:
-        return cached[2]
+    return kept(zm, "drop_grid", lambda: _make_drop_grid(zm))
+
+
+def _make_drop_grid(zm: ZMap) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     from . import runtime
     from .kernels import dropcutter
 
@@ -43,18 +44,17 @@ def _drop_grid(zm: ZMap) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
         np.ascontiguousarray(zm.z, dtype=np.float32), mask_u8(zm.mask),
         -3.0e38, BLOCK // 2, z, qmax, bmax,
     )
-    grid = (z, bmax, qmax, BLOCK)
-    zm._drop_grid_cache = (zm.z, zm.mask, grid)  # type: ignore[attr-defined]
-    return grid
+    return z, bmax, qmax, BLOCK
 
 
 def _drop_planes(zm: ZMap) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The drop-cutter's tile planes, once per Z-map (cached as :func:`_drop_grid`'s grid): super-block maxima
     (SH, SW) float32 and the planes of the quarters, blocks and super blocks ((.., .., 4) float64,
     ``kernels.dropcutter.tile_planes``), each tile padded to its level's grid."""
-    cached = getattr(zm, "_drop_planes_cache", None)
-    if cached is not None and cached[0] is zm.z and cached[1] is zm.mask:
-        return cached[2]
+    return kept(zm, "drop_planes", lambda: _make_drop_planes(zm))
+
+
+def _make_drop_planes(zm: ZMap) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     from . import runtime
     from .kernels import dropcutter
 
@@ -73,9 +73,7 @@ def _drop_planes(zm: ZMap) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarr
         out = np.empty((*shape, 4), dtype=np.float64)
         dropcutter.tile_planes(z, m, t, float(zm.resolution), out)
         planes.append(out)
-    result = (smax, planes[0], planes[1], planes[2])
-    zm._drop_planes_cache = (zm.z, zm.mask, result)  # type: ignore[attr-defined]
-    return result
+    return smax, planes[0], planes[1], planes[2]
 
 
 def surface_top(zm: ZMap) -> float:
@@ -89,25 +87,36 @@ def surface_top(zm: ZMap) -> float:
     return float(_drop_grid(zm)[1].max())
 
 
-def drop_args(zm: ZMap) -> tuple[tuple, bool]:
-    """The drop-cutter kernels' grid arguments for a Z-map, from ``zt`` to ``block`` (for ``drop``: the tiles,
-    h, w, the maxima, the planes, the block size), and whether the lanes kernels can take the tiles."""
+def tiles_take_lanes(tiles: np.ndarray, block: int) -> bool:
+    """Whether the drop-cutter's lanes kernels can take a grid's quarter tiles: the CPU, block 8 (a quarter's
+    tile is one 16-vector) and the tiles on 64-byte boundaries."""
     from . import runtime
 
-    z, bmax, qmax, block = _drop_grid(zm)
-    smax, qplane, bplane, splane = _drop_planes(zm)
-    h, w = zm.z.shape
-    lanes = block == 8 and not runtime.is_gpu() and z.ctypes.data % 64 == 0  # a quarter's tile is one 16-vector
-    return (z, h, w, bmax, qmax, smax, qplane, bplane, splane, block), lanes
+    return block == 8 and not runtime.is_gpu() and tiles.ctypes.data % 64 == 0
 
 
-def centre_tables(zm: ZMap) -> tuple[np.ndarray, np.ndarray]:
-    """Scratch for the drop-cutter kernels' pixel-centre tables (xs, ys), as long as the super blocks reach."""
+def launch_drop(kernel: str, zm: ZMap, lead: tuple, radius_mm: float, out: tuple) -> None:
+    """Run one of the drop-cutter's kernels (``kernels.dropcutter``: ``drop``, ``chord_drop``,
+    ``tangent_touch``) on a Z-map's grid: ``kernel(*lead, tiles, [tiles as 16-vectors,] h, w, maxima,
+    planes, block, x0, y0, res, radius, *out, xs, ys)``, its ``_lanes`` twin where the tiles take it (the
+    CPU, block 8, the tiles on 64-byte boundaries; the same bits), each under its kernel settings."""
+    from . import runtime
     from .kernels import dropcutter
 
-    _, bmax, _, block = _drop_grid(zm)
-    sup = dropcutter.SUPER
-    return np.empty(-(-bmax.shape[1] // sup) * sup * block), np.empty(-(-bmax.shape[0] // sup) * sup * block)
+    runtime.ensure_init()
+    z, bmax, qmax, block = _drop_grid(zm)
+    smax, qplane, bplane, splane = _drop_planes(zm)
+    sup = block * dropcutter.SUPER
+    xs, ys = np.empty(smax.shape[1] * sup), np.empty(smax.shape[0] * sup)  # pixel centres, filled by the kernel
+    h, w = zm.z.shape
+    args = (h, w, bmax, qmax, smax, qplane, bplane, splane, block, zm.origin_mm[0], zm.origin_mm[1], zm.resolution,
+            float(radius_mm), *out, xs, ys)
+    if tiles_take_lanes(z, block):
+        with runtime.kernel_settings(lanes=True):
+            getattr(dropcutter, kernel + "_lanes")(*lead, z, z, *args)
+    else:
+        with runtime.kernel_settings():  # as the lanes kernel: no fast math
+            getattr(dropcutter, kernel)(*lead, z, *args)
 
 
 def lift_gouges(zm: ZMap, cc: np.ndarray, normal: np.ndarray, sel: np.ndarray, *, radius_mm: float, tol_mm: float = 1e-6,
@@ -124,16 +133,10 @@ def lift_gouges(zm: ZMap, cc: np.ndarray, normal: np.ndarray, sel: np.ndarray, *
     uses instead of ``normal[sel]`` (the same result with any hint, only
     faster the closer it is to the ball's contact normal).
     """
-    from . import runtime
-    from .kernels import dropcutter
-
-    runtime.ensure_init()
     idx = np.nonzero(sel)[0]
     if idx.size == 0:
         return cc, normal, 0
     centre = cc[idx] + radius_mm * normal[idx]
-    z, bmax, qmax, block = _drop_grid(zm)
-    smax, qplane, bplane, splane = _drop_planes(zm)
     # each ball's normal at its contact point: the kernel's tangent-plane test skips the tiles that lie
     # below the ball's tangent plane there by more than the ball's own rise (an exact test, any unit n)
     hint = np.asarray(normal[idx] if hint is None else hint, dtype=np.float64)
@@ -142,16 +145,7 @@ def lift_gouges(zm: ZMap, cc: np.ndarray, normal: np.ndarray, sel: np.ndarray, *
     pix = np.empty((idx.size, 2), dtype=np.int32)
     start = np.ascontiguousarray(centre.copy())
     start[:, 2] += tol_mm  # only heights above the ball's own centre (plus tol) matter
-    sup = block * dropcutter.SUPER
-    xs, ys = np.empty(smax.shape[1] * sup), np.empty(smax.shape[0] * sup)  # pixel centres, filled by the kernel
-    h, w = zm.z.shape
-    args = (h, w, bmax, qmax, smax, qplane, bplane, splane, block, zm.origin_mm[0], zm.origin_mm[1], zm.resolution, float(radius_mm), zc, pix, xs, ys)
-    if block == 8 and not runtime.is_gpu() and z.ctypes.data % 64 == 0:  # a quarter's tile is one 16-vector
-        with runtime.kernel_settings(lanes=True):
-            dropcutter.drop_lanes(start, hint, z, z, *args)  # the tiles, also as 16-vectors
-    else:
-        with runtime.kernel_settings():  # as the lanes kernel: no fast math
-            dropcutter.drop(start, hint, z, *args)
+    launch_drop("drop", zm, (start, hint), radius_mm, (zc, pix))
     lift = pix[:, 0] >= 0
     if not lift.any():
         return cc, normal, 0

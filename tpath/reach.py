@@ -97,26 +97,14 @@ def touched(zm, gradient_xy: tuple[np.ndarray, np.ndarray], *, radius_mm: float,
     other pixels need the opening.
     """
     from .arrays import mask_u8
-    from .gouge import centre_tables, drop_args
-    from .kernels import dropcutter
+    from .gouge import launch_drop
 
-    runtime.ensure_init()
-    grid, lanes = drop_args(zm)
-    z, h, w, bmax, qmax, smax, qplane, bplane, splane, block = grid
-    xs, ys = centre_tables(zm)
     out = np.empty(zm.mask.shape, dtype=np.uint8)
-    img = (np.ascontiguousarray(zm.z, dtype=np.float32), np.ascontiguousarray(gradient_xy[0], dtype=np.float32),
-           np.ascontiguousarray(gradient_xy[1], dtype=np.float32),
-           mask_u8(zm.mask if where is None else np.asarray(zm.mask, dtype=bool) & np.asarray(where, dtype=bool)),
-           float(tol_mm))
-    args = (h, w, bmax, qmax, smax, qplane, bplane, splane, block, zm.origin_mm[0], zm.origin_mm[1], zm.resolution,
-            float(radius_mm), out, xs, ys)
-    if lanes:
-        with runtime.kernel_settings(lanes=True):
-            dropcutter.tangent_touch_lanes(*img, z, z, *args)
-    else:
-        with runtime.kernel_settings():
-            dropcutter.tangent_touch(*img, z, *args)
+    lead = (np.ascontiguousarray(zm.z, dtype=np.float32), np.ascontiguousarray(gradient_xy[0], dtype=np.float32),
+            np.ascontiguousarray(gradient_xy[1], dtype=np.float32),
+            mask_u8(zm.mask if where is None else np.asarray(zm.mask, dtype=bool) & np.asarray(where, dtype=bool)),
+            float(tol_mm))
+    launch_drop("tangent_touch", zm, lead, radius_mm, (out,))
     return out.view(bool)
 
 

@@ -62,6 +62,20 @@ class ZMap:
         return x, y
 
 
+def kept(zm: ZMap, name: str, build, key=None):
+    """What ``build()`` makes from a Z-map, made once and kept on the ZMap object under ``name`` (with ``key``
+    for results that also depend on settings): tied to its ``z`` and ``mask`` arrays, so a new array makes
+    it again. For the derived grids and tables that several stages of one plan read."""
+    table = getattr(zm, "_kept", None)
+    if table is None or table[0] is not zm.z or table[1] is not zm.mask:
+        table = (zm.z, zm.mask, {})
+        zm._kept = table  # type: ignore[attr-defined]
+    k = (name, key)
+    if k not in table[2]:
+        table[2][k] = build()
+    return table[2][k]
+
+
 def image_geometry(
     bounds_xy: tuple[float, float, float, float], resolution: float, margin: float, *, max_pixels: int | None = None
 ) -> tuple[float, float, int, int]:
