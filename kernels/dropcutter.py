@@ -221,7 +221,7 @@ def _drop(xyz: ti.template(), hint: ti.template(), zt: ti.template(), zt16: ti.t
           bplane: ti.template(), splane: ti.template(), block: ti.i32, x0: ti.f64, y0: ti.f64, res: ti.f64,
           radius: ti.f64, z_out: ti.template(), pixel_out: ti.template(), xs: ti.template(), ys: ti.template(),
           lanes: ti.template()):
-    """The body of ``drop`` and ``drop_lanes``: with ``lanes``, each quarter's tile (block 8: 4 x 4, one
+    """The body of ``drop``: with ``lanes``, each quarter's tile (block 8: 4 x 4, one
     16-vector of ``zt16``) is tested in lanes before its pixels are."""
     fill_centres(xs, ys, x0, y0, res)
     for i in range(xyz.shape[0]):
@@ -239,7 +239,7 @@ def _chords(a: ti.template(), d: ti.template(), na: ti.template(), nb: ti.templa
             quarter_max: ti.template(), super_max: ti.template(), qplane: ti.template(), bplane: ti.template(),
             splane: ti.template(), block: ti.i32, x0: ti.f64, y0: ti.f64, res: ti.f64, radius: ti.f64,
             out: ti.template(), pixel_out: ti.template(), xs: ti.template(), ys: ti.template(), lanes: ti.template()):
-    """The body of ``chord_drop`` and ``chord_drop_lanes``."""
+    """The body of ``chord_drop``."""
     fill_centres(xs, ys, x0, y0, res)
     for m in range(a.shape[0]):
         n = ti.cast(nsamp[m], ti.i32)
@@ -299,40 +299,6 @@ def drop(
     xyz: ti.types.ndarray(dtype=ti.f64, ndim=2),
     hint: ti.types.ndarray(dtype=ti.f64, ndim=2),
     zt: ti.types.ndarray(dtype=ti.f32, ndim=3),
-    h: ti.i32,
-    w: ti.i32,
-    block_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
-    quarter_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
-    super_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
-    qplane: ti.types.ndarray(dtype=ti.f64, ndim=3),
-    bplane: ti.types.ndarray(dtype=ti.f64, ndim=3),
-    splane: ti.types.ndarray(dtype=ti.f64, ndim=3),
-    block: ti.i32,
-    x0: ti.f64,
-    y0: ti.f64,
-    res: ti.f64,
-    radius: ti.f64,
-    z_out: ti.types.ndarray(dtype=ti.f64, ndim=1),
-    pixel_out: ti.types.ndarray(dtype=ti.i32, ndim=2),
-    xs: ti.types.ndarray(dtype=ti.f64, ndim=1),
-    ys: ti.types.ndarray(dtype=ti.f64, ndim=1),
-):
-    """z_out[i] = max(xyz[i, 2], drop height); pixel_out[i] = touched (row, col) when higher, else -1.
-
-    zt : the (H, W) Z-map in quarter tiles, as ``drop_grid`` writes it;
-    xs, ys : (bw B,), (bh B,) float64 scratch, filled here with the pixel
-    centres (mm) of every column and row of the blocks (``ball.fill_centres``), so a
-    pixel test looks its centre up instead of dividing by the resolution.
-    Called inside ``tpath.runtime.kernel_settings()``, as ``drop_lanes``.
-    """
-    _drop(xyz, hint, zt, zt, h, w, block_max, quarter_max, super_max, qplane, bplane, splane, block, x0, y0, res, radius, z_out, pixel_out, xs, ys, False)
-
-
-@ti.kernel
-def drop_lanes(
-    xyz: ti.types.ndarray(dtype=ti.f64, ndim=2),
-    hint: ti.types.ndarray(dtype=ti.f64, ndim=2),
-    zt: ti.types.ndarray(dtype=ti.f32, ndim=3),
     zt16: ti.types.ndarray(dtype=F16, ndim=2),
     h: ti.i32,
     w: ti.i32,
@@ -351,13 +317,21 @@ def drop_lanes(
     pixel_out: ti.types.ndarray(dtype=ti.i32, ndim=2),
     xs: ti.types.ndarray(dtype=ti.f64, ndim=1),
     ys: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    lanes: ti.template(),
 ):
-    """``drop`` with each 4 x 4 quarter's tile tested in SIMD lanes first; the same results, bit for bit.
+    """z_out[i] = max(xyz[i, 2], drop height); pixel_out[i] = touched (row, col) when higher, else -1.
 
-    zt16 : zt's buffer as (QH, QW) 16-vectors (block 8; the buffer 64-byte
-    aligned). Called inside ``tpath.runtime.kernel_settings(lanes=True)``.
+    hint : (N, 3) each ball's hint normal (see "Planes" above); zt : the
+    (H, W) Z-map in quarter tiles, as ``drop_grid`` writes it, and zt16 the
+    same buffer as (QH, QW) 16-vectors; xs, ys : float64 scratch as long as
+    the super blocks reach, filled here with the pixel centres (mm) of every
+    column and row (``ball.fill_centres``). With ``lanes`` (block 8, the
+    buffer 64-byte aligned, the CPU) each quarter's tile is tested in SIMD
+    lanes before its pixels, inside ``tpath.runtime.kernel_settings(lanes=True)``;
+    without, one pixel at a time, inside ``kernel_settings()``: the same
+    results, bit for bit. ``tpath.gouge.launch_drop`` makes the choice.
     """
-    _drop(xyz, hint, zt, zt16, h, w, block_max, quarter_max, super_max, qplane, bplane, splane, block, x0, y0, res, radius, z_out, pixel_out, xs, ys, True)
+    _drop(xyz, hint, zt, zt16, h, w, block_max, quarter_max, super_max, qplane, bplane, splane, block, x0, y0, res, radius, z_out, pixel_out, xs, ys, lanes)
 
 
 @ti.kernel
@@ -479,46 +453,6 @@ def chord_drop(
     nsamp: ti.types.ndarray(dtype=ti.i64, ndim=1),
     tol: ti.f64,
     zt: ti.types.ndarray(dtype=ti.f32, ndim=3),
-    h: ti.i32,
-    w: ti.i32,
-    block_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
-    quarter_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
-    super_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
-    qplane: ti.types.ndarray(dtype=ti.f64, ndim=3),
-    bplane: ti.types.ndarray(dtype=ti.f64, ndim=3),
-    splane: ti.types.ndarray(dtype=ti.f64, ndim=3),
-    block: ti.i32,
-    x0: ti.f64,
-    y0: ti.f64,
-    res: ti.f64,
-    radius: ti.f64,
-    out: ti.types.ndarray(dtype=ti.f64, ndim=2),
-    pixel_out: ti.types.ndarray(dtype=ti.i32, ndim=2),
-    xs: ti.types.ndarray(dtype=ti.f64, ndim=1),
-    ys: ti.types.ndarray(dtype=ti.f64, ndim=1),
-):
-    """The deepest drop along each of M moves (``tpath.chords.chord_gouges``), one thread per move.
-
-    a, d : (M, 3) float64 mm, each move's start centre and its vector to its end; na, nb : (M, 3) the
-    normals at its ends (the samples' hints, interpolated); nsamp : (M,) int64 samples strictly inside
-    the move, at t = (s + 1) / (nsamp + 1). Each sample's ball is dropped as ``drop`` drops it (raised
-    by tol first); out[m] = (depth, t, centre z) of the deepest lifted sample (depth as lift_gouges'
-    contact and normal give it, -1 when no sample is lifted), pixel_out[m] its touched pixel (-1 none).
-    Called inside ``tpath.runtime.kernel_settings()``.
-    """
-    _chords(a, d, na, nb, nsamp, tol, zt, zt, h, w, block_max, quarter_max, super_max, qplane, bplane, splane,
-            block, x0, y0, res, radius, out, pixel_out, xs, ys, False)
-
-
-@ti.kernel
-def chord_drop_lanes(
-    a: ti.types.ndarray(dtype=ti.f64, ndim=2),
-    d: ti.types.ndarray(dtype=ti.f64, ndim=2),
-    na: ti.types.ndarray(dtype=ti.f64, ndim=2),
-    nb: ti.types.ndarray(dtype=ti.f64, ndim=2),
-    nsamp: ti.types.ndarray(dtype=ti.i64, ndim=1),
-    tol: ti.f64,
-    zt: ti.types.ndarray(dtype=ti.f32, ndim=3),
     zt16: ti.types.ndarray(dtype=F16, ndim=2),
     h: ti.i32,
     w: ti.i32,
@@ -537,11 +471,19 @@ def chord_drop_lanes(
     pixel_out: ti.types.ndarray(dtype=ti.i32, ndim=2),
     xs: ti.types.ndarray(dtype=ti.f64, ndim=1),
     ys: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    lanes: ti.template(),
 ):
-    """``chord_drop`` with the quarters' tiles tested in lanes (as ``drop_lanes``); the same results.
-    Called inside ``tpath.runtime.kernel_settings(lanes=True)``."""
+    """The deepest drop along each of M moves (``tpath.chords.chord_gouges``), one thread per move.
+
+    a, d : (M, 3) float64 mm, each move's start centre and its vector to its end; na, nb : (M, 3) the
+    normals at its ends (the samples' hints, interpolated); nsamp : (M,) int64 samples strictly inside
+    the move, at t = (s + 1) / (nsamp + 1). Each sample's ball is dropped as ``drop`` drops it (raised
+    by tol first); out[m] = (depth, t, centre z) of the deepest lifted sample (depth as lift_gouges'
+    contact and normal give it, -1 when no sample is lifted), pixel_out[m] its touched pixel (-1 none).
+    ``lanes`` as ``drop``'s (``tpath.gouge.launch_drop`` chooses).
+    """
     _chords(a, d, na, nb, nsamp, tol, zt, zt16, h, w, block_max, quarter_max, super_max, qplane, bplane, splane,
-            block, x0, y0, res, radius, out, pixel_out, xs, ys, True)
+            block, x0, y0, res, radius, out, pixel_out, xs, ys, lanes)
 
 
 @ti.func
@@ -550,7 +492,7 @@ def _tangent(z: ti.template(), gx: ti.template(), gy: ti.template(), mask: ti.te
              quarter_max: ti.template(), super_max: ti.template(), qplane: ti.template(), bplane: ti.template(),
              splane: ti.template(), block: ti.i32, x0: ti.f64, y0: ti.f64, res: ti.f64, radius: ti.f64,
              out: ti.template(), xs: ti.template(), ys: ti.template(), lanes: ti.template()):
-    """The body of ``tangent_touch`` and ``tangent_touch_lanes``."""
+    """The body of ``tangent_touch``."""
     fill_centres(xs, ys, x0, y0, res)
     for i, j in ti.ndrange(h, w):
         hit = 0
@@ -580,39 +522,6 @@ def tangent_touch(
     mask: ti.types.ndarray(dtype=ti.u8, ndim=2),
     tol: ti.f64,
     zt: ti.types.ndarray(dtype=ti.f32, ndim=3),
-    h: ti.i32,
-    w: ti.i32,
-    block_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
-    quarter_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
-    super_max: ti.types.ndarray(dtype=ti.f32, ndim=2),
-    qplane: ti.types.ndarray(dtype=ti.f64, ndim=3),
-    bplane: ti.types.ndarray(dtype=ti.f64, ndim=3),
-    splane: ti.types.ndarray(dtype=ti.f64, ndim=3),
-    block: ti.i32,
-    x0: ti.f64,
-    y0: ti.f64,
-    res: ti.f64,
-    radius: ti.f64,
-    out: ti.types.ndarray(dtype=ti.u8, ndim=2),
-    xs: ti.types.ndarray(dtype=ti.f64, ndim=1),
-    ys: ti.types.ndarray(dtype=ti.f64, ndim=1),
-):
-    """out[i, j] = 1 where the ball tangent at mask pixel (i, j) touches: dropped from its tangent position
-    (centre = pixel's surface point + R n, n from the gradient gx, gy) it is not raised by more than tol mm
-    (``tpath.reach.touched``); 0 elsewhere. z, gx, gy, mask : (H, W), the grid arguments as ``drop``'s.
-    Called inside ``tpath.runtime.kernel_settings()``."""
-    _tangent(z, gx, gy, mask, tol, zt, zt, h, w, block_max, quarter_max, super_max, qplane, bplane, splane, block,
-             x0, y0, res, radius, out, xs, ys, False)
-
-
-@ti.kernel
-def tangent_touch_lanes(
-    z: ti.types.ndarray(dtype=ti.f32, ndim=2),
-    gx: ti.types.ndarray(dtype=ti.f32, ndim=2),
-    gy: ti.types.ndarray(dtype=ti.f32, ndim=2),
-    mask: ti.types.ndarray(dtype=ti.u8, ndim=2),
-    tol: ti.f64,
-    zt: ti.types.ndarray(dtype=ti.f32, ndim=3),
     zt16: ti.types.ndarray(dtype=F16, ndim=2),
     h: ti.i32,
     w: ti.i32,
@@ -630,8 +539,11 @@ def tangent_touch_lanes(
     out: ti.types.ndarray(dtype=ti.u8, ndim=2),
     xs: ti.types.ndarray(dtype=ti.f64, ndim=1),
     ys: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    lanes: ti.template(),
 ):
-    """``tangent_touch`` with the quarters' tiles tested in lanes (as ``drop_lanes``); the same result.
-    Called inside ``tpath.runtime.kernel_settings(lanes=True)``."""
+    """out[i, j] = 1 where the ball tangent at mask pixel (i, j) touches: dropped from its tangent position
+    (centre = pixel's surface point + R n, n from the gradient gx, gy) it is not raised by more than tol mm
+    (``tpath.reach.touched``); 0 elsewhere. z, gx, gy, mask : (H, W), the grid arguments as ``drop``'s.
+    ``lanes`` as ``drop``'s (``tpath.gouge.launch_drop`` chooses)."""
     _tangent(z, gx, gy, mask, tol, zt, zt16, h, w, block_max, quarter_max, super_max, qplane, bplane, splane, block,
-             x0, y0, res, radius, out, xs, ys, True)
+             x0, y0, res, radius, out, xs, ys, lanes)

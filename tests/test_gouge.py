@@ -154,10 +154,7 @@ def test_drop_lanes_kernel_equals_one_pixel_kernel(seed):
             args = (h, w, bmax, qmax, smax, qplane, bplane, splane, block, zm.origin_mm[0], zm.origin_mm[1],
                     zm.resolution, 1.0, zc, pix, xs, ys)
             with runtime.kernel_settings(lanes=lanes):
-                if lanes:
-                    dropcutter.drop_lanes(np.ascontiguousarray(centre), hint, zg, zg, *args)
-                else:
-                    dropcutter.drop(np.ascontiguousarray(centre), hint, zg, *args)
+                dropcutter.drop(np.ascontiguousarray(centre), hint, zg, zg, *args, lanes)
             out.append((zc, pix))
     for zc, pix in out[1:]:  # lanes or not, tangent planes or not: the same bits
         assert np.array_equal(out[0][0], zc) and np.array_equal(out[0][1], pix)

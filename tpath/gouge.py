@@ -97,9 +97,9 @@ def tiles_take_lanes(tiles: np.ndarray, block: int) -> bool:
 
 def launch_drop(kernel: str, zm: ZMap, lead: tuple, radius_mm: float, out: tuple) -> None:
     """Run one of the drop-cutter's kernels (``kernels.dropcutter``: ``drop``, ``chord_drop``,
-    ``tangent_touch``) on a Z-map's grid: ``kernel(*lead, tiles, [tiles as 16-vectors,] h, w, maxima,
-    planes, block, x0, y0, res, radius, *out, xs, ys)``, its ``_lanes`` twin where the tiles take it (the
-    CPU, block 8, the tiles on 64-byte boundaries; the same bits), each under its kernel settings."""
+    ``tangent_touch``) on a Z-map's grid: ``kernel(*lead, tiles, tiles as 16-vectors, h, w, maxima, planes,
+    block, x0, y0, res, radius, *out, xs, ys, lanes)``, in SIMD lanes where the tiles take them
+    (:func:`tiles_take_lanes`; the same bits), each way under its kernel settings."""
     from . import runtime
     from .kernels import dropcutter
 
@@ -109,14 +109,11 @@ def launch_drop(kernel: str, zm: ZMap, lead: tuple, radius_mm: float, out: tuple
     sup = block * dropcutter.SUPER
     xs, ys = np.empty(smax.shape[1] * sup), np.empty(smax.shape[0] * sup)  # pixel centres, filled by the kernel
     h, w = zm.z.shape
-    args = (h, w, bmax, qmax, smax, qplane, bplane, splane, block, zm.origin_mm[0], zm.origin_mm[1], zm.resolution,
-            float(radius_mm), *out, xs, ys)
-    if tiles_take_lanes(z, block):
-        with runtime.kernel_settings(lanes=True):
-            getattr(dropcutter, kernel + "_lanes")(*lead, z, z, *args)
-    else:
-        with runtime.kernel_settings():  # as the lanes kernel: no fast math
-            getattr(dropcutter, kernel)(*lead, z, *args)
+    lanes = tiles_take_lanes(z, block)
+    with runtime.kernel_settings(lanes=lanes):  # without lanes, as with them: no fast math
+        getattr(dropcutter, kernel)(*lead, z, z, h, w, bmax, qmax, smax, qplane, bplane, splane, block,
+                                    zm.origin_mm[0], zm.origin_mm[1], zm.resolution, float(radius_mm), *out, xs, ys,
+                                    lanes)
 
 
 def lift_gouges(zm: ZMap, cc: np.ndarray, normal: np.ndarray, sel: np.ndarray, *, radius_mm: float, tol_mm: float = 1e-6,
