@@ -433,6 +433,9 @@ def sweep_capsule_bands(
     col_start: ti.types.ndarray(dtype=ti.i64, ndim=1),
     col_segs: ti.types.ndarray(dtype=ti.i32, ndim=1),
     rep: ti.i32,
+    flags: ti.types.ndarray(dtype=ti.u8, ndim=2),
+    tile: ti.i32,
+    masked: ti.template(),
 ):
     """:func:`sweep_capsules` by bands, each band in one thread: no atomics.
 
@@ -440,6 +443,11 @@ def sweep_capsule_bands(
     (row_start (n_row_bands + 1,) int64 and row_segs: the segments whose rows may reach each
     band), then those that go by columns, a thread per band of ``band_rows`` columns (col_start,
     col_segs). rep : ``tpath.runtime.loop_rep()``. The same image as :func:`sweep_capsules`.
+
+    With ``masked``, on the pixels of the flagged tiles only: flags (ceil(H / tile), ceil(W / tile))
+    uint8, nonzero for a tile of ``tile`` x ``tile`` pixels to lower (the rest of the image is not
+    touched), for sweeping again, after :func:`erase_capsules`, the rows that may reach the tiles it
+    emptied; without, flags is not read (any (1, 1) array).
     """
     h = machined.shape[0]
     w = machined.shape[1]
@@ -454,7 +462,7 @@ def sweep_capsule_bands(
         k = row_start[bnd]
         while k < row_start[bnd + 1]:
             _capsule(seg, row_segs[k], radius, r2, x0, y0, res, machined, xs, ys, ra, rb, 0, w - 1, False, False,
-                     machined, 1)
+                     flags, tile, masked)
             k += 1
     for t in range((col_start.shape[0] - 1) * rep):
         if t % rep != 0:
@@ -465,57 +473,7 @@ def sweep_capsule_bands(
         k = col_start[bnd]
         while k < col_start[bnd + 1]:
             _capsule(seg, col_segs[k], radius, r2, x0, y0, res, machined, xs, ys, 0, h - 1, ca, cb, False, False,
-                     machined, 1)
-            k += 1
-
-
-@ti.kernel
-def sweep_capsule_tiles(
-    seg: ti.types.ndarray(dtype=ti.f64, ndim=2),
-    radius: ti.f64,
-    x0: ti.f64,
-    y0: ti.f64,
-    res: ti.f64,
-    machined: ti.types.ndarray(dtype=ti.f32, ndim=2),
-    xs: ti.types.ndarray(dtype=ti.f64, ndim=1),
-    ys: ti.types.ndarray(dtype=ti.f64, ndim=1),
-    band_rows: ti.i32,
-    row_start: ti.types.ndarray(dtype=ti.i64, ndim=1),
-    row_segs: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    col_start: ti.types.ndarray(dtype=ti.i64, ndim=1),
-    col_segs: ti.types.ndarray(dtype=ti.i32, ndim=1),
-    rep: ti.i32,
-    flags: ti.types.ndarray(dtype=ti.u8, ndim=2),
-    tile: ti.i32,
-):
-    """:func:`sweep_capsule_bands` on the pixels of the flagged tiles only: flags (ceil(H / tile), ceil(W / tile))
-    uint8, nonzero for a tile of ``tile`` x ``tile`` pixels to lower (the rest of the image is not touched). For
-    sweeping again, after :func:`erase_capsules`, the rows that may reach the tiles it emptied."""
-    h = machined.shape[0]
-    w = machined.shape[1]
-    r2 = radius * radius
-    fill_centres(xs, ys, x0, y0, res)
-    for t in range((row_start.shape[0] - 1) * rep):
-        if t % rep != 0:
-            continue
-        bnd = t // rep
-        ra = bnd * band_rows
-        rb = ti.min(ra + band_rows, h) - 1
-        k = row_start[bnd]
-        while k < row_start[bnd + 1]:
-            _capsule(seg, row_segs[k], radius, r2, x0, y0, res, machined, xs, ys, ra, rb, 0, w - 1, False, False,
-                     flags, tile, True)
-            k += 1
-    for t in range((col_start.shape[0] - 1) * rep):
-        if t % rep != 0:
-            continue
-        bnd = t // rep
-        ca = bnd * band_rows
-        cb = ti.min(ca + band_rows, w) - 1
-        k = col_start[bnd]
-        while k < col_start[bnd + 1]:
-            _capsule(seg, col_segs[k], radius, r2, x0, y0, res, machined, xs, ys, 0, h - 1, ca, cb, False, False,
-                     flags, tile, True)
+                     flags, tile, masked)
             k += 1
 
 

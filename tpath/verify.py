@@ -324,17 +324,17 @@ def lower_segments(out: np.ndarray, seg: np.ndarray, *, radius_mm: float, origin
                     hi = np.maximum(seg[idx, lo_col], seg[idx, lo_col + 3]) + radius_mm
                     start, items = _bands_of(lo, hi, float(o), float(resolution), n)
                     bands += [start, np.ascontiguousarray(idx[items])]
-                if tiles is None:
-                    ksweep.sweep_capsule_bands(*args, ksweep.BAND_ROWS, *bands, runtime.loop_rep())
-                else:
-                    ksweep.sweep_capsule_tiles(*args, ksweep.BAND_ROWS, *bands, runtime.loop_rep(),
-                                               np.ascontiguousarray(tiles, dtype=np.uint8), RESWEEP_TILE)
+                flags = _NO_FLAGS if tiles is None else np.ascontiguousarray(tiles, dtype=np.uint8)
+                ksweep.sweep_capsule_bands(*args, ksweep.BAND_ROWS, *bands, runtime.loop_rep(), flags, RESWEEP_TILE,
+                                           tiles is not None)
     return out
 
 
 #: pixels per side of the tiles :class:`PathSweep` sweeps again
 RESWEEP_TILE = 8
 
+
+_NO_FLAGS = np.zeros((1, 1), dtype=np.uint8)  # the band sweep's tile flags when it sweeps every pixel
 
 def _row_keys(seg: np.ndarray) -> np.ndarray:
     """A 64-bit hash of every row's bits ((M,) uint64): equal rows, equal keys (a match is then checked bit for bit)."""
@@ -400,7 +400,7 @@ class PathSweep:
     changed). The pixels where a removed row may have been the minimum are emptied
     (``kernels.sweep.erase_capsules``), the added rows are swept in, and every kept row that may reach
     an emptied pixel's tile of ``RESWEEP_TILE`` pixels is swept again on those tiles only
-    (``kernels.sweep.sweep_capsule_tiles``; a minimum is idempotent: a row swept again changes no pixel
+    (``kernels.sweep.sweep_capsule_bands`` on its tiles; a minimum is idempotent: a row swept again changes no pixel
     it had lowered already).
     """
 
