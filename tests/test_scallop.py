@@ -182,3 +182,50 @@ def test_loop_measures_the_scallop_against_the_reachable_surface():
     loop_said = [w for w in r.warnings if "remains after" in w]
     for w in loop_said:  # the loop's figure is the check's
         assert f"{m['max_scallop_mm']:.3f} mm" in w
+
+
+def test_ridge_line_runs_along_the_blob_through_its_worst_pixel():
+    # a thin diagonal blob and a thin one along a row that runs into the mask's edge: each gets a straight
+    # pass along its principal axis, through its worst pixel, over its length and a pixel beyond, on the mask
+    from tpath.scallop import _ridge_lines
+
+    h, w = 40, 40
+    labels = np.zeros((h, w), dtype=np.int32)
+    labels[:, 35:] = -1
+    blobs = np.full((h, w), -1, dtype=np.int32)
+    k = np.arange(5, 31)
+    blobs[k, k] = 0
+    blobs[k[:-1] + 1, k[:-1]] = 0  # two pixels wide
+    blobs[20, 25:35] = 1
+    at = np.flatnonzero(blobs >= 0)
+    b_at = blobs.ravel()[at]
+    worst = np.array([15 * w + 15, 20 * w + 30])
+    field = np.full((h, w), 3.0, dtype=np.float32)
+    pl = _ridge_lines(blobs, at, b_at, worst, np.array([True, True]), labels, field, np.array([10.0]))
+    assert pl.label.tolist() == [0, 1]
+    diag = pl.curve(0)
+    assert np.all(np.abs(diag[:, 0] - diag[:, 1] - 0.5) <= 0.5 + 1e-9)  # parallel to the blob's axis, within it
+    assert diag[:, 1].min() <= 5.0 and diag[:, 1].max() >= 30.0  # over its whole length
+    assert np.min(np.hypot(diag[:, 0] - 15, diag[:, 1] - 15)) <= 1e-9  # through the worst pixel
+    row = pl.curve(1)
+    assert np.allclose(row[:, 0], 20.0) and row[:, 1].min() <= 25.0
+    assert np.rint(row[:, 1]).max() == 34  # cut where it leaves the mask
+    assert np.all(pl.level == 3.0)
+
+
+def test_iso_scallop_first_curves_lie_inside_half_a_step():
+    # the regular levels of the iso-scallop field are (i + 0.45) s: two neighbouring regions' first
+    # curves stand 0.9 s apart across their boundary, leaving room for its pixel staircase
+    import tpath
+    from tpath.curves import ISO_SCALLOP_FIRST_LEVEL
+    from tpath.surface import Surface
+
+    s = Surface.from_function(lambda x, y: 0.3 * x + 0.2 * y, (0, 30), (0, 20), 31)
+    c = Config().replace(**{"evaluation.benchmarks": False, "evaluation.verify": False, "planner.scallop_rounds": 0})
+    r = tpath.plan(s, c)
+    step = r.regions["step_px"][0]
+    lv = r.toolpath.curves["level_px"] / step - ISO_SCALLOP_FIRST_LEVEL
+    regular = np.isclose(lv, np.rint(lv), atol=1e-9)
+    assert regular.sum() >= 3
+    assert np.isclose(r.toolpath.curves["level_px"][regular].min(), ISO_SCALLOP_FIRST_LEVEL * step)
+    assert ISO_SCALLOP_FIRST_LEVEL == 0.45

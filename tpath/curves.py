@@ -89,6 +89,14 @@ def bilinear_many(imgs, rows: np.ndarray, cols: np.ndarray) -> list[np.ndarray]:
     return list(out[: len(imgs)])  # contiguous rows of one buffer, no copies
 
 
+#: the iso-scallop field's first level, in steps from a region's boundary. Half a step (Eq. 9) puts the first
+#: curves of two neighbouring regions exactly one step apart, at the scallop limit h with no room for the
+#: pixel staircase of the boundary: the ball sweep then finds a scallop a few per cent above h along
+#: every region boundary, and the closed loop adds a pass along each (on the convex example, 430 of
+#: its 500 supplementary curves). 0.45 leaves 0.9 steps across a boundary.
+ISO_SCALLOP_FIRST_LEVEL = 0.45
+
+
 def region_field(labels: np.ndarray) -> np.ndarray:
     """Id: distance (px) of every region pixel to its region's boundary pixels; -1 outside."""
     seeds = boundary_pixels(labels)
@@ -99,7 +107,8 @@ def region_field(labels: np.ndarray) -> np.ndarray:
 
 def spacing_field(zm: ZMap, diffs: Differentials, labels: np.ndarray, step_px: np.ndarray, *, spacing: str,
                   radius_mm: float, scallop_mm: float) -> tuple[np.ndarray, np.ndarray]:
-    """The field whose levels (i + 1/2) s_r are the CC curves, and s_r (px) per region.
+    """The field whose levels (i + 1/2) s_r (paper) or (i + ISO_SCALLOP_FIRST_LEVEL) s_r are the CC curves, and
+    s_r (px) per region.
 
     ``spacing = "paper"``: the distance field Id (:func:`region_field`) and each region's projected
     step ds' (``step_px``, Eq. 8). ``"iso-scallop"``: the surface eikonal field of the local step
@@ -268,16 +277,19 @@ def cc_curves(
     chordal_tolerance_mm: float,
     field: np.ndarray | None = None,
     max_rounds: int = 3,
+    first_level: float = 0.5,
 ) -> CCCurves:
     """CC curves of every region (see the module docstring).
 
     labels : (H, W) int32 region ids (-1 outside); step_px : (n_regions,)
-    projected step ds' of each region in px.
+    projected step ds' of each region in px; first_level : the levels are
+    (i + first_level) step_px (Eq. 9: 1/2; :data:`ISO_SCALLOP_FIRST_LEVEL`
+    for the iso-scallop field).
     """
     step_px = np.asarray(step_px, dtype=np.float64)
     if field is None:
         field = region_field(labels)
-    pl = extract_levels(field, labels, step_px=step_px, offset_px=0.5 * step_px)
+    pl = extract_levels(field, labels, step_px=step_px, offset_px=float(first_level) * step_px)
     parts = [(pl, pl.label, np.zeros(pl.start.shape[0], dtype=bool))]
     rows, cols = pl.points[:, 0], pl.points[:, 1]
     uncovered = _coverage(labels, field, rows, cols, step_px)

@@ -8,7 +8,9 @@ grad_S the surface gradient of the height field (metric G = I + grad z grad z^T
 of the Z-map gradient) and w(x) the local scallop-limited side step
 (``tpath.stepover.step_mm`` of the local convex curvature at the ball's
 scale, mm). u counts side steps along the surface: the CC curves are its
-level sets u = i + 1/2, each pass a local step w from the next, so the
+level sets u = i + 0.45 (``tpath.curves.ISO_SCALLOP_FIRST_LEVEL``: a little
+inside Eq. 9's half step, so that neighbouring regions' first curves stand
+0.9 w apart across their boundary), each pass a local step w from the next, so the
 scallop is h everywhere instead of only where the region is steepest.
 
 How it is solved (Taichi kernels ``tpath.kernels.eikonal``):
@@ -26,7 +28,7 @@ How it is solved (Taichi kernels ``tpath.kernels.eikonal``):
 
 The field is given in px as ``u * s`` with s the flat step in px (the
 largest the local step can be), so the curve, coverage and linking code
-of the paper's distance field (levels (i + 1/2) s) works on it unchanged.
+of the paper's distance field (levels (i + 1/2) s) works on it with only the first level moved.
 """
 
 from __future__ import annotations

@@ -13,7 +13,9 @@ cut into its pieces in each region, and a piece whose worst pixel no curve
 of the round passes within a quarter step of gets the level set through
 that pixel in its own region: where the regions of one flank meet a crease
 in slivers too narrow to hold a level, the pass runs along the crease on
-the other flank. The curves join the others, all are oriented
+the other flank. A blob whose worst pixel no curve of the round comes within
+a quarter step of gets a straight pass along its ridge line (the principal
+axis of its pixels, through the worst pixel). The curves join the others, all are oriented
 and linked again, and the loop repeats until no blob exceeds h or
 ``planner.scallop_rounds`` rounds have added curves.
 
@@ -35,11 +37,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .arrays import concat_ranges
+from .arrays import concat_ranges, run_offsets
 from .config import Config
 from .contours import extract_levels
 from .curves import CCCurves, lift_curves
-from .distance import nearest_seed
+from .distance import distance_field, nearest_seed
 from .inclination import Differentials
 from .islands import islands
 from .linking import link_toolpath
@@ -200,9 +202,90 @@ def supplementary_curves(over: np.ndarray, scallop: np.ndarray, field: np.ndarra
             if pl2.start.shape[0]:
                 parts.append((pl2, region2[pl2.label].astype(np.int32), np.ones(pl2.start.shape[0], dtype=bool)))
             log.debug("supplementary curves: %d blobs, %d more pieces in other regions", n, int(keep2.sum()))
+    # a blob whose worst pixel no curve of the round comes near (a sliver region along a crease that holds no
+    # level, a level set that breaks off short of it): a pass along the blob's ridge line instead
+    verts = np.concatenate([p_.points for p_, _, _ in parts]) if parts else np.zeros((0, 2))
+    wr, wc = np.divmod(worst, labels.shape[1])
+    alone = keep & ~_near_points(verts, wr, wc, 0.25 * step[np.maximum(blob_region, 0)], labels.shape)
+    if alone.any():
+        rl = _ridge_lines(blobs, at, b_at, worst, alone, labels, field, step)
+        if rl.start.shape[0]:
+            parts.append((rl, blob_region[rl.label].astype(np.int32), np.ones(rl.start.shape[0], dtype=bool)))
+        log.debug("supplementary curves: %d ridge-line passes", int(rl.start.shape[0]))
     if not parts:
         return None
     return lift_curves(zm, diffs, parts, chordal_tolerance_mm=config.planner.chordal_tolerance_mm)
+
+
+def _near_points(points: np.ndarray, rows: np.ndarray, cols: np.ndarray, within_px: np.ndarray,
+                 shape: tuple[int, int]) -> np.ndarray:
+    """(k,) bool: whether some row of ``points`` ((M, 2) px, row and column, rounded to their pixels) lies within
+    ``within_px[i]`` px of pixel (rows[i], cols[i]), for each of k pixels (the exact EDT of the rounded points,
+    out to the largest ``within_px``)."""
+    k = int(rows.shape[0])
+    if k == 0 or points.shape[0] == 0:
+        return np.zeros(k, dtype=bool)
+    h, w = shape
+    seeds = np.zeros((h, w), dtype=bool)
+    seeds[np.clip(np.rint(points[:, 0]).astype(np.int64), 0, h - 1),
+          np.clip(np.rint(points[:, 1]).astype(np.int64), 0, w - 1)] = True
+    d = distance_field(seeds, within=float(np.max(within_px)) + 1.0)
+    return d[rows, cols] <= within_px
+
+
+def _ridge_lines(blobs: np.ndarray, at: np.ndarray, b_at: np.ndarray, worst: np.ndarray, pick: np.ndarray,
+                 labels: np.ndarray, field: np.ndarray, step: np.ndarray):
+    """A straight pass along each picked blob's ridge line: through its worst pixel along the principal axis of
+    its pixels, over the extent of their projections on it and a pixel beyond, one vertex a pixel, cut where it
+    leaves the mask (labels < 0). Polylines labelled by blob, each at the field's level at the worst pixel (at
+    least a tenth of a step). at, b_at : the blobs' pixels (flat indices) and their blob ids; worst : (n,) each
+    blob's worst pixel; pick : (n,) bool."""
+    from .contours import Polylines
+
+    h, w = labels.shape
+    n = int(worst.shape[0])
+    pr, pc = np.divmod(at, w)
+    cnt = np.bincount(b_at, minlength=n).astype(np.float64)
+    mr = np.bincount(b_at, pr, minlength=n) / np.maximum(cnt, 1.0)
+    mc = np.bincount(b_at, pc, minlength=n) / np.maximum(cnt, 1.0)
+    dr, dc = pr - mr[b_at], pc - mc[b_at]
+    srr = np.bincount(b_at, dr * dr, minlength=n)
+    scc = np.bincount(b_at, dc * dc, minlength=n)
+    src = np.bincount(b_at, dr * dc, minlength=n)
+    ang = 0.5 * np.arctan2(2.0 * src, srr - scc)  # the principal axis, from the row axis
+    ur, uc = np.cos(ang), np.sin(ang)
+    wr, wc = np.divmod(worst, w)
+    t = (pr - wr[b_at]) * ur[b_at] + (pc - wc[b_at]) * uc[b_at]  # each pixel's position along its blob's axis
+    t0 = np.full(n, np.inf)
+    t1 = np.full(n, -np.inf)
+    np.minimum.at(t0, b_at, t)
+    np.maximum.at(t1, b_at, t)
+    ids = np.flatnonzero(pick)
+    lo = np.floor(t0[ids]).astype(np.int64) - 1  # vertices at whole pixels from the worst pixel, a pixel beyond
+    hi = np.ceil(t1[ids]).astype(np.int64) + 1
+    m = hi - lo + 1
+    owner = np.repeat(np.arange(ids.shape[0]), m)
+    s = lo[owner] + run_offsets(m)
+    b = ids[owner]
+    r = wr[b] + s * ur[b]
+    c = wc[b] + s * uc[b]
+    ri = np.clip(np.rint(r).astype(np.int64), 0, h - 1)
+    ci = np.clip(np.rint(c).astype(np.int64), 0, w - 1)
+    ok = (r >= 0) & (r <= h - 1) & (c >= 0) & (c <= w - 1) & (labels[ri, ci] >= 0)
+    # the stretch around the worst pixel (s = 0) up to the first vertex off the mask on either side
+    left = np.full(ids.shape[0], np.iinfo(np.int64).min)
+    right = np.full(ids.shape[0], np.iinfo(np.int64).max)
+    np.maximum.at(left, owner[~ok & (s < 0)], s[~ok & (s < 0)])
+    np.minimum.at(right, owner[~ok & (s > 0)], s[~ok & (s > 0)])
+    take = (s > left[owner]) & (s < right[owner])
+    count = np.bincount(owner[take], minlength=ids.shape[0]).astype(np.int64)
+    good = count >= 2
+    take &= good[owner]
+    count = count[good]
+    lvl = np.maximum(field.ravel()[worst[ids[good]]].astype(np.float64), 0.1 * step[np.maximum(labels.ravel()[worst[ids[good]]], 0)])
+    return Polylines(points=np.stack([r[take], c[take]], 1), start=(np.cumsum(count) - count).astype(np.int64),
+                     count=count, closed=np.zeros(count.shape[0], dtype=bool), level=lvl,
+                     level_index=np.zeros(count.shape[0], dtype=np.int32), label=ids[good].astype(np.int32))
 
 
 class _ReachAtBlobs:
