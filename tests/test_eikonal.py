@@ -214,7 +214,8 @@ def _hash(tp):
 def test_paper_spacing_is_todays_path():
     # the tool path of the bundled convex part with spacing = "paper", as it was before the iso-scallop spacing
     # (its curves and linking), thinned to the planner's tolerances and chord-refined as every path now is
-    # (samples every half pixel, every eighth beside steep slopes and edges)
+    # (samples every half pixel, every eighth beside steep slopes and edges); the side step's formula without
+    # cancellation (tpath.stepover.step_mm) moved its points by 1.3e-10 mm at most, the same points and moves
     from tpath.pipeline import plan
     from tpath.surface import load
 
@@ -222,7 +223,7 @@ def test_paper_spacing_is_todays_path():
     cfg = dataclasses.replace(c, planner=dataclasses.replace(c.planner, spacing="paper"),
                               evaluation=dataclasses.replace(c.evaluation, verify=False, benchmarks=False))
     r = plan(load(Path(__file__).resolve().parents[1] / "datasets" / "convex.stl", name="convex"), cfg)
-    assert _hash(r.toolpath) == "4a7e0abcd76fa5fc782dbaef761737b8170ce78ecad92a82dc1ea262c5dc1ee0"
+    assert _hash(r.toolpath) == "442d2aa6e9a73dffc1700414278b9251b618bdae21d278b0ca610a797100298c"
     assert r.metrics["spacing"] == "paper" and r.metrics["scallop_rounds"] == 0
 
 

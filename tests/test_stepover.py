@@ -34,6 +34,24 @@ def test_convex_step_leaves_exactly_h(rho):
     assert math.isclose(cusp_height(2.0, rho, ds), 0.25, rel_tol=1e-9)
 
 
+@pytest.mark.parametrize("rho", [1e3, 1e5, 2.5e6, 1e9])
+def test_nearly_flat_step_leaves_h_and_never_collapses(rho):
+    # a curvature of tessellation noise (2.5e6 mm: 4e-7 / mm) once rounded cos(phi / 2) to 1 and gave a
+    # quarter of the flat step: now the step leaves h to 1e-9 and lies within kappa (R + h) of flat
+    from tpath.eikonal import local_steps
+
+    flat = step_mm(2.0, 0.25)
+    ds = step_mm(2.0, 0.25, 1.0 / rho)
+    assert flat * (1.0 - 2.25 / rho) <= ds <= flat
+    if rho <= 1e5:  # (beyond, the cusp height itself cancels in float64)
+        assert math.isclose(cusp_height(2.0, rho, ds), 0.25, rel_tol=1e-9)
+    ks = np.array([0.0, 1e-9, 1.0 / rho, 0.3, 50.0])
+    assert np.array_equal(local_steps(ks, radius_mm=2.0, scallop_mm=0.25),
+                          np.array([step_mm(2.0, 0.25, k) for k in ks], dtype=np.float32))
+    grid = np.logspace(-10, 1, 400)
+    assert np.all(np.diff([step_mm(2.0, 0.25, k) for k in grid]) <= 1e-15)  # never larger for a tighter bend
+
+
 @pytest.mark.parametrize("res", [10.0, 40.0])  # 40 px/mm goes through the decimated path
 def test_convex_curvature_of_a_sphere_at_ball_scale(res):
     rs = 50.0

@@ -73,11 +73,10 @@ def local_steps(kappa: np.ndarray, *, radius_mm: float, scallop_mm: float) -> np
     flat = 2.0 * math.sqrt(h * (2.0 * r - h))
     k = np.asarray(kappa, dtype=np.float64)
     out = np.full(k.shape, flat)
-    on = k > 1e-9
-    rho = 1.0 / k[on]
-    c = ((rho + r) ** 2 + (rho + h) ** 2 - r * r) / (2.0 * (rho + r) * (rho + h))
-    phi = 2.0 * np.arccos(np.clip(c, -1.0, 1.0))
-    out[on] = np.maximum(0.25 * flat, np.minimum(flat, rho * phi))
+    on = k > 0.0
+    kk = k[on]
+    x = kk * math.sqrt(h * (2.0 * r - h)) / (2.0 * np.sqrt((1.0 + r * kk) * (1.0 + h * kk)))
+    out[on] = np.maximum(0.25 * flat, np.minimum(flat, 4.0 * np.arcsin(np.minimum(1.0, x)) / kk))
     return out.astype(np.float32)
 
 

@@ -29,18 +29,26 @@ def step_mm(radius_mm: float, scallop_mm: float, kappa_per_mm: float = 0.0) -> f
     """Side step ds (mm, along the surface) that leaves a scallop of h across a convex curvature kappa.
 
     At least a quarter of the flat step (a bend much tighter than R is an edge).
+
+    The two ball centres lie on the circle of radius rho + R about the centre
+    of curvature (rho = 1 / kappa), the scallop's cusp on the circle of
+    radius rho + h, a ball's radius from both: with phi the angle between the
+    centres, 1 - cos(phi / 2) = h (2R - h) / (2 (rho + R)(rho + h)), and the
+    step is rho phi = (4 / kappa) asin(x), x = kappa sqrt(h (2R - h)) /
+    (2 sqrt((1 + R kappa)(1 + h kappa))). This form has no cancellation: the
+    law of cosines written for cos(phi / 2) rounds it to 1 below kappa of
+    about 1e-5 / mm and gave a quarter of the flat step there.
     """
     r, h = float(radius_mm), float(scallop_mm)
     flat = 2.0 * math.sqrt(h * (2.0 * r - h))
     k = float(kappa_per_mm)
-    if not k > 1e-9:
+    if not k > 0.0:
         return flat
-    rho = 1.0 / k
-    c = ((rho + r) ** 2 + (rho + h) ** 2 - r * r) / (2.0 * (rho + r) * (rho + h))
-    phi = 2.0 * math.acos(min(1.0, max(-1.0, c)))
+    x = k * math.sqrt(h * (2.0 * r - h)) / (2.0 * math.sqrt((1.0 + r * k) * (1.0 + h * k)))
+    step = 4.0 * math.asin(min(1.0, x)) / k
     # a bend far tighter than the ball is an edge the ball rolls over, not a
     # curvature to follow: never go below a quarter of the flat step
-    return max(0.25 * flat, min(flat, rho * phi))
+    return max(0.25 * flat, min(flat, step))
 
 
 def _decimation(scale_mm: float, resolution: float) -> int:
