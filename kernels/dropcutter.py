@@ -29,7 +29,21 @@ far) has no pixel that could lift the ball: it is skipped. The test only
 skips tiles that the pixel test would not take, so the result is the same
 bits for any hint (a hint with n_z below MIN_HINT_NZ, or NaN, turns it
 off); for a ball tangent to a smooth surface it leaves only the tiles
-around the contact. float64 arithmetic; checked on x64 (CPU).
+around the contact.
+
+Groups. ``tangent_touch`` drops the balls of GROUP x GROUP neighbouring
+pixels in one thread, ``chord_drop`` those of CHUNK consecutive samples of
+a move: their centres lie in a small box and their tangent planes nearly
+agree. The group walks the tiles once (``_candidates``) with tests that
+hold for all its balls at once (the box's distance to a tile, the lowest
+start, and one plane below every ball's tangent plane for the normal the
+group shares) and keeps the quarters that may lift one of them; each ball
+then runs its own tests over those quarters alone (``_drop_listed``). A
+tile the group drops is one every ball's own test would drop, so each ball
+gets the same bits; a group with more than CAP quarters (rough ground) or
+a ball with no finite place drops each ball over all tiles. A tangent
+group with no quarter left is touched at every pixel without a ball drop.
+float64 arithmetic; checked on x64 (CPU).
 """
 
 import taichi as ti
@@ -40,6 +54,9 @@ from .ball import fill_centres, may_exceed
 F16 = ti.types.vector(16, ti.f32)  # a 4 x 4 quarter's tile
 SUPER = 4  # blocks per side of a super block
 MIN_HINT_NZ = 0.05  # a hint normal flatter than this (or NaN) gives no tangent plane
+GROUP = 4  # tangent_touch: pixels per side of the group of balls one thread drops
+CHUNK = 16  # chord_drop: consecutive samples of a move dropped as one group
+CAP = 32  # quarters a group's candidate list holds (a group with more drops each ball over all tiles)
 
 
 @ti.func
@@ -127,6 +144,21 @@ def _plane_clear(plane: ti.template(), pi: ti.i32, pj: ti.i32, a0: ti.i32, b0: t
 
 
 @ti.func
+def _ball_plane(cx: ti.f64, cy: ti.f64, best0: ti.f64, hx_: ti.f64, hy_: ti.f64, nz: ti.f64, radius: ti.f64):
+    """The ball's tangent plane at x0 = centre - R n (n the hint (hx_, hy_, nz)) when the hint is a usable normal:
+    (use, x0 x, x0 y, height there, slopes gx, gy, rounding margin) as a float64 7-vector, use 0 (the rest 0)
+    otherwise."""
+    out = ti.Vector([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], ti.f64)
+    if nz >= MIN_HINT_NZ:
+        pz = best0 - radius * nz
+        gx = -hx_ / nz
+        gy = -hy_ / nz
+        out = ti.Vector([1.0, cx - radius * hx_, cy - radius * hy_, pz, gx, gy,
+                         1.0e-9 * (1.0 + ti.abs(pz) + (ti.abs(gx) + ti.abs(gy)) * radius)], ti.f64)
+    return out
+
+
+@ti.func
 def _drop_one(cx: ti.f64, cy: ti.f64, best0: ti.f64, hx_: ti.f64, hy_: ti.f64, nz: ti.f64, zt: ti.template(),
               zt16: ti.template(), h: ti.i32, w: ti.i32, block_max: ti.template(), quarter_max: ti.template(),
               super_max: ti.template(), qplane: ti.template(), bplane: ti.template(), splane: ti.template(),
@@ -144,22 +176,9 @@ def _drop_one(cx: ti.f64, cy: ti.f64, best0: ti.f64, hx_: ti.f64, hy_: ti.f64, n
     best = best0
     bi = -1
     bj = -1
-    # the ball's tangent plane at x0 = centre - R n (n the hint), when the hint is a usable normal
-    use = 0
-    px = ti.f64(0.0)
-    py = ti.f64(0.0)
-    pz = ti.f64(0.0)
-    gx = ti.f64(0.0)
-    gy = ti.f64(0.0)
-    eps = ti.f64(0.0)
-    if nz >= MIN_HINT_NZ:
-        use = 1
-        px = cx - radius * hx_
-        py = cy - radius * hy_
-        pz = best0 - radius * nz
-        gx = -hx_ / nz
-        gy = -hy_ / nz
-        eps = 1.0e-9 * (1.0 + ti.abs(pz) + (ti.abs(gx) + ti.abs(gy)) * radius)
+    pl = _ball_plane(cx, cy, best0, hx_, hy_, nz, radius)
+    use = ti.cast(pl[0], ti.i32)
+    px, py, pz, gx, gy, eps = pl[1], pl[2], pl[3], pl[4], pl[5], pl[6]
     ci = ti.cast(ti.round((cy - y0) * res - 0.5), ti.i32)
     cj = ti.cast(ti.round((cx - x0) * res - 0.5), ti.i32)
     a0 = ti.max(0, ci - k) // block
@@ -185,33 +204,206 @@ def _drop_one(cx: ti.f64, cy: ti.f64, best0: ti.f64, hx_: ti.f64, hy_: ti.f64, n
                         if go_b != 0:
                             # the block's four B/2 x B/2 quarters, each tested on its own maximum
                             for q in range(4):
+                                _quarter(ba * 2 + q // 2, bb * 2 + q % 2, zt, zt16, h, w, quarter_max, qplane, half,
+                                         cx, cy, r2, xs, ys, pl, inv2r, best0, best, bi, bj, lanes)
+    return ti.Vector([best, ti.cast(bi, ti.f64), ti.cast(bj, ti.f64)], ti.f64)
+
+
+@ti.func
+def _quarter(qa: ti.i32, qb: ti.i32, zt: ti.template(), zt16: ti.template(), h: ti.i32, w: ti.i32,
+             quarter_max: ti.template(), qplane: ti.template(), half: ti.i32, cx: ti.f64, cy: ti.f64, r2: ti.f64,
+             xs: ti.template(), ys: ti.template(), pl, inv2r: ti.f64, best0: ti.f64, best: ti.template(),
+             bi: ti.template(), bj: ti.template(), lanes: ti.template()):
+    """Quarter (qa, qb) against the ball at (cx, cy) started at best0 (tangent plane ``pl``, ``_ball_plane``):
+    its maximum, its plane, with ``lanes`` its tile in SIMD lanes, then its pixels in row-major order, raising
+    (best, bi, bj) as ``_pixel`` does."""
+    a0_ = qa * half
+    b0_ = qb * half
+    go = 0
+    if a0_ < h and b0_ < w and _may_reach(a0_, b0_, half, quarter_max[qa, qb], cx, cy, best, xs, ys, r2):
+        go = 1
+        if pl[0] != 0.0:
+            if _plane_clear(qplane, qa, qb, a0_, b0_, half, xs, ys, pl[1], pl[2], pl[3], pl[4], pl[5], inv2r,
+                            best - best0, pl[6]):
+                go = 0
+    if ti.static(lanes):
+        if go != 0:
+            go = _tile_may_reach(zt16[qa, qb], xs, ys, a0_, b0_, cx, cy, r2, best)
+    if go != 0:  # the quarter's pixels in row-major order, from its tile
+        for ta in range(half):
+            a = a0_ + ta
+            if a < h:
+                py_ = ys[a]
+                dy2 = (py_ - cy) * (py_ - cy)
+                for tb in range(half):
+                    b = b0_ + tb
+                    if b < w:
+                        _pixel(zt[qa, qb, ta * half + tb], xs, a, b, cx, cy, dy2, r2, best, bi, bj)
+
+
+@ti.func
+def _box_may_reach(a0: ti.i32, b0: ti.i32, n: ti.i32, zmax: ti.f32, box, top: ti.f64, xs: ti.template(),
+                   ys: ti.template(), r2: ti.f64) -> ti.i32:
+    """``_may_reach`` for every ball whose centre lies in box = (x lo, x hi, y lo, y hi) and starts at or above
+    top: 0 only when the tile's ``_may_reach`` is 0 for each of them (the box's distance to the tile is at most
+    each centre's, the same float operations on the same pixel centres)."""
+    dy = ti.max(0.0, ti.max(ys[a0] - box[3], box[2] - ys[a0 + n - 1]))
+    dx = ti.max(0.0, ti.max(xs[b0] - box[1], box[0] - xs[b0 + n - 1]))
+    d2 = dx * dx + dy * dy
+    z = ti.cast(zmax, ti.f64)
+    out = 0
+    if d2 <= r2 and z > -1.0e30:
+        if may_exceed(z, r2 - d2, top):
+            out = 1
+    return out
+
+
+@ti.func
+def _box_plane_clear(plane: ti.template(), pi: ti.i32, pj: ti.i32, a0: ti.i32, b0: ti.i32, n: ti.i32,
+                     xs: ti.template(), ys: ti.template(), box, gp, inv2r: ti.f64) -> ti.i32:
+    """``_plane_clear`` for a group of balls at once: 1 when no pixel of the tile can reach any of them.
+
+    gp = (use, q, gx, gy, ox, oy, eps) (``_group_plane``): every ball of the
+    group lies at least |x - x0|^2 / 2R above its tangent plane for the one
+    normal n the group shares, x0 = its centre - R n, and every such plane
+    at least as high as the plane q + gx x + gy y; the x0 fill the box of the
+    centres (``box``) moved by (ox, oy). So a tile whose largest height above
+    that plane stays below its distance to the moved box squared over 2R is
+    clear of all the balls."""
+    xc = 0.5 * (xs[b0] + xs[b0 + n - 1])
+    hx = 0.5 * (xs[b0 + n - 1] - xs[b0])
+    yc = 0.5 * (ys[a0] + ys[a0 + n - 1])
+    hy = 0.5 * (ys[a0 + n - 1] - ys[a0])
+    zc = plane[pi, pj, 0]
+    out = 0
+    if zc > -1.0e30:
+        top = (zc - (gp[1] + gp[2] * xc + gp[3] * yc) + ti.abs(plane[pi, pj, 1] - gp[2]) * hx
+               + ti.abs(plane[pi, pj, 2] - gp[3]) * hy + plane[pi, pj, 3])
+        dx = ti.max(0.0, ti.max((box[0] + gp[4]) - (xc + hx), (xc - hx) - (box[1] + gp[4])))
+        dy = ti.max(0.0, ti.max((box[2] + gp[5]) - (yc + hy), (yc - hy) - (box[3] + gp[5])))
+        if top + gp[6] < (dx * dx + dy * dy) * inv2r:
+            out = 1
+    else:
+        out = 1  # a tile with no surface pixel
+    return out
+
+
+@ti.func
+def _group_normal(sx: ti.f64, sy: ti.f64, sz: ti.f64):
+    """The unit normal a group's plane test uses, from the sum (sx, sy, sz) of its balls' hints: (nx, ny, nz,
+    use), use 0 when the sum is no usable normal (n_z below MIN_HINT_NZ, or none)."""
+    ln_ = ti.sqrt(sx * sx + sy * sy + sz * sz)
+    out = ti.Vector([0.0, 0.0, 1.0, 0.0], ti.f64)
+    if ln_ > 1.0e-12:
+        if sz / ln_ >= MIN_HINT_NZ:
+            out = ti.Vector([sx / ln_, sy / ln_, sz / ln_, 1.0], ti.f64)
+    return out
+
+
+@ti.func
+def _group_plane(gn, qmin: ti.f64, box, radius: ti.f64):
+    """(use, q, gx, gy, ox, oy, eps) for ``_box_plane_clear`` from the group normal gn (``_group_normal``) and
+    qmin = the least of start - gx cx - gy cy over its balls (centre (cx, cy), start height), box the box of
+    the centres. Ball s's tangent plane for n is start_s - R n_z + g . (x - c_s + R n_xy) = (start_s - g . c_s)
+    + g . x - R / n_z (g = -n_xy / n_z), so q = qmin - R / n_z; eps covers the rounding of every term."""
+    out = ti.Vector([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], ti.f64)
+    if gn[3] != 0.0:
+        gx = -gn[0] / gn[2]
+        gy = -gn[1] / gn[2]
+        q = qmin - radius / gn[2]
+        span = ti.abs(box[0]) + ti.abs(box[1]) + ti.abs(box[2]) + ti.abs(box[3]) + 2.0 * radius
+        out = ti.Vector([1.0, q, gx, gy, -radius * gn[0], -radius * gn[1],
+                         1.0e-8 * (1.0 + ti.abs(q) + ti.abs(qmin) + (ti.abs(gx) + ti.abs(gy)) * span)], ti.f64)
+    return out
+
+
+@ti.func
+def _not_finite(b) -> ti.i32:
+    """1 when a ball's centre or start height (b[0], b[1], b[2]) is NaN or beyond 1e300 in size."""
+    out = 0
+    if not (ti.abs(b[0]) < 1.0e300 and ti.abs(b[1]) < 1.0e300 and ti.abs(b[2]) < 1.0e300):
+        out = 1
+    return out
+
+
+@ti.func
+def _candidates(box, top: ti.f64, gp, lst: ti.template(), h: ti.i32, w: ti.i32, block_max: ti.template(),
+                quarter_max: ti.template(), super_max: ti.template(), qplane: ti.template(), bplane: ti.template(),
+                splane: ti.template(), block: ti.i32, x0: ti.f64, y0: ti.f64, res: ti.f64, radius: ti.f64,
+                xs: ti.template(), ys: ti.template()) -> ti.i32:
+    """The quarters that may lift some ball of a group (centres in ``box``, starts at or above ``top``, the
+    group's plane ``gp``): walked as ``_drop_one`` walks a ball's tiles, by super blocks, blocks and quarters,
+    with the group's tests (``_box_may_reach``, ``_box_plane_clear``), which drop a tile only where every
+    ball's own tests would. lst[k] = qa * QW + qb for the first CAP of them; returns how many there are."""
+    bh = block_max.shape[0]
+    bw = block_max.shape[1]
+    qw = quarter_max.shape[1]
+    k = ti.cast(radius * res, ti.i32) + 1
+    half = block // 2
+    sup = SUPER * block
+    r2 = radius * radius
+    inv2r = 0.5 / radius
+    use = gp[0] != 0.0
+    # each ball's pixel range (``_drop_one``) lies in the box's, its rows and columns rounded the same way
+    a0 = ti.max(0, ti.cast(ti.round((box[2] - y0) * res - 0.5), ti.i32) - k) // block
+    a1 = ti.min(h - 1, ti.cast(ti.round((box[3] - y0) * res - 0.5), ti.i32) + k) // block
+    b0 = ti.max(0, ti.cast(ti.round((box[0] - x0) * res - 0.5), ti.i32) - k) // block
+    b1 = ti.min(w - 1, ti.cast(ti.round((box[1] - x0) * res - 0.5), ti.i32) + k) // block
+    cnt = 0
+    for sa in range(a0 // SUPER, a1 // SUPER + 1):
+        for sb in range(b0 // SUPER, b1 // SUPER + 1):
+            go_s = _box_may_reach(sa * sup, sb * sup, sup, super_max[sa, sb], box, top, xs, ys, r2)
+            if go_s != 0 and use:
+                if _box_plane_clear(splane, sa, sb, sa * sup, sb * sup, sup, xs, ys, box, gp, inv2r):
+                    go_s = 0
+            if go_s != 0:
+                for ba in range(ti.max(a0, sa * SUPER), ti.min(ti.min(a1, sa * SUPER + SUPER - 1), bh - 1) + 1):
+                    for bb in range(ti.max(b0, sb * SUPER), ti.min(ti.min(b1, sb * SUPER + SUPER - 1), bw - 1) + 1):
+                        go_b = _box_may_reach(ba * block, bb * block, block, block_max[ba, bb], box, top, xs, ys,
+                                              r2)
+                        if go_b != 0 and use:
+                            if _box_plane_clear(bplane, ba, bb, ba * block, bb * block, block, xs, ys, box, gp,
+                                                inv2r):
+                                go_b = 0
+                        if go_b != 0:
+                            for q in range(4):
                                 qa = ba * 2 + q // 2
                                 qb = bb * 2 + q % 2
                                 a0_ = qa * half
                                 b0_ = qb * half
-                                go = 0
                                 if (a0_ < h and b0_ < w
-                                        and _may_reach(a0_, b0_, half, quarter_max[qa, qb], cx, cy, best, xs, ys,
-                                                       r2)):
-                                    go = 1
-                                    if use != 0:
-                                        if _plane_clear(qplane, qa, qb, a0_, b0_, half, xs, ys, px, py, pz, gx,
-                                                        gy, inv2r, best - best0, eps):
-                                            go = 0
-                                if ti.static(lanes):
-                                    if go != 0:
-                                        go = _tile_may_reach(zt16[qa, qb], xs, ys, a0_, b0_, cx, cy, r2, best)
-                                if go != 0:  # the quarter's pixels in row-major order, from its tile
-                                    for ta in range(half):
-                                        a = a0_ + ta
-                                        if a < h:
-                                            py_ = ys[a]
-                                            dy2 = (py_ - cy) * (py_ - cy)
-                                            for tb in range(half):
-                                                b = b0_ + tb
-                                                if b < w:
-                                                    _pixel(zt[qa, qb, ta * half + tb], xs, a, b, cx, cy, dy2, r2,
-                                                           best, bi, bj)
+                                        and _box_may_reach(a0_, b0_, half, quarter_max[qa, qb], box, top, xs, ys,
+                                                           r2)):
+                                    keep = 1
+                                    if use:
+                                        if _box_plane_clear(qplane, qa, qb, a0_, b0_, half, xs, ys, box, gp, inv2r):
+                                            keep = 0
+                                    if keep != 0:
+                                        if cnt < CAP:
+                                            lst[cnt] = qa * qw + qb
+                                        cnt += 1
+    return cnt
+
+
+@ti.func
+def _drop_listed(cx: ti.f64, cy: ti.f64, best0: ti.f64, hx_: ti.f64, hy_: ti.f64, nz: ti.f64, lst: ti.template(),
+                 cnt: ti.i32, zt: ti.template(), zt16: ti.template(), h: ti.i32, w: ti.i32, quarter_max: ti.template(),
+                 qplane: ti.template(), block: ti.i32, radius: ti.f64, xs: ti.template(), ys: ti.template(),
+                 lanes: ti.template()):
+    """``_drop_one`` over the quarters of a candidate list alone (``_candidates``, cnt <= CAP): the same
+    (best, row, col), since no pixel outside them can lift the ball (ties go to the first pixel in row-major
+    order whatever the order the quarters come in)."""
+    qw = quarter_max.shape[1]
+    half = block // 2
+    r2 = radius * radius
+    inv2r = 0.5 / radius
+    best = best0
+    bi = -1
+    bj = -1
+    pl = _ball_plane(cx, cy, best0, hx_, hy_, nz, radius)
+    for c in range(cnt):
+        _quarter(lst[c] // qw, lst[c] % qw, zt, zt16, h, w, quarter_max, qplane, half, cx, cy, r2, xs, ys, pl,
+                 inv2r, best0, best, bi, bj, lanes)
     return ti.Vector([best, ti.cast(bi, ti.f64), ti.cast(bj, ti.f64)], ti.f64)
 
 
@@ -234,6 +426,32 @@ def _drop(xyz: ti.template(), hint: ti.template(), zt: ti.template(), zt16: ti.t
 
 
 @ti.func
+def _chord_ball(a: ti.template(), d: ti.template(), na: ti.template(), nb: ti.template(), m: ti.i32, s: ti.i32,
+                n: ti.i32, tol: ti.f64, radius: ti.f64):
+    """Sample s of move m's n (``chord_drop``): (cx, cy, start, hint x, y, z, cz, t) as a float64 8-vector, the
+    ball as tpath.gouge.lift_gouges places it (centre = (c - R up) + R up, raised by tol) and its hint the
+    normal interpolated between the move's ends."""
+    t = ti.cast(s + 1, ti.f64) / (ti.cast(n, ti.f64) + 1.0)
+    cx = a[m, 0] + t * d[m, 0]
+    cy = a[m, 1] + t * d[m, 1]
+    cz = a[m, 2] + t * d[m, 2]
+    start = ((cz - radius) + radius * 1.0) + tol
+    hx_ = na[m, 0] + t * (nb[m, 0] - na[m, 0])
+    hy_ = na[m, 1] + t * (nb[m, 1] - na[m, 1])
+    hz_ = na[m, 2] + t * (nb[m, 2] - na[m, 2])
+    ln_ = ti.sqrt(hx_ * hx_ + hy_ * hy_ + hz_ * hz_)
+    if ln_ > 1.0e-6:
+        hx_ /= ln_
+        hy_ /= ln_
+        hz_ /= ln_
+    else:
+        hx_ = 0.0
+        hy_ = 0.0
+        hz_ = 1.0
+    return ti.Vector([cx, cy, start, hx_, hy_, hz_, cz, t], ti.f64)
+
+
+@ti.func
 def _chords(a: ti.template(), d: ti.template(), na: ti.template(), nb: ti.template(), nsamp: ti.template(),
             tol: ti.f64, zt: ti.template(), zt16: ti.template(), h: ti.i32, w: ti.i32, block_max: ti.template(),
             quarter_max: ti.template(), super_max: ti.template(), qplane: ti.template(), bplane: ti.template(),
@@ -248,45 +466,65 @@ def _chords(a: ti.template(), d: ti.template(), na: ti.template(), nb: ti.templa
         z_best = ti.f64(0.0)
         pi = -1
         pj = -1
-        for s in range(n):
-            t = ti.cast(s + 1, ti.f64) / (ti.cast(n, ti.f64) + 1.0)
-            cx = a[m, 0] + t * d[m, 0]
-            cy = a[m, 1] + t * d[m, 1]
-            cz = a[m, 2] + t * d[m, 2]
-            # the ball as tpath.gouge.lift_gouges places it: centre = (c - R up) + R up, raised by tol
-            start = ((cz - radius) + radius * 1.0) + tol
-            hx_ = na[m, 0] + t * (nb[m, 0] - na[m, 0])
-            hy_ = na[m, 1] + t * (nb[m, 1] - na[m, 1])
-            hz_ = na[m, 2] + t * (nb[m, 2] - na[m, 2])
-            ln_ = ti.sqrt(hx_ * hx_ + hy_ * hy_ + hz_ * hz_)
-            if ln_ > 1.0e-6:
-                hx_ /= ln_
-                hy_ /= ln_
-                hz_ /= ln_
-            else:
-                hx_ = 0.0
-                hy_ = 0.0
-                hz_ = 1.0
-            v = _drop_one(cx, cy, start, hx_, hy_, hz_, zt, zt16, h, w, block_max, quarter_max, super_max, qplane,
-                          bplane, splane, block, x0, y0, res, radius, xs, ys, lanes)
-            if v[1] >= 0.0:
-                # the lifted ball's contact and normal exactly as lift_gouges makes them, and its depth
-                bi = ti.cast(v[1], ti.i32)
-                bj = ti.cast(v[2], ti.i32)
-                ex = (cx - xs[bj]) / radius
-                ey = (cy - ys[bi]) / radius
-                ez = (v[0] - ti.cast(zt[bi // (block // 2), bj // (block // 2), (bi % (block // 2)) * (block // 2)
-                                        + bj % (block // 2)], ti.f64)) / radius
-                nrm = ti.sqrt(ex * ex + ey * ey + ez * ez)
-                ez /= nrm
-                ccz = v[0] - radius * ez
-                dep = (ccz + radius * ez) - cz
-                if dep > deepest:
-                    deepest = dep
-                    t_best = t
-                    z_best = v[0]
-                    pi = bi
-                    pj = bj
+        lst = ti.Vector([0] * CAP, ti.i32)
+        for c0 in range((n + CHUNK - 1) // CHUNK):  # CHUNK samples at a time share one candidate list
+            s0 = c0 * CHUNK
+            s1 = ti.min(n, s0 + CHUNK)
+            sx = ti.f64(0.0)
+            sy = ti.f64(0.0)
+            sz = ti.f64(0.0)
+            for s in range(s0, s1):
+                b = _chord_ball(a, d, na, nb, m, s, n, tol, radius)
+                sx += b[3]
+                sy += b[4]
+                sz += b[5]
+            gn = _group_normal(sx, sy, sz)
+            box = ti.Vector([1.0e300, -1.0e300, 1.0e300, -1.0e300], ti.f64)
+            top = ti.f64(1.0e300)
+            qmin = ti.f64(1.0e300)
+            bad = 0
+            for s in range(s0, s1):
+                b = _chord_ball(a, d, na, nb, m, s, n, tol, radius)
+                box = ti.Vector([ti.min(box[0], b[0]), ti.max(box[1], b[0]), ti.min(box[2], b[1]),
+                                 ti.max(box[3], b[1])], ti.f64)
+                top = ti.min(top, b[2])
+                if gn[3] != 0.0:
+                    qmin = ti.min(qmin, b[2] - (-gn[0] / gn[2]) * b[0] - (-gn[1] / gn[2]) * b[1])
+                bad = ti.max(bad, _not_finite(b))
+            gp = _group_plane(gn, qmin, box, radius)
+            cnt = CAP + 1  # a ball with no finite place: each ball over all tiles, as alone
+            if bad == 0:
+                cnt = _candidates(box, top, gp, lst, h, w, block_max, quarter_max, super_max, qplane, bplane, splane,
+                                  block, x0, y0, res, radius, xs, ys)
+            for s in range(s0, s1):
+                b = _chord_ball(a, d, na, nb, m, s, n, tol, radius)
+                cx = b[0]
+                cy = b[1]
+                v = ti.Vector([0.0, -1.0, -1.0], ti.f64)
+                if cnt <= CAP:
+                    v = _drop_listed(cx, cy, b[2], b[3], b[4], b[5], lst, cnt, zt, zt16, h, w, quarter_max, qplane,
+                                     block, radius, xs, ys, lanes)
+                else:
+                    v = _drop_one(cx, cy, b[2], b[3], b[4], b[5], zt, zt16, h, w, block_max, quarter_max, super_max,
+                                  qplane, bplane, splane, block, x0, y0, res, radius, xs, ys, lanes)
+                if v[1] >= 0.0:
+                    # the lifted ball's contact and normal exactly as lift_gouges makes them, and its depth
+                    bi = ti.cast(v[1], ti.i32)
+                    bj = ti.cast(v[2], ti.i32)
+                    ex = (cx - xs[bj]) / radius
+                    ey = (cy - ys[bi]) / radius
+                    ez = (v[0] - ti.cast(zt[bi // (block // 2), bj // (block // 2), (bi % (block // 2)) * (block // 2)
+                                            + bj % (block // 2)], ti.f64)) / radius
+                    nrm = ti.sqrt(ex * ex + ey * ey + ez * ez)
+                    ez /= nrm
+                    ccz = v[0] - radius * ez
+                    dep = (ccz + radius * ez) - b[6]
+                    if dep > deepest:
+                        deepest = dep
+                        t_best = b[7]
+                        z_best = v[0]
+                        pi = bi
+                        pj = bj
         out[m, 0] = deepest
         out[m, 1] = t_best
         out[m, 2] = z_best
@@ -492,26 +730,85 @@ def _tangent(z: ti.template(), gx: ti.template(), gy: ti.template(), mask: ti.te
              quarter_max: ti.template(), super_max: ti.template(), qplane: ti.template(), bplane: ti.template(),
              splane: ti.template(), block: ti.i32, x0: ti.f64, y0: ti.f64, res: ti.f64, radius: ti.f64,
              out: ti.template(), xs: ti.template(), ys: ti.template(), lanes: ti.template()):
-    """The body of ``tangent_touch``."""
+    """The body of ``tangent_touch``: a thread per GROUP x GROUP pixels, whose balls share one candidate list."""
     fill_centres(xs, ys, x0, y0, res)
-    for i, j in ti.ndrange(h, w):
-        hit = 0
-        if mask[i, j] != 0:
-            ex = -ti.cast(gx[i, j], ti.f64)
-            ey = -ti.cast(gy[i, j], ti.f64)
-            nrm = ti.sqrt(ex * ex + ey * ey + 1.0)
-            nx = ex / nrm
-            ny = ey / nrm
-            nz = 1.0 / nrm
-            # the ball as tpath.gouge.lift_gouges places it: centre = cc + R n, raised by tol
-            cx = xs[j] + radius * nx
-            cy = ys[i] + radius * ny
-            start = (ti.cast(z[i, j], ti.f64) + radius * nz) + tol
-            v = _drop_one(cx, cy, start, nx, ny, nz, zt, zt16, h, w, block_max, quarter_max, super_max, qplane,
-                          bplane, splane, block, x0, y0, res, radius, xs, ys, lanes)
-            if v[1] < 0.0:
-                hit = 1
-        out[i, j] = ti.cast(hit, ti.u8)
+    for gi, gj in ti.ndrange((h + GROUP - 1) // GROUP, (w + GROUP - 1) // GROUP):
+        sx = ti.f64(0.0)
+        sy = ti.f64(0.0)
+        sz = ti.f64(0.0)
+        nb = 0
+        for t in range(GROUP * GROUP):
+            i = gi * GROUP + t // GROUP
+            j = gj * GROUP + t % GROUP
+            if i < h and j < w:
+                if mask[i, j] != 0:
+                    b = _tangent_ball(z, gx, gy, i, j, tol, radius, xs, ys)
+                    sx += b[3]
+                    sy += b[4]
+                    sz += b[5]
+                    nb += 1
+        lst = ti.Vector([0] * CAP, ti.i32)
+        cnt = 0
+        if nb > 0:
+            gn = _group_normal(sx, sy, sz)
+            box = ti.Vector([1.0e300, -1.0e300, 1.0e300, -1.0e300], ti.f64)
+            top = ti.f64(1.0e300)
+            qmin = ti.f64(1.0e300)
+            bad = 0
+            for t in range(GROUP * GROUP):
+                i = gi * GROUP + t // GROUP
+                j = gj * GROUP + t % GROUP
+                if i < h and j < w:
+                    if mask[i, j] != 0:
+                        b = _tangent_ball(z, gx, gy, i, j, tol, radius, xs, ys)
+                        box = ti.Vector([ti.min(box[0], b[0]), ti.max(box[1], b[0]), ti.min(box[2], b[1]),
+                                         ti.max(box[3], b[1])], ti.f64)
+                        top = ti.min(top, b[2])
+                        if gn[3] != 0.0:
+                            qmin = ti.min(qmin, b[2] - (-gn[0] / gn[2]) * b[0] - (-gn[1] / gn[2]) * b[1])
+                        bad = ti.max(bad, _not_finite(b))
+            gp = _group_plane(gn, qmin, box, radius)
+            cnt = CAP + 1  # a ball with no finite place: each ball over all tiles, as alone
+            if bad == 0:
+                cnt = _candidates(box, top, gp, lst, h, w, block_max, quarter_max, super_max, qplane, bplane, splane,
+                                  block, x0, y0, res, radius, xs, ys)
+        for t in range(GROUP * GROUP):
+            i = gi * GROUP + t // GROUP
+            j = gj * GROUP + t % GROUP
+            if i < h and j < w:
+                hit = 0
+                if mask[i, j] != 0:
+                    if cnt == 0:
+                        hit = 1  # no quarter can lift any ball of the group
+                    else:
+                        b = _tangent_ball(z, gx, gy, i, j, tol, radius, xs, ys)
+                        v = ti.Vector([0.0, -1.0, -1.0], ti.f64)
+                        if cnt <= CAP:
+                            v = _drop_listed(b[0], b[1], b[2], b[3], b[4], b[5], lst, cnt, zt, zt16, h, w,
+                                             quarter_max, qplane, block, radius, xs, ys, lanes)
+                        else:
+                            v = _drop_one(b[0], b[1], b[2], b[3], b[4], b[5], zt, zt16, h, w, block_max, quarter_max,
+                                          super_max, qplane, bplane, splane, block, x0, y0, res, radius, xs, ys, lanes)
+                        if v[1] < 0.0:
+                            hit = 1
+                out[i, j] = ti.cast(hit, ti.u8)
+
+
+@ti.func
+def _tangent_ball(z: ti.template(), gx: ti.template(), gy: ti.template(), i: ti.i32, j: ti.i32, tol: ti.f64,
+                  radius: ti.f64, xs: ti.template(), ys: ti.template()):
+    """The ball tangent at pixel (i, j) (``tangent_touch``): (cx, cy, start, nx, ny, nz) as a float64 6-vector,
+    placed as tpath.gouge.lift_gouges places it (centre = cc + R n, raised by tol), n from the gradient."""
+    ex = -ti.cast(gx[i, j], ti.f64)
+    ey = -ti.cast(gy[i, j], ti.f64)
+    nrm = ti.sqrt(ex * ex + ey * ey + 1.0)
+    nx = ex / nrm
+    ny = ey / nrm
+    nz = 1.0 / nrm
+    cx = xs[j] + radius * nx
+    cy = ys[i] + radius * ny
+    start = (ti.cast(z[i, j], ti.f64) + radius * nz) + tol
+    return ti.Vector([cx, cy, start, nx, ny, nz], ti.f64)
 
 
 @ti.kernel

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -162,6 +163,37 @@ def test_touched_kernel_equals_lifting_every_tangent_ball():
     want[iy, ix] = ~np.any(cc2 != cc, axis=1)
     assert 0 < k < iy.size  # both kinds: balls that touch and balls raised off a valley's far side
     assert np.array_equal(got, want)
+
+
+@pytest.mark.parametrize("amp", [0.02, 0.4])
+def test_touched_groups_equal_lifting_each_tangent_ball_on_rough_ground(amp):
+    # the kernel drops a group of neighbouring pixels' balls over one list of candidate quarters (and each ball
+    # over all tiles where the list overflows, on rough ground): the same pixels as lifting every tangent ball
+    # alone, among any subset of the mask
+    from tpath.gouge import lift_gouges
+    from tpath.inclination import differentials
+    from tpath.reach import touched
+
+    rng = np.random.default_rng(7)
+    bumps = rng.normal(size=(64, 64))
+    zm, X, Y = grid_zmap(lambda X, Y: 0.3 * np.sin(0.9 * X) + amp * bumps[(7 * Y).astype(int) % 64, (7 * X).astype(int) % 64],
+                         xlim=(0, 9), ylim=(0, 7), resolution=7.0,
+                         mask_fn=lambda X, Y: (X - 4.5) ** 2 + 2 * (Y - 3.5) ** 2 < 16)
+    d = differentials(zm.z, zm.mask, resolution=zm.resolution)
+    where = rng.random(zm.mask.shape) < 0.7
+    got = touched(zm, (d.gx, d.gy), radius_mm=0.8, tol_mm=1e-3, where=where)
+    sel = zm.mask & where & np.isfinite(d.gx) & np.isfinite(d.gy)
+    iy, ix = np.nonzero(sel)
+    x, y = zm.xy_of(iy, ix)
+    gx, gy = d.gx[iy, ix].astype(np.float64), d.gy[iy, ix].astype(np.float64)
+    cc = np.stack([x, y, zm.z[iy, ix].astype(np.float64)], 1)
+    n = np.stack([-gx, -gy, np.ones_like(gx)], 1)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    cc2, _, k = lift_gouges(zm, cc, n, np.ones(iy.size, bool), radius_mm=0.8, tol_mm=1e-3)
+    want = np.zeros_like(zm.mask)
+    want[iy, ix] = ~np.any(cc2 != cc, axis=1)
+    assert 0 < k < iy.size and not got[~(zm.mask & where)].any()
+    assert np.array_equal(got[sel], want[sel])
 
 
 def test_reach_surface_at_some_pixels_is_the_full_one_there():
