@@ -33,11 +33,12 @@ around the contact.
 
 Groups. ``tangent_touch`` drops the balls of GROUP x GROUP neighbouring
 pixels in one thread, ``chord_drop`` those of CHUNK consecutive samples of
-a move: their centres lie in a small box and their tangent planes nearly
-agree. The group walks the tiles once (``_candidates``) with tests that
-hold for all its balls at once (the box's distance to a tile, the lowest
-start, and one plane below every ball's tangent plane for the normal the
-group shares) and keeps the quarters that may lift one of them; each ball
+a move, ``drop`` DROP_GROUP consecutive balls (a path's neighbours): their
+centres lie in a small box and their tangent planes nearly agree. The
+group walks the tiles once (``_candidates``) with tests that hold for all
+its balls at once (the box's distance to a tile, the lowest start, and one
+plane below every ball's tangent plane for the normal the group shares)
+and keeps the quarters that may lift one of them; each ball
 then runs its own tests over those quarters alone (``_drop_listed``). A
 tile the group drops is one every ball's own test would drop, so each ball
 gets the same bits; a group with more than CAP quarters (rough ground) or
@@ -56,6 +57,7 @@ SUPER = 4  # blocks per side of a super block
 MIN_HINT_NZ = 0.05  # a hint normal flatter than this (or NaN) gives no tangent plane
 GROUP = 4  # tangent_touch: pixels per side of the group of balls one thread drops
 CHUNK = 16  # chord_drop: consecutive samples of a move dropped as one group
+DROP_GROUP = 4  # drop: consecutive balls (neighbours along a path) dropped as one group
 CAP = 32  # quarters a group's candidate list holds (a group with more drops each ball over all tiles)
 
 
@@ -416,13 +418,48 @@ def _drop(xyz: ti.template(), hint: ti.template(), zt: ti.template(), zt16: ti.t
     """The body of ``drop``: with ``lanes``, each quarter's tile (block 8: 4 x 4, one
     16-vector of ``zt16``) is tested in lanes before its pixels are."""
     fill_centres(xs, ys, x0, y0, res)
-    for i in range(xyz.shape[0]):
-        v = _drop_one(xyz[i, 0], xyz[i, 1], xyz[i, 2], hint[i, 0], hint[i, 1], hint[i, 2], zt, zt16, h, w,
-                      block_max, quarter_max, super_max, qplane, bplane, splane, block, x0, y0, res, radius, xs, ys,
-                      lanes)
-        z_out[i] = v[0]
-        pixel_out[i, 0] = ti.cast(v[1], ti.i32)
-        pixel_out[i, 1] = ti.cast(v[2], ti.i32)
+    nball = xyz.shape[0]
+    for g in range((nball + DROP_GROUP - 1) // DROP_GROUP):  # consecutive balls (a path's neighbours) a group
+        i0 = g * DROP_GROUP
+        i1 = ti.min(nball, i0 + DROP_GROUP)
+        sx = ti.f64(0.0)
+        sy = ti.f64(0.0)
+        sz = ti.f64(0.0)
+        for i in range(i0, i1):
+            sx += hint[i, 0]
+            sy += hint[i, 1]
+            sz += hint[i, 2]
+        gn = _group_normal(sx, sy, sz)
+        box = ti.Vector([1.0e300, -1.0e300, 1.0e300, -1.0e300], ti.f64)
+        top = ti.f64(1.0e300)
+        qmin = ti.f64(1.0e300)
+        bad = 0
+        for i in range(i0, i1):
+            b = ti.Vector([xyz[i, 0], xyz[i, 1], xyz[i, 2]], ti.f64)
+            box = ti.Vector([ti.min(box[0], b[0]), ti.max(box[1], b[0]), ti.min(box[2], b[1]),
+                             ti.max(box[3], b[1])], ti.f64)
+            top = ti.min(top, b[2])
+            if gn[3] != 0.0:
+                qmin = ti.min(qmin, b[2] - (-gn[0] / gn[2]) * b[0] - (-gn[1] / gn[2]) * b[1])
+            bad = ti.max(bad, _not_finite(b))
+        gp = _group_plane(gn, qmin, box, radius)
+        lst = ti.Vector([0] * CAP, ti.i32)
+        cnt = CAP + 1  # a ball with no finite place: each ball over all tiles, as alone
+        if bad == 0:
+            cnt = _candidates(box, top, gp, lst, h, w, block_max, quarter_max, super_max, qplane, bplane, splane,
+                              block, x0, y0, res, radius, xs, ys)
+        for i in range(i0, i1):
+            v = ti.Vector([0.0, -1.0, -1.0], ti.f64)
+            if cnt <= CAP:
+                v = _drop_listed(xyz[i, 0], xyz[i, 1], xyz[i, 2], hint[i, 0], hint[i, 1], hint[i, 2], lst, cnt, zt,
+                                 zt16, h, w, quarter_max, qplane, block, radius, xs, ys, lanes)
+            else:
+                v = _drop_one(xyz[i, 0], xyz[i, 1], xyz[i, 2], hint[i, 0], hint[i, 1], hint[i, 2], zt, zt16, h, w,
+                              block_max, quarter_max, super_max, qplane, bplane, splane, block, x0, y0, res, radius,
+                              xs, ys, lanes)
+            z_out[i] = v[0]
+            pixel_out[i, 0] = ti.cast(v[1], ti.i32)
+            pixel_out[i, 1] = ti.cast(v[2], ti.i32)
 
 
 @ti.func

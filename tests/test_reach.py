@@ -176,8 +176,8 @@ def test_touched_groups_equal_lifting_each_tangent_ball_on_rough_ground(amp):
 
     rng = np.random.default_rng(7)
     bumps = rng.normal(size=(64, 64))
-    zm, X, Y = grid_zmap(lambda X, Y: 0.3 * np.sin(0.9 * X) + amp * bumps[(7 * Y).astype(int) % 64, (7 * X).astype(int) % 64],
-                         xlim=(0, 9), ylim=(0, 7), resolution=7.0,
+    rough = lambda X, Y: 0.3 * np.sin(0.9 * X) + amp * bumps[(7 * Y).astype(int) % 64, (7 * X).astype(int) % 64]  # noqa: E731
+    zm, X, Y = grid_zmap(rough, xlim=(0, 9), ylim=(0, 7), resolution=7.0,
                          mask_fn=lambda X, Y: (X - 4.5) ** 2 + 2 * (Y - 3.5) ** 2 < 16)
     d = differentials(zm.z, zm.mask, resolution=zm.resolution)
     where = rng.random(zm.mask.shape) < 0.7
