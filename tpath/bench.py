@@ -19,8 +19,9 @@ contours      ``tpath.contours.extract_levels``, all levels in  ``skimage.measur
               one pass                                          find_contours``, per level
 evaluation    the exact ball sweep (``tpath.verify.check``) of  the sampled-ball sweep (the
               the region path and both iso-planar paths; each   previous self), the numpy
-              benchmark built and checked; the default plan     twin on a window; the
-                                                                region path alone
+              benchmark built and checked; the default plan;    twin on a window; the
+              the drop-cutter's ball groups (tangent balls,     region path alone; the same
+              chord samples)                                    balls through lift_gouges
 plan          ``tpath.plan`` of a paper-sized part; a fresh     the paper's 15 s (MATLAB)
               ``tpath plan`` process; peak memory at 4096^2
 catalogue     ``tpath.batch.run_catalogue`` in parts per hour   the paper's 15 s per part
@@ -645,6 +646,7 @@ def bench_evaluation(*, repeats: int) -> list[Row]:
                                "gouge_mm": va.max_gouge_mm, "gouge_balls_mm": vb.max_gouge_mm,
                                "n_balls_sampled": vb.n_balls}))
     rows += _loop_sweep_rows(s, cfg, zm, diffs, ref, repeats=repeats)
+    rows += _drop_group_rows(zm, diffs, ref, cfg, repeats=repeats)
     step_all = float(np.min(ref.regions["step_mm"])) if len(ref.regions) else step
     for direction in ("x", "y"):
         def build(method, direction=direction):
@@ -670,6 +672,73 @@ def bench_evaluation(*, repeats: int) -> list[Row]:
                     exact=f"{times_ratio:.2f}x the region path alone ({r.median_s * 1e3:.0f} ms, same run)",
                     extra={"region_only_s": r.median_s, "ratio_to_region": times_ratio,
                            "stage_seconds_warm": stages_warm}))
+    return rows
+
+
+def _drop_group_rows(zm, diffs, ref, cfg, *, repeats: int) -> list[Row]:
+    """The drop-cutter's ball groups (``kernels.dropcutter``: a thread drops 4 x 4 pixels' tangent balls, or 16
+    samples of a move, over one candidate list) against dropping the same balls one by one through
+    ``tpath.gouge.lift_gouges``: the tangent balls of the whole mask (``tpath.reach.touched``) and the chord
+    check of the default plan's region path (``chord_drop``, samples 0.5 px apart), with the same answers.
+    (``drop`` itself groups 4 consecutive balls, a path's neighbours; here the pixels of a row.)"""
+    from .arrays import run_offsets
+    from .gouge import launch_drop, lift_gouges
+    from .reach import touched
+    from .toolpath import CUT, LINK
+
+    rows: list[Row] = []
+    R = cfg.tool.radius_mm
+    tol = 1.0 / (zm.resolution ** 2 * R)
+    iy, ix = np.nonzero(zm.mask)
+    x, y = zm.xy_of(iy, ix)
+    cc = np.stack([x, y, zm.z[iy, ix].astype(np.float64)], 1)
+    n = np.stack([-diffs.gx[iy, ix].astype(np.float64), -diffs.gy[iy, ix].astype(np.float64), np.ones(iy.size)], 1)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    ok = np.all(np.isfinite(n), axis=1)
+
+    def alone():
+        cc2, _, _ = lift_gouges(zm, cc[ok], n[ok], np.ones(int(ok.sum()), bool), radius_mm=R, tol_mm=tol)
+        out = np.zeros(zm.mask.shape, bool)
+        out[iy[ok], ix[ok]] = ~np.any(cc2 != cc[ok], axis=1)
+        return out
+
+    a, b = paired(lambda: touched(zm, (diffs.gx, diffs.gy), radius_mm=R, tol_mm=tol), alone, repeats=repeats)
+    same = bool(np.array_equal(a.result[iy[ok], ix[ok]], b.result[iy[ok], ix[ok]]))
+    rows.append(Row("verify", f"tangent balls of the whole mask ({iy.size:,} px), 4 x 4 pixels a group",
+                    a.median_s, "the same balls through lift_gouges (drop kernel)", b.median_s, _ratio(b.median_s, a.median_s),
+                    target="the same pixels", met=same, compile_s=a.compile_s,
+                    exact=f"{int(a.result.sum()):,} pixels touched, {'the same' if same else 'NOT the same'}"))
+    tp = ref.toolpath
+    center = tp.cc + R * tp.normal
+    seg = np.flatnonzero((tp.move[1:] == CUT) | (tp.move[1:] == LINK)) + 1
+    pa, pd = np.ascontiguousarray(center[seg - 1]), np.ascontiguousarray(center[seg] - center[seg - 1])
+    ns = np.maximum(np.ceil(np.linalg.norm(pd, axis=1) * zm.resolution / 0.5).astype(np.int64) - 1, 0)
+    na, nb = np.ascontiguousarray(tp.normal[seg - 1]), np.ascontiguousarray(tp.normal[seg])
+    ctol = 0.5 * cfg.planner.gouge_tolerance_mm
+
+    def grouped():
+        o, p = np.empty((seg.size, 3)), np.empty((seg.size, 2), np.int32)
+        launch_drop("chord_drop", zm, (pa, pd, na, nb, ns, float(ctol)), R, (o, p))
+        return o[:, 0]
+
+    def samples():
+        owner = np.repeat(np.arange(seg.size), ns)
+        t = (run_offsets(ns) + 1) / (ns[owner] + 1.0)
+        c = pa[owner] + t[:, None] * pd[owner]
+        h = na[owner] + t[:, None] * (nb[owner] - na[owner])
+        up = np.tile([0.0, 0.0, 1.0], (c.shape[0], 1))
+        cc2, nrm, _ = lift_gouges(zm, c - R * up, up, np.ones(c.shape[0], bool), radius_mm=R, tol_mm=ctol, hint=h)
+        depth = np.where(np.any(cc2 != c - R * up, axis=1), (cc2[:, 2] + R * nrm[:, 2]) - c[:, 2], -1.0)
+        out = np.full(seg.size, -1.0)
+        np.maximum.at(out, owner, depth)
+        return out
+
+    a, b = paired(grouped, samples, repeats=repeats)
+    same = bool(np.array_equal(a.result, b.result))
+    rows.append(Row("verify", f"chord check, region path ({seg.size:,} moves, {int(ns.sum()):,} samples), "
+                    "16 samples a group", a.median_s, "the same balls through lift_gouges (drop kernel)", b.median_s,
+                    _ratio(b.median_s, a.median_s), target="the same depths", met=same, compile_s=a.compile_s,
+                    exact=f"{int((a.result > ctol).sum()):,} moves over tol, {'the same' if same else 'NOT the same'}"))
     return rows
 
 
