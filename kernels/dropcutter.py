@@ -38,12 +38,14 @@ centres lie in a small box and their tangent planes nearly agree. The
 group walks the tiles once (``_candidates``) with tests that hold for all
 its balls at once (the box's distance to a tile, the lowest start, and one
 plane below every ball's tangent plane for the normal the group shares)
-and keeps the quarters that may lift one of them; each ball
+and keeps the quarters that may lift one of them (for the tangent balls
+and the chord samples, which mostly stay clear, a quarter near the contact
+also goes when each of its pixels lies below the group's bound); each ball
 then runs its own tests over those quarters alone (``_drop_listed``). A
 tile the group drops is one every ball's own test would drop, so each ball
 gets the same bits; a group with more than CAP quarters (rough ground) or
-a ball with no finite place drops each ball over all tiles. A tangent
-group with no quarter left is touched at every pixel without a ball drop.
+a ball with no finite place drops each ball over all tiles. A tangent or
+chord group with no quarter left needs no ball drop: none is lifted.
 float64 arithmetic; checked on x64 (CPU).
 """
 
@@ -292,8 +294,8 @@ def _box_plane_clear(plane: ti.template(), pi: ti.i32, pj: ti.i32, a0: ti.i32, b
 
 @ti.func
 def _group_normal(sx: ti.f64, sy: ti.f64, sz: ti.f64):
-    """The unit normal a group's plane test uses, from the sum (sx, sy, sz) of its balls' hints: (nx, ny, nz,
-    use), use 0 when the sum is no usable normal (n_z below MIN_HINT_NZ, or none)."""
+    """The unit normal a group's plane test uses, from the sum (sx, sy, sz) of its balls' hints (or one ball's):
+    (nx, ny, nz, use), use 0 when the sum is no usable normal (n_z below MIN_HINT_NZ, or none)."""
     ln_ = ti.sqrt(sx * sx + sy * sy + sz * sz)
     out = ti.Vector([0.0, 0.0, 1.0, 0.0], ti.f64)
     if ln_ > 1.0e-12:
@@ -329,14 +331,40 @@ def _not_finite(b) -> ti.i32:
 
 
 @ti.func
-def _candidates(box, top: ti.f64, gp, lst: ti.template(), h: ti.i32, w: ti.i32, block_max: ti.template(),
-                quarter_max: ti.template(), super_max: ti.template(), qplane: ti.template(), bplane: ti.template(),
-                splane: ti.template(), block: ti.i32, x0: ti.f64, y0: ti.f64, res: ti.f64, radius: ti.f64,
-                xs: ti.template(), ys: ti.template()) -> ti.i32:
+def _box_pixels_clear(zt: ti.template(), qa: ti.i32, qb: ti.i32, a0: ti.i32, b0: ti.i32, half: ti.i32, h: ti.i32,
+                      w: ti.i32, xs: ti.template(), ys: ti.template(), box, gp, inv2r: ti.f64) -> ti.i32:
+    """1 when every surface pixel of quarter (qa, qb) lies below the group's bound, the plane
+    q + gx x + gy y (``_box_plane_clear``) plus its distance to the moved box of centres squared over 2R, by
+    more than the rounding margin: no ball of the group can reach it."""
+    out = 1
+    for ta in range(half):
+        a = a0 + ta
+        if a < h:
+            py = ys[a]
+            dy = ti.max(0.0, ti.max((box[2] + gp[5]) - py, py - (box[3] + gp[5])))
+            for tb in range(half):
+                b = b0 + tb
+                if b < w:
+                    zp = ti.cast(zt[qa, qb, ta * half + tb], ti.f64)
+                    if zp > -1.0e30:
+                        px = xs[b]
+                        dx = ti.max(0.0, ti.max((box[0] + gp[4]) - px, px - (box[1] + gp[4])))
+                        if not (zp + gp[6] < gp[1] + gp[2] * px + gp[3] * py + (dx * dx + dy * dy) * inv2r):
+                            out = 0
+    return out
+
+
+@ti.func
+def _candidates(box, top: ti.f64, gp, lst: ti.template(), zt: ti.template(), h: ti.i32, w: ti.i32,
+                block_max: ti.template(), quarter_max: ti.template(), super_max: ti.template(), qplane: ti.template(),
+                bplane: ti.template(), splane: ti.template(), block: ti.i32, x0: ti.f64, y0: ti.f64, res: ti.f64,
+                radius: ti.f64, xs: ti.template(), ys: ti.template(), pixels: ti.template()) -> ti.i32:
     """The quarters that may lift some ball of a group (centres in ``box``, starts at or above ``top``, the
     group's plane ``gp``): walked as ``_drop_one`` walks a ball's tiles, by super blocks, blocks and quarters,
     with the group's tests (``_box_may_reach``, ``_box_plane_clear``), which drop a tile only where every
-    ball's own tests would. lst[k] = qa * QW + qb for the first CAP of them; returns how many there are."""
+    ball's own tests would; with ``pixels`` (balls that mostly stay clear) a quarter also goes when each of its
+    pixels is clear of the group's bound (``_box_pixels_clear``). lst[k] = qa * QW + qb for the first CAP of
+    them; returns how many there are."""
     bh = block_max.shape[0]
     bw = block_max.shape[1]
     qw = quarter_max.shape[1]
@@ -380,6 +408,11 @@ def _candidates(box, top: ti.f64, gp, lst: ti.template(), h: ti.i32, w: ti.i32, 
                                     if use:
                                         if _box_plane_clear(qplane, qa, qb, a0_, b0_, half, xs, ys, box, gp, inv2r):
                                             keep = 0
+                                        if ti.static(pixels):
+                                            if keep != 0:
+                                                if _box_pixels_clear(zt, qa, qb, a0_, b0_, half, h, w, xs, ys, box,
+                                                                     gp, inv2r):
+                                                    keep = 0
                                     if keep != 0:
                                         if cnt < CAP:
                                             lst[cnt] = qa * qw + qb
@@ -446,8 +479,8 @@ def _drop(xyz: ti.template(), hint: ti.template(), zt: ti.template(), zt16: ti.t
         lst = ti.Vector([0] * CAP, ti.i32)
         cnt = CAP + 1  # a ball with no finite place: each ball over all tiles, as alone
         if bad == 0:
-            cnt = _candidates(box, top, gp, lst, h, w, block_max, quarter_max, super_max, qplane, bplane, splane,
-                              block, x0, y0, res, radius, xs, ys)
+            cnt = _candidates(box, top, gp, lst, zt, h, w, block_max, quarter_max, super_max, qplane, bplane,
+                              splane, block, x0, y0, res, radius, xs, ys, False)
         for i in range(i0, i1):
             v = ti.Vector([0.0, -1.0, -1.0], ti.f64)
             if cnt <= CAP:
@@ -507,15 +540,8 @@ def _chords(a: ti.template(), d: ti.template(), na: ti.template(), nb: ti.templa
         for c0 in range((n + CHUNK - 1) // CHUNK):  # CHUNK samples at a time share one candidate list
             s0 = c0 * CHUNK
             s1 = ti.min(n, s0 + CHUNK)
-            sx = ti.f64(0.0)
-            sy = ti.f64(0.0)
-            sz = ti.f64(0.0)
-            for s in range(s0, s1):
-                b = _chord_ball(a, d, na, nb, m, s, n, tol, radius)
-                sx += b[3]
-                sy += b[4]
-                sz += b[5]
-            gn = _group_normal(sx, sy, sz)
+            mid = _chord_ball(a, d, na, nb, m, (s0 + s1) // 2, n, tol, radius)
+            gn = _group_normal(mid[3], mid[4], mid[5])  # the middle sample's hint
             box = ti.Vector([1.0e300, -1.0e300, 1.0e300, -1.0e300], ti.f64)
             top = ti.f64(1.0e300)
             qmin = ti.f64(1.0e300)
@@ -531,9 +557,12 @@ def _chords(a: ti.template(), d: ti.template(), na: ti.template(), nb: ti.templa
             gp = _group_plane(gn, qmin, box, radius)
             cnt = CAP + 1  # a ball with no finite place: each ball over all tiles, as alone
             if bad == 0:
-                cnt = _candidates(box, top, gp, lst, h, w, block_max, quarter_max, super_max, qplane, bplane, splane,
-                                  block, x0, y0, res, radius, xs, ys)
-            for s in range(s0, s1):
+                cnt = _candidates(box, top, gp, lst, zt, h, w, block_max, quarter_max, super_max, qplane, bplane,
+                                  splane, block, x0, y0, res, radius, xs, ys, True)
+            s_end = s1
+            if cnt == 0:
+                s_end = s0  # no quarter left: no sample of the group is lifted
+            for s in range(s0, s_end):
                 b = _chord_ball(a, d, na, nb, m, s, n, tol, radius)
                 cx = b[0]
                 cy = b[1]
@@ -807,8 +836,8 @@ def _tangent(z: ti.template(), gx: ti.template(), gy: ti.template(), mask: ti.te
             gp = _group_plane(gn, qmin, box, radius)
             cnt = CAP + 1  # a ball with no finite place: each ball over all tiles, as alone
             if bad == 0:
-                cnt = _candidates(box, top, gp, lst, h, w, block_max, quarter_max, super_max, qplane, bplane, splane,
-                                  block, x0, y0, res, radius, xs, ys)
+                cnt = _candidates(box, top, gp, lst, zt, h, w, block_max, quarter_max, super_max, qplane, bplane,
+                                  splane, block, x0, y0, res, radius, xs, ys, True)
         for t in range(GROUP * GROUP):
             i = gi * GROUP + t // GROUP
             j = gj * GROUP + t % GROUP
