@@ -1,4 +1,4 @@
-"""Drop-cutter for a ball end on the Z-map: one thread per tool position.
+"""Drop-cutter for a ball end on the Z-map: a thread per tool position or per group of neighbouring ones.
 
 For each ball centre (x, y, z) the kernel finds the lowest centre height at
 which the ball touches but does not enter the Z-map, when that is above the

@@ -88,7 +88,7 @@ def touched(zm, gradient_xy: tuple[np.ndarray, np.ndarray], *, radius_mm: float,
     given; False elsewhere).
 
     The ball tangent at a pixel's surface point (centre p + R n, n from the
-    gradient) is dropped onto the Z-map by the drop-cutter, one pixel a thread
+    gradient) is dropped onto the Z-map by the drop-cutter, 4 x 4 pixels a thread
     (``kernels.dropcutter.tangent_touch``, which places each ball as
     ``tpath.gouge.lift_gouges`` would); where it is raised by at most ``tol_mm``,
     the reachable surface lies within ``tol_mm`` of z there (a ball that
