@@ -1109,3 +1109,192 @@ def thin_runs_reference(
             keep[s + e] = True
             a = e
     return keep
+
+
+# -- kernels/isoplanar.py (tpath/isoplanar.py) ---------------------------------
+def isoplanar_row_limits_reference(z, mask, g_feed, g_cross, *, resolution: float, scale_mm: float | None = None):
+    """Twin of ``tpath.isoplanar.row_limits`` with whole-image numpy arrays, on the frame itself (rows across
+    the passes: pass the images' transpose for Y passes). Returns a ``tpath.isoplanar.RowLimits``."""
+    from .isoplanar import RowLimits, cross_curvature
+
+    z = np.asarray(z, dtype=np.float64)
+    m = np.asarray(mask, dtype=bool)
+    gf = np.asarray(g_feed, dtype=np.float64)
+    gc = np.asarray(g_cross, dtype=np.float64)
+    ok = m & np.isfinite(z) & np.isfinite(gf) & np.isfinite(gc)
+    gc = np.where(ok, gc, np.nan)
+    with np.errstate(invalid="ignore"):
+        c = 1.0 / np.sqrt(1.0 + gc * gc)
+    has = ok.any(axis=1)
+    row_cos = np.where(has, np.fmin.reduce(np.where(ok, c, np.inf), axis=1), 1.0)
+    k_row = None
+    if scale_mm is not None:
+        kappa = cross_curvature(gc, ok, resolution=resolution, scale_mm=scale_mm)
+        k_row = np.where(ok, kappa, 0.0).max(axis=1) if ok.size else np.zeros(z.shape[0])
+    z_max = float(np.max(z[m])) if m.any() else -math.inf
+    return RowLimits(row_cos=row_cos, k_row=k_row, rows_masked=m.any(axis=1), rows_sampled=has, z_max=z_max)
+
+
+def isoplanar_sample_reference(z, mask, g_feed, g_cross, i0, f, *, ok=None):
+    """Twin of ``tpath.isoplanar.sample_passes`` pass by pass on the frame itself (as
+    :func:`isoplanar_row_limits_reference`): (valid (P, Wf) bool, z, g_feed, g_cross (P, Wf) float64).
+    ok : the frame's (H, W) bool samples (mask, finite height and slopes) when already known."""
+    z = np.asarray(z, dtype=np.float64)
+    gf = np.asarray(g_feed, dtype=np.float64)
+    gc = np.asarray(g_cross, dtype=np.float64)
+    if ok is None:
+        ok = np.asarray(mask, dtype=bool) & np.isfinite(z) & np.isfinite(gf) & np.isfinite(gc)
+    p, wf = len(i0), z.shape[1]
+    valid = np.zeros((p, wf), dtype=bool)
+    out = [np.full((p, wf), np.nan) for _ in range(3)]
+    for k, (r, w) in enumerate(zip(np.asarray(i0).tolist(), np.asarray(f, dtype=np.float64).tolist())):
+        if r < 0:
+            continue
+        if w == 0.0:
+            valid[k] = ok[r]
+            rows, weights = [(z[r], gf[r], gc[r])], [1.0]
+        else:
+            valid[k] = ok[r] & ok[r + 1]
+            rows, weights = [(z[r], gf[r], gc[r]), (z[r + 1], gf[r + 1], gc[r + 1])], [1.0 - w, w]
+        for q in range(3):
+            acc = np.zeros(wf)
+            for wt, row in zip(weights, rows):
+                acc += wt * np.where(valid[k], row[q], 0.0)
+            out[q][k] = np.where(valid[k], acc, np.nan)
+    return valid, out[0], out[1], out[2]
+
+
+class _IsoplanarFrameReference:
+    """``tpath.isoplanar._Frame`` with numpy images (the frame's transposed views for Y passes)."""
+
+    def __init__(self, zm, diffs, direction: str):
+        from .isoplanar import _Frame
+
+        frame = _Frame(zm, diffs, direction)
+        self.__dict__.update(frame.__dict__)
+        z, m, gf, gc = frame.images
+        t = (lambda a: a.T) if frame.transposed else (lambda a: a)  # noqa: E731
+        self.fz, self.fm, self.fgf, self.fgc = (t(np.asarray(a, dtype=np.float64)) for a in (z, m.view(bool), gf, gc))
+        self.ok = self.fm.astype(bool) & np.isfinite(self.fz) & np.isfinite(self.fgf) & np.isfinite(self.fgc)
+        self._frame = frame
+
+    def set_limits(self, ds: float, *, radius_mm=None, scallop_mm=None) -> None:
+        from .eikonal import local_steps
+
+        curv = radius_mm is not None and scallop_mm is not None
+        lim = isoplanar_row_limits_reference(self.fz, self.fm, self.fgf, self.fgc, resolution=self.res,
+                                             scale_mm=radius_mm if curv else None)
+        self.row_cos, self.rows_masked, self.z_max = lim.row_cos, lim.rows_masked, lim.z_max
+        if curv:
+            w = local_steps(lim.k_row, radius_mm=radius_mm, scallop_mm=scallop_mm).astype(np.float64)
+            self.row_step = np.minimum(1.0, w / ds)
+
+    def px(self, v: float) -> float:
+        return self._frame.px(v)
+
+    def to_xyz(self, *a):
+        return self._frame.to_xyz(*a)
+
+
+def _isoplanar_link_reference(zm, cc_a, n_a, ax_a, cc_b, n_b, ax_b, radius: float):
+    """One feed link of ``tpath.isoplanar.links`` on its own."""
+    unit = lambda a: a / np.linalg.norm(a, axis=-1, keepdims=True)  # noqa: E731
+    ca, cb = cc_a + radius * n_a, cc_b + radius * n_b
+    planar = float(np.hypot(*(cb[:2] - ca[:2])))
+    m = int(math.ceil(planar * zm.resolution * 4)) - 1
+    if m <= 0:
+        return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3))
+    t = (np.arange(1, m + 1) / (m + 1))[:, None]
+    centre = (1.0 - t) * ca + t * cb
+    n = unit((1.0 - t) * n_a + t * n_b)
+    ax = unit((1.0 - t) * ax_a + t * ax_b)
+    return centre - radius * n, n, ax
+
+
+def isoplanar_reference(zm, diffs, config, *, direction: str, step_mm: float | None = None):
+    """Twin of ``tpath.isoplanar.isoplanar``: whole-image numpy limits, then pass by pass (sample, split into
+    runs, link, emit) as a Python loop; the same tail (``tpath.isoplanar.finish``)."""
+    from .isoplanar import LINK_SAMPLES_PER_PX, contacts, finish, pass_positions
+    from .toolpath import CURVE_DTYPE, CUT, LINK, RAPID
+
+    assert LINK_SAMPLES_PER_PX == 4
+    frame = _IsoplanarFrameReference(zm, diffs, direction)
+    radius = float(config.tool.radius_mm)
+    ds = float(config.tool.step_mm if step_mm is None else step_mm)
+    if config.tool.step_formula == "curvature":
+        frame.set_limits(ds, radius_mm=radius, scallop_mm=config.tool.scallop_mm)
+    else:
+        frame.set_limits(ds)
+    lam = math.radians(config.evaluation.lead_angle_deg)
+    max_link = 2.0 * ds if config.planner.max_link_mm is None else float(config.planner.max_link_mm)
+    mask = np.asarray(zm.mask, dtype=bool)
+    z_clear = float(np.max(np.asarray(zm.z, dtype=np.float64)[mask])) + config.planner.clearance_mm + radius
+
+    runs_of = []  # (pass index, level_px, v, sign, u, z, g_feed, g_cross) of every run, in path order
+    n_pass = 0
+    for v in pass_positions(frame, ds):
+        rf = frame._frame._rows(v)
+        i0, f = (-1, 0.0) if rf is None else rf
+        valid, z, gf, gc = (a[0] for a in isoplanar_sample_reference(frame.fz, frame.fm, frame.fgf, frame.fgc,
+                                                                      [i0], [f], ok=frame.ok))
+        d = np.diff(np.concatenate([[0], valid.astype(np.int8), [0]]))
+        runs = [(a, b) for a, b in zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist()) if b - a >= 2]
+        if not runs:
+            continue
+        sign = 1.0 if n_pass % 2 == 0 else -1.0
+        if sign < 0:
+            runs = runs[::-1]
+        for a, b in runs:
+            sl = slice(a, b) if sign > 0 else slice(b - 1, (a - 1) if a > 0 else None, -1)
+            runs_of.append((n_pass, frame.px(v), v, sign, frame.u[sl], z[sl], gf[sl], gc[sl]))
+        n_pass += 1
+    counts = [r[4].shape[0] for r in runs_of]
+    cat = lambda i: np.concatenate([r[i] for r in runs_of])  # noqa: E731
+    cc_all, n_all, ax_all = contacts(frame._frame, cat(4), [r[2] for r in runs_of], [r[3] for r in runs_of], counts,
+                                     cat(5), cat(6), cat(7), lam)
+    cuts = np.cumsum(counts)[:-1]
+    segments = [(r[0], r[1], cc, n, ax) for r, cc, n, ax in
+                zip(runs_of, np.split(cc_all, cuts), np.split(n_all, cuts), np.split(ax_all, cuts))]
+
+    pieces = []  # (cc, n, ax, move, curve_id)
+    curves, approach_at = [], []
+    count = 0
+    approach_mm = config.planner.approach_mm
+
+    def emit(cc, n, ax, mv, cid):
+        nonlocal count
+        pieces.append((cc, n, ax, np.full(cc.shape[0], mv, dtype=np.uint8) if np.isscalar(mv) else mv,
+                       np.full(cc.shape[0], cid, dtype=np.int32)))
+        count += cc.shape[0]
+
+    def raised(cc, n):
+        return cc + np.array([0.0, 0.0, z_clear - (cc[2] + radius * n[2])])
+
+    def approach(cc, n, ax):
+        approach_at.append(count)
+        emit((cc + np.array([0.0, 0.0, approach_mm]))[None], n[None], ax[None], RAPID, -1)
+
+    prev = None
+    for pid, level, cc, n, ax in segments:
+        if prev is None:
+            emit(raised(cc[0], n[0])[None], n[:1], ax[:1], RAPID, -1)
+            approach(cc[0], n[0], ax[0])
+        else:
+            ppid, pcc, pn, pax = prev
+            if ppid != pid and float(np.linalg.norm(cc[0] - pcc)) <= max_link:
+                lcc, ln, lax = _isoplanar_link_reference(zm, pcc, pn, pax, cc[0], n[0], ax[0], radius)
+                if lcc.shape[0]:
+                    emit(lcc, ln, lax, LINK, -1)
+            else:
+                emit(raised(pcc, pn)[None], pn[None], pax[None], RAPID, -1)
+                emit(raised(cc[0], n[0])[None], n[:1], ax[:1], RAPID, -1)
+                approach(cc[0], n[0], ax[0])
+        mv = np.full(cc.shape[0], CUT, dtype=np.uint8)
+        mv[0] = LINK
+        curves.append((pid, -1, count, cc.shape[0], level, 0))
+        emit(cc, n, ax, mv, pid)
+        prev = (pid, cc[-1], n[-1], ax[-1])
+    emit(raised(prev[1], prev[2])[None], prev[2][None], prev[3][None], RAPID, -1)
+    cols = [np.concatenate([p[i] for p in pieces]) for i in range(5)]
+    return finish(zm, config, *cols, np.array(curves, dtype=CURVE_DTYPE), np.asarray(approach_at, dtype=np.int64),
+                  z_clear=z_clear, n_pass=n_pass, n_segments=len(segments), ds=ds, direction=direction)

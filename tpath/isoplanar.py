@@ -69,12 +69,14 @@ from __future__ import annotations
 
 import logging
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from .chords import thin_and_refine
 from .config import Config
 from .errors import ConfigError, PlanningError
+from .arrays import mask_u8
 from .inclination import Differentials, normals
 from .machine import inverse_kinematics
 from .toolpath import CURVE_DTYPE, CUT, LINK, RAPID, Toolpath
@@ -90,46 +92,50 @@ LINK_SAMPLES_PER_PX = 4
 
 
 class _Frame:
-    """The Z-map seen with rows across the passes and columns along the feed."""
+    """The Z-map seen with rows across the passes and columns along the feed.
+
+    The images stay as they are (float32, the mask as uint8): for Y passes the frame is their transpose,
+    which the kernels (``tpath.kernels.isoplanar``) read by swapping the indices.
+    """
 
     def __init__(self, zm: ZMap, diffs: Differentials, direction: str):
-        z = np.asarray(zm.z, dtype=np.float64)
-        m = np.asarray(zm.mask, dtype=bool)
-        gx = np.asarray(diffs.gx, dtype=np.float64)
-        gy = np.asarray(diffs.gy, dtype=np.float64)
+        z = np.ascontiguousarray(zm.z, dtype=np.float32)
+        m = mask_u8(np.asarray(zm.mask, dtype=bool))
+        gx = np.ascontiguousarray(diffs.gx, dtype=np.float32)
+        gy = np.ascontiguousarray(diffs.gy, dtype=np.float32)
         for name, a in (("diffs.gx", gx), ("diffs.gy", gy), ("zm.mask", m)):
             if a.shape != z.shape:
                 raise PlanningError(f"isoplanar: {name} has shape {a.shape}, expected the Z-map's {z.shape}")
         self.direction = direction
+        self.transposed = direction == "y"
         self.res = float(zm.resolution)
         if direction == "x":
-            self.z, self.m, self.g_feed, self.g_cross = z, m, gx, gy
+            self.images = (z, m, gx, gy)  # height, mask, feed slope, cross slope
             self.o_feed, self.o_cross = float(zm.origin_mm[0]), float(zm.origin_mm[1])
+            self.n_cross, self.n_feed = z.shape
         else:
-            self.z, self.m, self.g_feed, self.g_cross = z.T, m.T, gy.T, gx.T
+            self.images = (z, m, gy, gx)
             self.o_feed, self.o_cross = float(zm.origin_mm[1]), float(zm.origin_mm[0])
-        self.n_cross, self.n_feed = self.z.shape
+            self.n_feed, self.n_cross = z.shape
         self.u = self.o_feed + (np.arange(self.n_feed) + 0.5) / self.res
-        # a pixel can be sampled where it is in the mask with a finite height and slopes (once per frame)
-        self.ok = self.m & np.isfinite(self.z) & np.isfinite(self.g_feed) & np.isfinite(self.g_cross)
         self.row_cos = np.ones(self.n_cross)  # smallest cos(atan |cross slope|) of each row's samples
         self.row_step = np.ones(self.n_cross)  # smallest scallop-limited step of each row, over ds
+        self.rows_masked = np.zeros(self.n_cross, dtype=bool)  # rows holding a mask pixel
+        self.z_max = math.nan  # the highest masked height (mm)
 
     def set_limits(self, ds: float, *, radius_mm: float | None = None, scallop_mm: float | None = None) -> None:
         """The per-row limits of the spacing (module doc): ``row_cos`` from the cross slope, and with
-        ``radius_mm`` and ``scallop_mm`` ``row_step`` from the convex cross-feed curvature at the ball's scale."""
-        gc = np.where(self.ok, self.g_cross, np.nan)
-        with np.errstate(invalid="ignore"):
-            c = 1.0 / np.sqrt(1.0 + gc * gc)
-        has = self.ok.any(axis=1)
-        self.row_cos = np.where(has, np.fmin.reduce(np.where(self.ok, c, np.inf), axis=1), 1.0)
-        if radius_mm is None or scallop_mm is None:
+        ``radius_mm`` and ``scallop_mm`` ``row_step`` from the convex cross-feed curvature at the ball's scale
+        (one kernel pass, :func:`row_limits`); also ``rows_masked`` and ``z_max``."""
+        curv = radius_mm is not None and scallop_mm is not None
+        lim = row_limits(*self.images, transposed=self.transposed, resolution=self.res,
+                         scale_mm=radius_mm if curv else None)
+        self.row_cos, self.rows_masked, self.z_max = lim.row_cos, lim.rows_masked, lim.z_max
+        if not curv:
             return
         from .eikonal import local_steps
 
-        kappa = cross_curvature(gc, self.ok, resolution=self.res, scale_mm=radius_mm)
-        k_row = np.where(self.ok, kappa, 0.0).max(axis=1) if self.ok.size else np.zeros(self.n_cross)
-        w = local_steps(k_row, radius_mm=radius_mm, scallop_mm=scallop_mm).astype(np.float64)
+        w = local_steps(lim.k_row, radius_mm=radius_mm, scallop_mm=scallop_mm).astype(np.float64)
         self.row_step = np.minimum(1.0, w / ds)
 
     def _rows(self, v: float):
@@ -150,37 +156,113 @@ class _Frame:
         """Fractional row of cross position v (mm)."""
         return (v - self.o_cross) * self.res - 0.5
 
-    def sample(self, v: float):
-        """(valid (Wf,) bool, z, g_feed, g_cross (Wf,) float64) of the pass at cross position v (mm)."""
-        rf = self._rows(v)
-        nan = np.full(self.n_feed, np.nan)
-        if rf is None:
-            return np.zeros(self.n_feed, dtype=bool), nan, nan, nan
-        i0, f = rf
-        if f == 0.0:  # a NaN height or slope inside the mask is no sample either (``ok``)
-            valid = self.ok[i0].copy()
-            rows = [(self.z[i0], self.g_feed[i0], self.g_cross[i0])]
-            weights = [1.0]
-        else:
-            valid = self.ok[i0] & self.ok[i0 + 1]
-            rows = [
-                (self.z[i0], self.g_feed[i0], self.g_cross[i0]),
-                (self.z[i0 + 1], self.g_feed[i0 + 1], self.g_cross[i0 + 1]),
-            ]
-            weights = [1.0 - f, f]
-        out = []
-        for q in range(3):
-            acc = np.zeros(self.n_feed)
-            for w, row in zip(weights, rows):
-                acc += w * np.where(valid, row[q], 0.0)
-            out.append(np.where(valid, acc, np.nan))
-        return valid, out[0], out[1], out[2]
+    def sample(self, positions) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(valid (P, Wf) bool, z, g_feed, g_cross (P, Wf) float64, NaN where not valid) of the passes at the
+        cross positions (mm): one kernel launch for all of them (:func:`sample_passes`)."""
+        rf = [self._rows(v) for v in positions]
+        i0 = np.array([-1 if r is None else r[0] for r in rf], dtype=np.int32)
+        f = np.array([0.0 if r is None else r[1] for r in rf], dtype=np.float64)
+        return sample_passes(*self.images, i0, f, transposed=self.transposed)
 
     def to_xyz(self, a_feed: np.ndarray, a_cross: np.ndarray, a_z: np.ndarray) -> np.ndarray:
         """(N, 3) WCS vectors (or points, mm) from their feed, cross and z components."""
         if self.direction == "x":
             return np.stack([a_feed, a_cross, a_z], axis=-1)
         return np.stack([a_cross, a_feed, a_z], axis=-1)
+
+
+@dataclass
+class RowLimits:
+    """Per-row limits of the spacing on a frame of n_cross rows (:func:`row_limits`).
+
+    row_cos : (n_cross,) float64, the smallest cos(atan |cross slope|) of the row's samples (1 where none);
+    k_row : (n_cross,) float64 1/mm, the largest convex cross-feed curvature (:func:`cross_curvature`) of the
+    row's samples (0 where none), None when not asked for; rows_masked, rows_sampled : (n_cross,) bool, the
+    rows holding a mask pixel, a sample; z_max : the highest masked height (mm; NaN if one is NaN).
+    """
+
+    row_cos: np.ndarray
+    k_row: np.ndarray | None
+    rows_masked: np.ndarray
+    rows_sampled: np.ndarray
+    z_max: float
+
+
+#: frame columns per strip of ``kernels.isoplanar.row_limits``
+ROW_STRIP = 32
+
+
+def row_limits(z: np.ndarray, mask: np.ndarray, g_feed: np.ndarray, g_cross: np.ndarray, *, transposed: bool,
+               resolution: float, scale_mm: float | None = None) -> RowLimits:
+    """The per-row limits of the frame in one kernel pass (``kernels.isoplanar.row_limits``), no image-sized
+    temporary; numpy twin ``tpath._reference.isoplanar_row_limits_reference`` (the same bits).
+
+    z, g_feed, g_cross : (H, W) float32 image height (mm), feed and cross slope (mm/mm); mask : (H, W) bool or
+    uint8; transposed : the frame is the images' transpose (Y passes); resolution : px/mm; scale_mm : the
+    ball radius over which the curvature is taken (None: no curvature).
+    """
+    from . import runtime
+    from .kernels import isoplanar as ki
+
+    runtime.ensure_init()
+    z = np.ascontiguousarray(z, dtype=np.float32)
+    n_cross, n_feed = z.shape[::-1] if transposed else z.shape
+    n_strips = max(1, -(-n_feed // ROW_STRIP))
+    curv = scale_mm is not None
+    half = d = 0
+    span = 0.0
+    if curv:
+        w = max(1, int(round(scale_mm * resolution)))
+        half = w // 2
+        d = max(1, half)
+        span = resolution / (2.0 * d)
+        ring_p = np.empty((2 * (d + half) + 2, n_strips), dtype=np.float64)
+        ring_c = np.empty(ring_p.shape, dtype=np.int32)
+        row_k = np.zeros((n_strips, n_cross), dtype=np.float64)
+    else:
+        ring_p, ring_c, row_k = np.empty((1, 1)), np.empty((1, 1), dtype=np.int32), np.empty((1, 1))
+    row_g = np.zeros((n_strips, n_cross))
+    flags = np.zeros((n_strips, n_cross), dtype=np.int32)
+    z_max = np.full(n_strips, -np.inf)
+    if n_feed and n_cross:
+        with runtime.kernel_settings():
+            ki.row_limits(z, mask_u8(mask), np.ascontiguousarray(g_feed, dtype=np.float32),
+                          np.ascontiguousarray(g_cross, dtype=np.float32), int(half), int(d), float(span), ROW_STRIP,
+                          runtime.loop_rep(), ring_p, ring_c, row_g, row_k, flags, z_max, bool(transposed), curv)
+    sampled = (flags & 2).any(axis=0)
+    k_row = None
+    if curv:
+        k_row = row_k.max(axis=0) if n_feed else np.zeros(n_cross)
+    g = row_g.max(axis=0)  # the smallest cosine is that of the steepest sample (each rounded step is monotone)
+    return RowLimits(row_cos=np.where(sampled, 1.0 / np.sqrt(1.0 + g * g), 1.0), k_row=k_row,
+                     rows_masked=(flags & 1).any(axis=0), rows_sampled=sampled, z_max=float(np.max(z_max)))
+
+
+def sample_passes(z: np.ndarray, mask: np.ndarray, g_feed: np.ndarray, g_cross: np.ndarray, i0: np.ndarray,
+                  f: np.ndarray, *, transposed: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The samples of every pass in one kernel launch (``kernels.isoplanar.sample_passes``); numpy twin
+    ``tpath._reference.isoplanar_sample_reference`` (the same bits).
+
+    z, g_feed, g_cross : (H, W) float32 images; mask : (H, W) bool; transposed : as :func:`row_limits`;
+    i0 : (P,) int the frame row below each pass (-1: outside, no samples); f : (P,) float64 the weight of
+    the row above (0: on the row). Returns valid (P, Wf) bool, z, g_feed, g_cross (P, Wf) float64.
+    """
+    from . import runtime
+    from .kernels import isoplanar as ki
+
+    runtime.ensure_init()
+    z = np.ascontiguousarray(z, dtype=np.float32)
+    n_feed = z.shape[0] if transposed else z.shape[1]
+    i0 = np.ascontiguousarray(i0, dtype=np.int32)
+    f = np.ascontiguousarray(f, dtype=np.float64)
+    p = i0.shape[0]
+    valid = np.zeros((p, n_feed), dtype=np.uint8)
+    out = [np.empty((p, n_feed)) for _ in range(3)]
+    if p and n_feed:
+        with runtime.kernel_settings():
+            ki.sample_passes(z, mask_u8(mask), np.ascontiguousarray(g_feed, dtype=np.float32),
+                             np.ascontiguousarray(g_cross, dtype=np.float32), i0, f, valid, *out, bool(transposed))
+    return valid.view(bool), out[0], out[1], out[2]
 
 
 def cross_curvature(gc: np.ndarray, ok: np.ndarray, *, resolution: float, scale_mm: float) -> np.ndarray:
@@ -228,7 +310,7 @@ def _step(frame: _Frame, v: float, length: float) -> float:
 
 def pass_positions(frame: _Frame, ds: float) -> list[float]:
     """Cross positions (mm) of the passes, ascending (the frame's limits set, :meth:`_Frame.set_limits`)."""
-    rows = np.flatnonzero(frame.m.any(axis=1))
+    rows = np.flatnonzero(frame.rows_masked)
     v_lo = frame.o_cross + (rows[0] + 0.5) / frame.res
     v_hi = frame.o_cross + (rows[-1] + 0.5) / frame.res
     v = v_lo + _step(frame, v_lo, 0.5 * ds)
@@ -249,12 +331,64 @@ def pass_positions(frame: _Frame, ds: float) -> list[float]:
     return out
 
 
-def _runs(valid: np.ndarray) -> list[tuple[int, int]]:
-    """[start, stop) index ranges of the True runs of a (W,) bool array."""
-    d = np.diff(np.concatenate([[0], valid.astype(np.int8), [0]]))
-    starts = np.flatnonzero(d == 1)
-    stops = np.flatnonzero(d == -1)
-    return list(zip(starts.tolist(), stops.tolist()))
+def _runs(valid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(pass, start, stop) (K,) int64 of the True runs of every row of a (P, W) bool array, [start, stop)
+    column ranges, ordered by row and then by column."""
+    p, w = valid.shape
+    pad = np.zeros((p, w + 2), dtype=np.int8)
+    pad[:, 1:-1] = valid
+    d = np.diff(pad, axis=1)
+    rows, starts = np.nonzero(d == 1)
+    _, stops = np.nonzero(d == -1)
+    return rows, starts, stops
+
+
+@dataclass
+class _Runs:
+    """The runs of all passes in path order (:func:`_pass_runs`).
+
+    pass_no, level_px, v, sign : (K,) per run: the pass index (over the passes with samples), its frame
+    row (px), cross position (mm) and direction (+-1); counts : (K,) int64 samples per run; u, z, g_feed,
+    g_cross : (sum counts,) float64 the samples of all runs, each run in its direction of travel.
+    """
+
+    pass_no: np.ndarray
+    level_px: np.ndarray
+    v: np.ndarray
+    sign: np.ndarray
+    counts: np.ndarray
+    u: np.ndarray
+    z: np.ndarray
+    g_feed: np.ndarray
+    g_cross: np.ndarray
+
+    @property
+    def n_pass(self) -> int:
+        return int(self.pass_no[-1]) + 1 if self.pass_no.size else 0
+
+
+def _pass_runs(frame: _Frame, positions: list[float]) -> _Runs:
+    """Every pass sampled and split into its runs of two samples or more, all passes at once: even passes
+    (over those with samples) towards +feed with their runs in ascending order, odd ones towards -feed."""
+    valid, z, gf, gc = frame.sample(positions)
+    rows, a, b = _runs(valid)
+    keep = b - a >= 2
+    rows, a, b = rows[keep], a[keep], b[keep]
+    _, pass_no = np.unique(rows, return_inverse=True)
+    pass_no = pass_no.reshape(-1)
+    sign = np.where(pass_no % 2 == 0, 1.0, -1.0)
+    order = np.lexsort((np.where(sign > 0, a, -a), rows))
+    rows, a, b, pass_no, sign = rows[order], a[order], b[order], pass_no[order], sign[order]
+    counts = b - a
+    n = int(counts.sum())
+    k = np.arange(n) - np.repeat(np.cumsum(counts) - counts, counts)
+    fwd = np.repeat(sign > 0, counts)
+    col = np.where(fwd, np.repeat(a, counts) + k, np.repeat(b - 1, counts) - k)
+    row = np.repeat(rows, counts)
+    pos = np.asarray(positions, dtype=np.float64)
+    return _Runs(pass_no=pass_no, level_px=np.array([frame.px(x) for x in pos[rows].tolist()], dtype=np.float64),
+                 v=pos[rows], sign=sign, counts=counts, u=frame.u[col], z=z[row, col], g_feed=gf[row, col],
+                 g_cross=gc[row, col])
 
 
 def _unit(a: np.ndarray) -> np.ndarray:
@@ -286,6 +420,10 @@ def isoplanar(
     zm : the Z-map; diffs : its differentials (gx, gy used, (H, W) float32 mm/mm);
     direction : "x" (passes y = const, feed along X) or "y" (passes x = const).
     Returns a :class:`Toolpath` with ``region_id`` -1 and ``curve_id`` the pass index.
+
+    The spacing limits come from one kernel pass over the image and the samples of all passes from one
+    launch (``tpath.kernels.isoplanar``); runs, contact points, axes, links and the path are vectorised
+    over all passes. Pass-by-pass twin: ``tpath._reference.isoplanar_reference`` (the same bits).
     """
     if direction not in ("x", "y"):
         raise ConfigError(f"isoplanar direction: expected 'x' or 'y', got {direction!r}")
@@ -301,101 +439,116 @@ def isoplanar(
         frame.set_limits(ds)
     lam = math.radians(config.evaluation.lead_angle_deg)
     max_link = 2.0 * ds if config.planner.max_link_mm is None else float(config.planner.max_link_mm)
-    z_clear = float(np.max(np.asarray(zm.z, dtype=np.float64)[mask])) + config.planner.clearance_mm + radius
+    z_clear = frame.z_max + config.planner.clearance_mm + radius
 
-    # -- segments: pass by pass ------------------------------------------------
-    runs_of = []  # (pass index, level_px, v, sign, u, z, g_feed, g_cross) of every run, in path order
-    n_pass = 0
-    for v in pass_positions(frame, ds):
-        valid, z, gf, gc = frame.sample(v)
-        runs = [(a, b) for a, b in _runs(valid) if b - a >= 2]
-        if not runs:
-            continue
-        sign = 1.0 if n_pass % 2 == 0 else -1.0
-        if sign < 0:
-            runs = runs[::-1]
-        for a, b in runs:
-            sl = slice(a, b) if sign > 0 else slice(b - 1, (a - 1) if a > 0 else None, -1)
-            runs_of.append((n_pass, frame.px(v), v, sign, frame.u[sl], z[sl], gf[sl], gc[sl]))
-        n_pass += 1
-    segments = []  # (pass index, level_px, cc, normal, axis)
-    if runs_of:
-        # the contact points, normals and axes of all runs at once (elementwise: the same values run by run)
-        counts = [r[4].shape[0] for r in runs_of]
-        u = np.concatenate([r[4] for r in runs_of])
-        zz, gfs, gcs = (np.concatenate([r[i] for r in runs_of]) for i in (5, 6, 7))
-        vv = np.repeat([r[2] for r in runs_of], counts)
-        sg = np.repeat([r[3] for r in runs_of], counts)
-        ones = np.ones_like(u)
-        cc_all = frame.to_xyz(u, vv * ones, zz)
-        gx, gy = (gfs, gcs) if direction == "x" else (gcs, gfs)
-        n_all = normals(gx, gy)
-        t = frame.to_xyz(sg * ones, 0.0 * ones, sg * gfs)
-        t = t - np.sum(t * n_all, axis=1, keepdims=True) * n_all
-        t = _unit(t)
-        ax_all = _unit(math.cos(lam) * n_all + math.sin(lam) * t)
-        cuts = np.cumsum(counts)[:-1]
-        for r, cc, n, ax in zip(runs_of, np.split(cc_all, cuts), np.split(n_all, cuts), np.split(ax_all, cuts)):
-            segments.append((r[0], r[1], cc, n, ax))
-    if not segments:
+    runs = _pass_runs(frame, pass_positions(frame, ds))
+    if not runs.counts.size:
         raise PlanningError(
             f"isoplanar: no pass of direction {direction!r} has two samples inside the mask "
             f"(mask {int(mask.sum())} px, step {ds:.3f} mm)"
         )
+    cc_all, n_all, ax_all = contacts(frame, runs.u, runs.v, runs.sign, runs.counts, runs.z, runs.g_feed,
+                                     runs.g_cross, lam)
+    path = _assemble(zm, runs, cc_all, n_all, ax_all, radius=radius, z_clear=z_clear, max_link=max_link,
+                     approach_mm=config.planner.approach_mm)
+    return finish(zm, config, *path, z_clear=z_clear, n_pass=runs.n_pass, n_segments=int(runs.counts.size), ds=ds,
+                  direction=direction)
 
-    # -- assemble the path -----------------------------------------------------
-    pieces_cc, pieces_n, pieces_ax, pieces_mv, pieces_id = [], [], [], [], []
-    curves = []
-    count = 0
 
-    def emit(cc, n, ax, mv, cid):
-        nonlocal count
-        pieces_cc.append(cc)
-        pieces_n.append(n)
-        pieces_ax.append(ax)
-        pieces_mv.append(np.full(cc.shape[0], mv, dtype=np.uint8) if np.isscalar(mv) else mv)
-        pieces_id.append(np.full(cc.shape[0], cid, dtype=np.int32))
-        count += cc.shape[0]
+def contacts(frame: _Frame, u, v, sign, counts, z, g_feed, g_cross, lam: float):
+    """Contact points, unit normals and tool axes (each (N, 3) float64) of the samples of all runs at once.
 
-    def raised(cc, n):
-        centre_z = cc[2] + radius * n[2]
-        return cc + np.array([0.0, 0.0, z_clear - centre_z])
+    u, z, g_feed, g_cross : (N,) float64 the samples (feed position mm, height mm, slopes); v, sign, counts :
+    per run its cross position (mm), direction (+-1) and number of samples; lam : lead angle (rad).
+    Elementwise, so the same values run by run.
+    """
+    vv = np.repeat(np.asarray(v, dtype=np.float64), counts)
+    sg = np.repeat(np.asarray(sign, dtype=np.float64), counts)
+    ones = np.ones_like(u)
+    cc_all = frame.to_xyz(u, vv * ones, z)
+    gx, gy = (g_feed, g_cross) if frame.direction == "x" else (g_cross, g_feed)
+    n_all = normals(gx, gy)
+    t = frame.to_xyz(sg * ones, 0.0 * ones, sg * g_feed)
+    t = t - np.sum(t * n_all, axis=1, keepdims=True) * n_all
+    t = _unit(t)
+    ax_all = _unit(math.cos(lam) * n_all + math.sin(lam) * t)
+    return cc_all, n_all, ax_all
 
+
+def _raised(cc: np.ndarray, n: np.ndarray, z_clear: float, radius: float) -> np.ndarray:
+    """(K, 3) contact points moved straight up so that the ball centres are at z_clear."""
+    off = np.zeros(cc.shape)
+    off[:, 2] = z_clear - (cc[:, 2] + radius * n[:, 2])
+    return cc + off
+
+
+def _assemble(zm: ZMap, runs: _Runs, cc_all, n_all, ax_all, *, radius: float, z_clear: float, max_link: float,
+              approach_mm: float):
+    """The whole path (module doc, "Zig-zag and links") from the runs' contact points, vectorised over runs:
+    (cc, normal, axis (N, 3), move (N,) uint8, curve_id (N,) int32, curves, approach_at (A,) int64)."""
+    counts = runs.counts.astype(np.int64)
+    n_seg = counts.size
+    first = np.cumsum(counts) - counts  # index in cc_all of each run's first and last sample
+    last = first + counts - 1
+    # pass-to-pass connections: a feed link where short, else a retract (up, across, down, plunge)
+    gap = cc_all[first[1:]] - cc_all[last[:-1]]
+    dist = np.array([float(np.linalg.norm(g)) for g in gap], dtype=np.float64)
+    link = (runs.pass_no[1:] != runs.pass_no[:-1]) & (dist <= max_link)
+    li = np.flatnonzero(link)  # connection k joins run k to run k + 1
+    lcc, ln, lax, m = links(zm, cc_all[last[li]], n_all[last[li]], ax_all[last[li]], cc_all[first[li + 1]],
+                            n_all[first[li + 1]], ax_all[first[li + 1]], radius)
+    pre = np.empty(n_seg, dtype=np.int64)  # points before each run's first sample
+    pre[0] = 2
+    pre[1:] = 3
+    pre[li + 1] = m
+    base = np.cumsum(pre + counts) - (pre + counts)
+    start = base + pre
+    n_pts = int(base[-1] + pre[-1] + counts[-1]) + 1
+    cc = np.empty((n_pts, 3))
+    nrm = np.empty((n_pts, 3))
+    axis = np.empty((n_pts, 3))
+    move = np.full(n_pts, RAPID, dtype=np.uint8)
+    curve_id = np.full(n_pts, -1, dtype=np.int32)
+    # the runs
+    dst = np.repeat(start - first, counts) + np.arange(cc_all.shape[0])
+    cc[dst], nrm[dst], axis[dst] = cc_all, n_all, ax_all
+    move[dst] = CUT
+    move[start] = LINK
+    curve_id[dst] = np.repeat(runs.pass_no, counts).astype(np.int32)
+    # the feed links
+    if lcc.shape[0]:
+        at = np.repeat(base[li + 1] - (np.cumsum(m) - m), m) + np.arange(lcc.shape[0])
+        cc[at], nrm[at], axis[at] = lcc, ln, lax
+        move[at] = LINK
+    # the retracts: up above the last point, across above the next start, down to approach_mm above it
+    ri = np.flatnonzero(~link)
+    up, over = base[ri + 1], base[ri + 1] + 1
+    cc[up] = _raised(cc_all[last[ri]], n_all[last[ri]], z_clear, radius)
+    nrm[up], axis[up] = n_all[last[ri]], ax_all[last[ri]]
+    approach_at = np.concatenate([[1], over + 1]).astype(np.int64)
+    to = np.concatenate([[0], ri + 1])  # the runs reached from above: the first one and those after a retract
+    above = approach_at - 1
+    cc[above] = _raised(cc_all[first[to]], n_all[first[to]], z_clear, radius)
+    cc[approach_at] = cc_all[first[to]] + np.array([0.0, 0.0, approach_mm])
+    for i in (above, approach_at):
+        nrm[i], axis[i] = n_all[first[to]], ax_all[first[to]]
+    # the final retract
+    cc[-1] = _raised(cc_all[-1:], n_all[-1:], z_clear, radius)[0]
+    nrm[-1], axis[-1] = n_all[-1], ax_all[-1]
+    curves = np.zeros(n_seg, dtype=CURVE_DTYPE)
+    curves["curve_id"] = runs.pass_no
+    curves["region_id"] = -1
+    curves["start"] = start
+    curves["count"] = counts
+    curves["level_px"] = runs.level_px
+    return cc, nrm, axis, move, curve_id, curves, approach_at
+
+
+def finish(zm: ZMap, config: Config, cc, nrm, axis, move, curve_id, curves, approach_at, *, z_clear: float,
+           n_pass: int, n_segments: int, ds: float, direction: str) -> Toolpath:
+    """The assembled path's machine angles, gouge lift, approach fix-up, :class:`Toolpath` and thinning."""
+    radius = float(config.tool.radius_mm)
     approach_mm = config.planner.approach_mm
-    approach_at: list[int] = []
-
-    def approach(cc, n, ax):
-        """Rapid down to approach_mm straight above the start; the plunge is the rest (as the region path)."""
-        approach_at.append(count)
-        emit((cc + np.array([0.0, 0.0, approach_mm]))[None], n[None], ax[None], RAPID, -1)
-
-    prev = None  # (pass index, cc, n, ax) of the last point
-    for pid, level, cc, n, ax in segments:
-        if prev is None:
-            emit(raised(cc[0], n[0])[None], n[:1], ax[:1], RAPID, -1)
-            approach(cc[0], n[0], ax[0])
-        else:
-            ppid, pcc, pn, pax = prev
-            if ppid != pid and float(np.linalg.norm(cc[0] - pcc)) <= max_link:
-                lcc, ln, lax = _link(zm, pcc, pn, pax, cc[0], n[0], ax[0], radius)
-                if lcc.shape[0]:
-                    emit(lcc, ln, lax, LINK, -1)
-            else:
-                emit(raised(pcc, pn)[None], pn[None], pax[None], RAPID, -1)
-                emit(raised(cc[0], n[0])[None], n[:1], ax[:1], RAPID, -1)
-                approach(cc[0], n[0], ax[0])
-        mv = np.full(cc.shape[0], CUT, dtype=np.uint8)
-        mv[0] = LINK
-        curves.append((pid, -1, count, cc.shape[0], level, 0))
-        emit(cc, n, ax, mv, pid)
-        prev = (pid, cc[-1], n[-1], ax[-1])
-    emit(raised(prev[1], prev[2])[None], prev[2][None], prev[3][None], RAPID, -1)
-
-    cc = np.concatenate(pieces_cc)
-    nrm = np.concatenate(pieces_n)
-    axis = np.concatenate(pieces_ax)
-    move = np.concatenate(pieces_mv)
-    curve_id = np.concatenate(pieces_id)
     b, c = _forward_fill_c(axis, config.planner.pole_tolerance)
     # the same local gouge avoidance as the region path (drop-cutter on the Z-map)
     from .gouge import lift_gouges
@@ -420,7 +573,7 @@ def isoplanar(
         c_rad=c,
         region_id=np.full(cc.shape[0], -1, dtype=np.int32),
         curve_id=curve_id,
-        curves=np.array(curves, dtype=CURVE_DTYPE),
+        curves=curves,
     )
     tp.n_lifted = int(n_lifted)
     tp = thin_and_refine(zm, tp, config)  # thinned as every path, then no move between two points cuts in
@@ -428,28 +581,31 @@ def isoplanar(
         "isoplanar %s: %d passes, %d segments, %d points, step %.3f mm",
         direction,
         n_pass,
-        len(segments),
+        n_segments,
         tp.n_points,
         ds,
     )
     return tp
 
 
-def _link(zm: ZMap, cc_a, n_a, ax_a, cc_b, n_b, ax_b, radius: float):
-    """Intermediate points of a feed link between two contact points (excluding both ends).
+def links(zm: ZMap, cc_a, n_a, ax_a, cc_b, n_b, ax_b, radius: float):
+    """Intermediate points of K feed links between contact points (excluding both ends), all at once.
 
-    The ball centre runs straight from one end to the other; normals and
-    axes are interpolated (normalised lerp), cc = centre - R normal. Where
-    the Z-map would be cut, the drop-cutter lifts the points with the rest of
-    the path (``tpath.gouge.lift_gouges``).
+    cc_a, n_a, ax_a, cc_b, n_b, ax_b : (K, 3) float64 the two ends' contact points (mm), normals and axes.
+    The ball centre runs straight from one end to the other; normals and axes are interpolated
+    (normalised lerp), cc = centre - R normal; ceil(4 px per planar px) - 1 points per link. Where the
+    Z-map would be cut, the drop-cutter lifts the points with the rest of the path
+    (``tpath.gouge.lift_gouges``). Returns cc, normal, axis (M, 3) float64, link by link, and m (K,) int64
+    the points of each link.
     """
     ca, cb = cc_a + radius * n_a, cc_b + radius * n_b
-    planar = float(np.hypot(*(cb[:2] - ca[:2])))
-    m = int(math.ceil(planar * zm.resolution * LINK_SAMPLES_PER_PX)) - 1
-    if m <= 0:
-        return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3))
-    t = (np.arange(1, m + 1) / (m + 1))[:, None]
-    centre = (1.0 - t) * ca + t * cb
-    n = _unit((1.0 - t) * n_a + t * n_b)
-    ax = _unit((1.0 - t) * ax_a + t * ax_b)
-    return centre - radius * n, n, ax
+    planar = np.hypot(cb[:, 0] - ca[:, 0], cb[:, 1] - ca[:, 1])
+    m = np.maximum(np.ceil(planar * zm.resolution * LINK_SAMPLES_PER_PX).astype(np.int64) - 1, 0)
+    total = int(m.sum())
+    k = (np.arange(total) - np.repeat(np.cumsum(m) - m, m) + 1).astype(np.float64)
+    t = (k / np.repeat(m + 1, m).astype(np.float64))[:, None]
+    rep = lambda a: np.repeat(a, m, axis=0)  # noqa: E731
+    centre = (1.0 - t) * rep(ca) + t * rep(cb)
+    n = _unit((1.0 - t) * rep(n_a) + t * rep(n_b))
+    ax = _unit((1.0 - t) * rep(ax_a) + t * rep(ax_b))
+    return centre - radius * n, n, ax, m
