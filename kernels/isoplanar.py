@@ -17,7 +17,8 @@ float64 copy of an image is made.
   other, each down all frame rows with the column's float64 prefix sums of
   the cross slope (and int32 counts of the samples) in a ring of the last
   2 (d + half) + 2 values, so the curvature of row i - d - half is known at
-  row i without any image-sized temporary. The pow of the curvature is
+  row i without any image-sized temporary (a window is full where the run of
+  samples down to its last row is as long as it, which the ring keeps too). The pow of the curvature is
   taken only where the bend is convex and above the row's maximum so far by
   more than pow's rounding can hide. Each strip keeps its own row maxima;
   the host reduces the strips (max is exact in any order).
@@ -47,7 +48,7 @@ def _at(a: ti.template(), i: ti.i32, j: ti.i32, transposed: ti.template()):
 
 @ti.func
 def _finite32(v: ti.f32) -> ti.i32:
-    return ti.cast((v == v) and (ti.abs(v) < ti.math.inf), ti.i32)
+    return ti.cast(ti.abs(v) < ti.math.inf, ti.i32)  # false for NaN too
 
 
 @ti.func
@@ -65,12 +66,57 @@ def _plus_zero(x: ti.f64) -> ti.f64:
 
 
 @ti.func
-def _next(slot: ti.i32, ring: ti.i32) -> ti.i32:
-    """The ring slot after ``slot``."""
-    nxt = slot + 1
-    if nxt == ring:
-        nxt = 0
-    return nxt
+def _pixel(z: ti.template(), mask: ti.template(), gf: ti.template(), gc: ti.template(), ring_p: ti.template(),
+           ring_c: ti.template(), ring_g: ti.template(), i: ti.i32, j: ti.i32, cur: ti.i32, nxt: ti.i32,
+           a_lo: ti.i32, b_hi: ti.i32, b_lo: ti.i32, r_at: ti.i32, half: ti.i32, d: ti.i32, span: ti.f64,
+           transposed: ti.template(), curvature: ti.template()):
+    """Frame pixel (i, j), with its column's prefix sums in ring column j (slots: P[i] at cur, P[i + 1] at
+    nxt; the other window ends of the means at rows r + d and r - d, r = i - d - half, at a_lo, b_hi, b_lo;
+    P[r + 1] at r_at). ring_c holds the number of samples in a row down to each row (at the slot of its
+    P[k + 1]), ring_g each row's cross slope there.
+
+    Returns (height where in the mask else -inf, flags (bit 0: in the mask, bit 1: a sample), |cross slope|
+    of a sample else 0, -z_vv at pixel (r, j) where it is a convex sample with both windows full else 0,
+    1 + g^2 there with g its cross slope).
+    """
+    m = _at(mask, i, j, transposed) != 0
+    zv = ti.f64(-ti.math.inf)
+    if m:
+        zv = ti.cast(_at(z, i, j, transposed), ti.f64)
+    ok = _sample_ok(z, mask, gf, gc, i, j, transposed)
+    g = ti.cast(_at(gc, i, j, transposed), ti.f64)
+    flags = ti.cast(m, ti.i32) | (ok << 1)
+    gabs = ti.f64(0.0)
+    if ok:
+        gabs = ti.abs(g)
+    bend = ti.f64(0.0)
+    tt = ti.f64(1.0)
+    if ti.static(curvature):
+        g0 = ti.f64(0.0)
+        if ok:
+            g0 = g
+        p = g0  # numpy.cumsum: the first prefix is the value itself
+        c = ok  # the samples in a row down to row i (a window is full where all its rows are samples)
+        if i > 0:
+            p = ring_p[cur, j] + g0
+            if ok:
+                c = ring_c[cur, j] + 1
+        ring_p[nxt, j] = p
+        ring_c[nxt, j] = c
+        ring_g[nxt, j] = g
+        r = i - d - half
+        if r >= d and r - d - half >= 0:
+            full = c >= 2 * half + 1 and ring_c[b_hi, j] >= 2 * half + 1
+            if full:
+                width = ti.cast(2 * half + 1, ti.f64)
+                mean_hi = (p - ring_p[a_lo, j]) / width
+                mean_lo = (ring_p[b_hi, j] - ring_p[b_lo, j]) / width
+                zvv = (mean_hi - mean_lo) * span
+                if -zvv > 0.0 and ring_c[r_at, j] > 0:
+                    gr = ring_g[r_at, j]  # row r is a sample
+                    bend = -zvv
+                    tt = 1.0 + gr * gr
+    return ti.Vector([zv, ti.cast(flags, ti.f64), gabs, bend, tt], dt=ti.f64)
 
 
 @ti.kernel
@@ -86,6 +132,8 @@ def row_limits(
     rep: ti.i32,
     ring_p: ti.types.ndarray(dtype=ti.f64, ndim=2),
     ring_c: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    ring_g: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    bends: ti.types.ndarray(dtype=ti.f64, ndim=2),
     row_g: ti.types.ndarray(dtype=ti.f64, ndim=2),
     row_k: ti.types.ndarray(dtype=ti.f64, ndim=2),
     row_flags: ti.types.ndarray(dtype=ti.i32, ndim=2),
@@ -97,11 +145,15 @@ def row_limits(
 
     z, gf, gc : (H, W) float32 image height (mm), feed and cross slope (mm/mm); mask : (H, W) uint8;
     half, d : the curvature's averaging half-width and differencing distance (rows); span :
-    resolution / (2 d) (1/mm); strip : frame columns per strip; ring_p (R, S) float64 and ring_c (R, S)
-    int32 scratch, R = 2 (d + half) + 2. Updated in place, (S, n_cross) per strip s (zeros on entry):
-    row_g float64 the largest |cross slope| of the row's samples, row_k float64 (1/mm, >= 0; with
-    ``curvature``) the largest convex curvature, row_flags int32 (bit 0: a mask pixel, bit 1: a sample);
-    out: z_max (S,) float64 the highest masked height (NaN if one is NaN, -inf if none).
+    resolution / (2 d) (1/mm); strip : frame columns per strip; scratch: ring_p (R, n_feed) float64 and
+    ring_c (R, n_feed) int32 and ring_g (R, n_feed) float64, R = 2 (d + half) + 2, bends (2, n_feed) float64. Out, (S, n_cross) per
+    strip s: row_g float64 the largest |cross slope| of the row's samples (0: none), row_k float64 (1/mm,
+    >= 0; with ``curvature``) the largest convex curvature, row_flags int32 (bit 0: a mask pixel, bit 1: a
+    sample); z_max (S,) float64 the highest masked height (NaN if one is NaN, -inf if none).
+
+    A strip walks down the frame rows with its columns side by side. The curvature's pow is taken only
+    where the bend's square over (1 + g^2)^3 is within 1e-9 of the row's largest (that rounding cannot
+    hide a larger curvature than the ones taken).
     """
     n = z.shape[0]
     nf = z.shape[1]
@@ -110,65 +162,56 @@ def row_limits(
         nf = z.shape[0]
     ring = ring_p.shape[0]
     n_strips = (nf + strip - 1) // strip
-    width = ti.cast(2 * half + 1, ti.f64)
     for t in range(n_strips * rep):
         if t % rep == 0:
             s = t // rep
+            j0 = s * strip
+            j1 = ti.min(j0 + strip, nf)
             top = ti.f64(-ti.math.inf)
             top_nan = 0
-            for j in range(s * strip, ti.min(s * strip + strip, nf)):
-                # ring slots of the prefix sums row i reads and writes: P[i], P[i + 1] and the window ends of
-                # the means at rows r + d ([r + d - half, r + d + half]) and r - d, r = i - d - half
-                cur, nxt = 0, 1 % ring
-                a_lo = (ring - 2 * half) % ring
-                b_hi = (1 + ring - 2 * d) % ring
-                b_lo = (2 * ring - 2 * d - 2 * half) % ring
-                if ti.static(curvature):
-                    ring_p[0, s] = 0.0
-                    ring_c[0, s] = 0
-                for i in range(n):
-                    m = _at(mask, i, j, transposed) != 0
-                    zv = _at(z, i, j, transposed)
-                    ok = _sample_ok(z, mask, gf, gc, i, j, transposed)
-                    g = ti.cast(_at(gc, i, j, transposed), ti.f64)
-                    if m:
-                        row_flags[s, i] |= 1
-                        if ti.math.isnan(zv):
-                            top_nan = 1
-                        else:
-                            top = ti.max(top, ti.cast(zv, ti.f64))
-                    if ok:
-                        row_flags[s, i] |= 2
-                        row_g[s, i] = ti.max(row_g[s, i], ti.abs(g))
+            if ti.static(curvature):
+                for j in range(j0, j1):
+                    ring_p[0, j] = 0.0
+                    ring_c[0, j] = 0
+            for i in range(n):
+                cur, nxt = i % ring, (i + 1) % ring
+                a_lo = (i + ring - 2 * half) % ring
+                b_hi = (i + 1 + ring - 2 * d) % ring
+                b_lo = (i + 2 * ring - 2 * d - 2 * half) % ring
+                r_at = (i + 1 + ring - d - half) % ring
+                flags = 0
+                gmax = ti.f64(0.0)
+                lead_n, lead_d = ti.f64(0.0), ti.f64(1.0)  # the largest bend^2 / (1 + g^2)^3 of row r so far
+                for j in range(j0, j1):
+                    o = _pixel(z, mask, gf, gc, ring_p, ring_c, ring_g, i, j, cur, nxt, a_lo, b_hi, b_lo, r_at, half,
+                               d, span, transposed, curvature)
+                    if ti.math.isnan(o[0]):
+                        top_nan = 1
+                    else:
+                        top = ti.max(top, o[0])
+                    flags |= ti.cast(o[1], ti.i32)
+                    gmax = ti.max(gmax, o[2])
                     if ti.static(curvature):
-                        g0 = ti.f64(0.0)
-                        if ok:
-                            g0 = g
-                        p = g0
-                        c = ok
-                        if i > 0:
-                            p = ring_p[cur, s] + g0
-                            c = ring_c[cur, s] + ok
-                        ring_p[nxt, s] = p
-                        ring_c[nxt, s] = c
-                        r = i - d - half
-                        if r >= d and r - d - half >= 0:
-                            full = (c - ring_c[a_lo, s] == 2 * half + 1) and (
-                                ring_c[b_hi, s] - ring_c[b_lo, s] == 2 * half + 1)
-                            if full:
-                                mean_hi = (p - ring_p[a_lo, s]) / width
-                                mean_lo = (ring_p[b_hi, s] - ring_p[b_lo, s]) / width
-                                zvv = (mean_hi - mean_lo) * span
-                                # only a convex bend can raise the maximum, and only where it is above the
-                                # maximum so far by more than pow's rounding: t sqrt(t) (1 - 1e-12) < pow(t, 1.5)
-                                kmax = row_k[s, r]
-                                if -zvv > 0.0 and _sample_ok(z, mask, gf, gc, r, j, transposed):
-                                    gr = ti.cast(_at(gc, r, j, transposed), ti.f64)
-                                    tt = 1.0 + gr * gr
-                                    if -zvv > kmax * (tt * ti.sqrt(tt) * (1.0 - 1e-12)):
-                                        row_k[s, r] = ti.max(kmax, ti.max(-zvv, 0.0) / ti.pow(tt, 1.5))
-                        cur, nxt = nxt, _next(nxt, ring)
-                        a_lo, b_hi, b_lo = _next(a_lo, ring), _next(b_hi, ring), _next(b_lo, ring)
+                        bends[0, j] = o[3]
+                        bends[1, j] = o[4]
+                        if o[3] > 0.0:
+                            b2, t3 = o[3] * o[3], o[4] * o[4] * o[4]
+                            if b2 * lead_d > lead_n * t3:
+                                lead_n, lead_d = b2, t3
+                row_flags[s, i] = flags
+                row_g[s, i] = gmax
+                if ti.static(curvature):
+                    r = i - d - half
+                    kmax = ti.f64(0.0)
+                    if lead_n > 0.0:
+                        for j in range(j0, j1):
+                            b = bends[0, j]
+                            tt = bends[1, j]
+                            if b > 0.0 and (b * b) * lead_d >= lead_n * (tt * tt * tt) * (1.0 - 1e-9):
+                                kmax = ti.max(kmax, ti.max(b, 0.0) / ti.pow(tt, 1.5))
+                    row_k[s, i] = 0.0
+                    if r >= 0:
+                        row_k[s, r] = kmax
             z_max[s] = top
             if top_nan:
                 z_max[s] = ti.f64(ti.math.nan)
@@ -225,3 +268,89 @@ def sample_passes(
             zs[p, j] = a0
             gfs[p, j] = a1
             gcs[p, j] = a2
+
+
+@ti.func
+def _norm3(a: ti.f64, b: ti.f64, c: ti.f64) -> ti.f64:
+    """sqrt((a^2 + b^2) + c^2): ``numpy.linalg.norm`` of a 3-vector along the last axis (the same order)."""
+    return ti.sqrt((a * a + b * b) + c * c)
+
+
+@ti.kernel
+def place_runs(
+    zs: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    gfs: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    gcs: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    u: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    row: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    first: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    count: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    sign: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    v: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    pass_no: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    start: ti.types.ndarray(dtype=ti.i64, ndim=1),
+    cos_lead: ti.f64,
+    sin_lead: ti.f64,
+    zero: ti.f64,
+    rep: ti.i32,
+    cc: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    nrm: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    axis: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    move: ti.types.ndarray(dtype=ti.u8, ndim=1),
+    curve_id: ti.types.ndarray(dtype=ti.i32, ndim=1),
+    cut: ti.u8,
+    link: ti.u8,
+    transposed: ti.template(),
+):
+    """Contact points, normals and tool axes of every run's samples, written straight into the path.
+
+    zs, gfs, gcs : (P, n_feed) float64 the passes' samples (``sample_passes``); u : (n_feed,) float64 feed
+    position (mm) of each frame column; per run (K,): row its pass's row in the samples, first its first
+    frame column, count its samples, sign its direction (+1: towards +feed, its columns first, first + 1,
+    ...; -1: first, first - 1, ...), v its cross position (mm), pass_no its curve id, start the index of
+    its first point in the path. cos_lead, sin_lead : of the lead angle; zero : 0.0 (an argument, so that
+    0 * x keeps its sign as numpy's). Out at start .. start + count - 1: cc (mm), nrm, axis (N, 3)
+    float64, move (``cut``, the first ``link``), curve_id.
+
+    As ``tpath.isoplanar.contacts`` (numpy twin): n = (-gx, -gy, 1) / |.|; t = s (1, 0, g_feed) in the
+    feed direction, made orthogonal to n and unit; axis = unit(cos n + sin t); every norm sums its
+    squares in order.
+    """
+    for t in range(row.shape[0] * rep):
+        if t % rep == 0:
+            k = t // rep
+            p = row[k]
+            sg = sign[k]
+            for e in range(count[k]):
+                col = first[k] + e
+                if sg < 0.0:
+                    col = first[k] - e
+                dst = start[k] + e
+                z = zs[p, col]
+                g_f = gfs[p, col]
+                g_c = gcs[p, col]
+                gx, gy = g_f, g_c
+                if ti.static(transposed):
+                    gx, gy = g_c, g_f
+                n0, n1, n2 = -gx, -gy, ti.f64(1.0)
+                nn = _norm3(n0, n1, n2)
+                n0, n1, n2 = n0 / nn, n1 / nn, n2 / nn
+                t0, t1, t2 = sg * 1.0, zero * 1.0, sg * g_f
+                if ti.static(transposed):
+                    t0, t1 = zero * 1.0, sg * 1.0
+                dot = (t0 * n0 + t1 * n1) + t2 * n2
+                t0, t1, t2 = t0 - dot * n0, t1 - dot * n1, t2 - dot * n2
+                tn = _norm3(t0, t1, t2)
+                t0, t1, t2 = t0 / tn, t1 / tn, t2 / tn
+                a0, a1, a2 = cos_lead * n0 + sin_lead * t0, cos_lead * n1 + sin_lead * t1, cos_lead * n2 + sin_lead * t2
+                an = _norm3(a0, a1, a2)
+                x, y = u[col], v[k] * 1.0
+                if ti.static(transposed):
+                    x, y = v[k] * 1.0, u[col]
+                cc[dst, 0], cc[dst, 1], cc[dst, 2] = x, y, z
+                nrm[dst, 0], nrm[dst, 1], nrm[dst, 2] = n0, n1, n2
+                axis[dst, 0], axis[dst, 1], axis[dst, 2] = a0 / an, a1 / an, a2 / an
+                move[dst] = cut
+                if e == 0:
+                    move[dst] = link
+                curve_id[dst] = pass_no[k]

@@ -78,7 +78,6 @@ from .config import Config
 from .errors import ConfigError, PlanningError
 from .arrays import mask_u8
 from .inclination import Differentials, normals
-from .machine import inverse_kinematics
 from .toolpath import CURVE_DTYPE, CUT, LINK, RAPID, Toolpath
 from .zmap import ZMap
 
@@ -189,7 +188,7 @@ class RowLimits:
 
 
 #: frame columns per strip of ``kernels.isoplanar.row_limits``
-ROW_STRIP = 32
+ROW_STRIP = 128
 
 
 def row_limits(z: np.ndarray, mask: np.ndarray, g_feed: np.ndarray, g_cross: np.ndarray, *, transposed: bool,
@@ -216,19 +215,24 @@ def row_limits(z: np.ndarray, mask: np.ndarray, g_feed: np.ndarray, g_cross: np.
         half = w // 2
         d = max(1, half)
         span = resolution / (2.0 * d)
-        ring_p = np.empty((2 * (d + half) + 2, n_strips), dtype=np.float64)
+        ring_p = np.empty((2 * (d + half) + 2, n_feed), dtype=np.float64)
         ring_c = np.empty(ring_p.shape, dtype=np.int32)
-        row_k = np.zeros((n_strips, n_cross), dtype=np.float64)
+        ring_g = np.empty(ring_p.shape)
+        bends = np.empty((2, n_feed))
+        row_k = np.empty((n_strips, n_cross), dtype=np.float64)
     else:
-        ring_p, ring_c, row_k = np.empty((1, 1)), np.empty((1, 1), dtype=np.int32), np.empty((1, 1))
-    row_g = np.zeros((n_strips, n_cross))
-    flags = np.zeros((n_strips, n_cross), dtype=np.int32)
+        ring_p, ring_g, bends, row_k = (np.empty((1, 1)) for _ in range(4))
+        ring_c = np.empty((1, 1), dtype=np.int32)
+    row_g = np.empty((n_strips, n_cross))
+    flags = np.empty((n_strips, n_cross), dtype=np.int32)
     z_max = np.full(n_strips, -np.inf)
     if n_feed and n_cross:
         with runtime.kernel_settings():
             ki.row_limits(z, mask_u8(mask), np.ascontiguousarray(g_feed, dtype=np.float32),
                           np.ascontiguousarray(g_cross, dtype=np.float32), int(half), int(d), float(span), ROW_STRIP,
-                          runtime.loop_rep(), ring_p, ring_c, row_g, row_k, flags, z_max, bool(transposed), curv)
+                          runtime.loop_rep(), ring_p, ring_c, ring_g, bends, row_g, row_k, flags, z_max, bool(transposed), curv)
+    else:
+        row_g[:], flags[:], row_k[:] = 0.0, 0, 0.0
     sampled = (flags & 2).any(axis=0)
     k_row = None
     if curv:
@@ -348,8 +352,9 @@ class _Runs:
     """The runs of all passes in path order (:func:`_pass_runs`).
 
     pass_no, level_px, v, sign : (K,) per run: the pass index (over the passes with samples), its frame
-    row (px), cross position (mm) and direction (+-1); counts : (K,) int64 samples per run; u, z, g_feed,
-    g_cross : (sum counts,) float64 the samples of all runs, each run in its direction of travel.
+    row (px), cross position (mm) and direction (+-1); counts : (K,) int64 samples per run; row : (K,)
+    the run's pass in ``samples``; first, last : (K,) its first and last frame column in its direction of
+    travel; samples : (z, g_feed, g_cross) (P, Wf) float64 of every pass (NaN where not valid).
     """
 
     pass_no: np.ndarray
@@ -357,10 +362,10 @@ class _Runs:
     v: np.ndarray
     sign: np.ndarray
     counts: np.ndarray
-    u: np.ndarray
-    z: np.ndarray
-    g_feed: np.ndarray
-    g_cross: np.ndarray
+    row: np.ndarray
+    first: np.ndarray
+    last: np.ndarray
+    samples: tuple
 
     @property
     def n_pass(self) -> int:
@@ -379,16 +384,17 @@ def _pass_runs(frame: _Frame, positions: list[float]) -> _Runs:
     sign = np.where(pass_no % 2 == 0, 1.0, -1.0)
     order = np.lexsort((np.where(sign > 0, a, -a), rows))
     rows, a, b, pass_no, sign = rows[order], a[order], b[order], pass_no[order], sign[order]
-    counts = b - a
-    n = int(counts.sum())
-    k = np.arange(n) - np.repeat(np.cumsum(counts) - counts, counts)
-    fwd = np.repeat(sign > 0, counts)
-    col = np.where(fwd, np.repeat(a, counts) + k, np.repeat(b - 1, counts) - k)
-    row = np.repeat(rows, counts)
     pos = np.asarray(positions, dtype=np.float64)
+    fwd = sign > 0
     return _Runs(pass_no=pass_no, level_px=np.array([frame.px(x) for x in pos[rows].tolist()], dtype=np.float64),
-                 v=pos[rows], sign=sign, counts=counts, u=frame.u[col], z=z[row, col], g_feed=gf[row, col],
-                 g_cross=gc[row, col])
+                 v=pos[rows], sign=sign, counts=b - a, row=rows, first=np.where(fwd, a, b - 1),
+                 last=np.where(fwd, b - 1, a), samples=(z, gf, gc))
+
+
+def _end_contacts(frame: _Frame, runs: _Runs, cols: np.ndarray, lam: float):
+    """Contact points, normals and axes (K, 3) of one sample of each run (at frame columns ``cols``)."""
+    z, gf, gc = (a[runs.row, cols] for a in runs.samples)
+    return contacts(frame, frame.u[cols], runs.v, runs.sign, np.ones(cols.shape[0], dtype=np.int64), z, gf, gc, lam)
 
 
 def _unit(a: np.ndarray) -> np.ndarray:
@@ -407,8 +413,10 @@ def _forward_fill_c(axis: np.ndarray, pole_tol: float) -> tuple[np.ndarray, np.n
         idx = np.maximum.accumulate(idx)
         idx[idx < 0] = int(np.flatnonzero(~pole)[0])  # leading poles: the first defined C
         c_ff = c[idx]
-    b, c_ik = inverse_kinematics(axis, c_hint=c_ff)
-    c_out = np.where(pole, c_ff, c_ik)
+    # tpath.machine.inverse_kinematics with c_ff as the hint, without its second atan2: its B, and its C
+    # (this atan2) wherever the axis is not vertical
+    b = np.arccos(np.clip(axis[:, 2], -1.0, 1.0))
+    c_out = np.where(pole, c_ff, c)
     return b, c_out
 
 
@@ -447,9 +455,7 @@ def isoplanar(
             f"isoplanar: no pass of direction {direction!r} has two samples inside the mask "
             f"(mask {int(mask.sum())} px, step {ds:.3f} mm)"
         )
-    cc_all, n_all, ax_all = contacts(frame, runs.u, runs.v, runs.sign, runs.counts, runs.z, runs.g_feed,
-                                     runs.g_cross, lam)
-    path = _assemble(zm, runs, cc_all, n_all, ax_all, radius=radius, z_clear=z_clear, max_link=max_link,
+    path = _assemble(zm, frame, runs, lam, radius=radius, z_clear=z_clear, max_link=max_link,
                      approach_mm=config.planner.approach_mm)
     return finish(zm, config, *path, z_clear=z_clear, n_pass=runs.n_pass, n_segments=int(runs.counts.size), ds=ds,
                   direction=direction)
@@ -482,21 +488,25 @@ def _raised(cc: np.ndarray, n: np.ndarray, z_clear: float, radius: float) -> np.
     return cc + off
 
 
-def _assemble(zm: ZMap, runs: _Runs, cc_all, n_all, ax_all, *, radius: float, z_clear: float, max_link: float,
-              approach_mm: float):
-    """The whole path (module doc, "Zig-zag and links") from the runs' contact points, vectorised over runs:
-    (cc, normal, axis (N, 3), move (N,) uint8, curve_id (N,) int32, curves, approach_at (A,) int64)."""
+def _assemble(zm: ZMap, frame: _Frame, runs: _Runs, lam: float, *, radius: float, z_clear: float,
+              max_link: float, approach_mm: float):
+    """The whole path (module doc, "Zig-zag and links"), vectorised over the runs: the connections from the
+    runs' end points, then every run's contact points, normals and axes written into its place by one kernel
+    launch (``kernels.isoplanar.place_runs``). Returns (cc, normal, axis (N, 3), move (N,) uint8, curve_id
+    (N,) int32, curves, approach_at (A,) int64)."""
+    from . import runtime
+    from .kernels import isoplanar as ki
+
     counts = runs.counts.astype(np.int64)
     n_seg = counts.size
-    first = np.cumsum(counts) - counts  # index in cc_all of each run's first and last sample
-    last = first + counts - 1
+    cc_f, n_f, ax_f = _end_contacts(frame, runs, runs.first, lam)  # each run's first and last point
+    cc_l, n_l, ax_l = _end_contacts(frame, runs, runs.last, lam)
     # pass-to-pass connections: a feed link where short, else a retract (up, across, down, plunge)
-    gap = cc_all[first[1:]] - cc_all[last[:-1]]
+    gap = cc_f[1:] - cc_l[:-1]
     dist = np.array([float(np.linalg.norm(g)) for g in gap], dtype=np.float64)
     link = (runs.pass_no[1:] != runs.pass_no[:-1]) & (dist <= max_link)
     li = np.flatnonzero(link)  # connection k joins run k to run k + 1
-    lcc, ln, lax, m = links(zm, cc_all[last[li]], n_all[last[li]], ax_all[last[li]], cc_all[first[li + 1]],
-                            n_all[first[li + 1]], ax_all[first[li + 1]], radius)
+    lcc, ln, lax, m = links(zm, cc_l[li], n_l[li], ax_l[li], cc_f[li + 1], n_f[li + 1], ax_f[li + 1], radius)
     pre = np.empty(n_seg, dtype=np.int64)  # points before each run's first sample
     pre[0] = 2
     pre[1:] = 3
@@ -510,11 +520,13 @@ def _assemble(zm: ZMap, runs: _Runs, cc_all, n_all, ax_all, *, radius: float, z_
     move = np.full(n_pts, RAPID, dtype=np.uint8)
     curve_id = np.full(n_pts, -1, dtype=np.int32)
     # the runs
-    dst = np.repeat(start - first, counts) + np.arange(cc_all.shape[0])
-    cc[dst], nrm[dst], axis[dst] = cc_all, n_all, ax_all
-    move[dst] = CUT
-    move[start] = LINK
-    curve_id[dst] = np.repeat(runs.pass_no, counts).astype(np.int32)
+    i32 = lambda a: np.ascontiguousarray(a, dtype=np.int32)  # noqa: E731
+    z, gf, gc = runs.samples
+    with runtime.kernel_settings():
+        ki.place_runs(z, gf, gc, np.ascontiguousarray(frame.u), i32(runs.row), i32(runs.first), i32(counts),
+                      np.ascontiguousarray(runs.sign, dtype=np.float64), np.ascontiguousarray(runs.v), i32(runs.pass_no),
+                      np.ascontiguousarray(start, dtype=np.int64), math.cos(lam), math.sin(lam), 0.0,
+                      runtime.loop_rep(), cc, nrm, axis, move, curve_id, int(CUT), int(LINK), frame.transposed)
     # the feed links
     if lcc.shape[0]:
         at = np.repeat(base[li + 1] - (np.cumsum(m) - m), m) + np.arange(lcc.shape[0])
@@ -523,18 +535,18 @@ def _assemble(zm: ZMap, runs: _Runs, cc_all, n_all, ax_all, *, radius: float, z_
     # the retracts: up above the last point, across above the next start, down to approach_mm above it
     ri = np.flatnonzero(~link)
     up, over = base[ri + 1], base[ri + 1] + 1
-    cc[up] = _raised(cc_all[last[ri]], n_all[last[ri]], z_clear, radius)
-    nrm[up], axis[up] = n_all[last[ri]], ax_all[last[ri]]
+    cc[up] = _raised(cc_l[ri], n_l[ri], z_clear, radius)
+    nrm[up], axis[up] = n_l[ri], ax_l[ri]
     approach_at = np.concatenate([[1], over + 1]).astype(np.int64)
     to = np.concatenate([[0], ri + 1])  # the runs reached from above: the first one and those after a retract
     above = approach_at - 1
-    cc[above] = _raised(cc_all[first[to]], n_all[first[to]], z_clear, radius)
-    cc[approach_at] = cc_all[first[to]] + np.array([0.0, 0.0, approach_mm])
+    cc[above] = _raised(cc_f[to], n_f[to], z_clear, radius)
+    cc[approach_at] = cc_f[to] + np.array([0.0, 0.0, approach_mm])
     for i in (above, approach_at):
-        nrm[i], axis[i] = n_all[first[to]], ax_all[first[to]]
+        nrm[i], axis[i] = n_f[to], ax_f[to]
     # the final retract
-    cc[-1] = _raised(cc_all[-1:], n_all[-1:], z_clear, radius)[0]
-    nrm[-1], axis[-1] = n_all[-1], ax_all[-1]
+    cc[-1] = _raised(cc_l[-1:], n_l[-1:], z_clear, radius)[0]
+    nrm[-1], axis[-1] = n_l[-1], ax_l[-1]
     curves = np.zeros(n_seg, dtype=CURVE_DTYPE)
     curves["curve_id"] = runs.pass_no
     curves["region_id"] = -1
