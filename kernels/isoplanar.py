@@ -67,13 +67,14 @@ def _plus_zero(x: ti.f64) -> ti.f64:
 
 @ti.func
 def _pixel(z: ti.template(), mask: ti.template(), gf: ti.template(), gc: ti.template(), ring_p: ti.template(),
-           ring_c: ti.template(), ring_g: ti.template(), i: ti.i32, j: ti.i32, cur: ti.i32, nxt: ti.i32,
-           a_lo: ti.i32, b_hi: ti.i32, b_lo: ti.i32, r_at: ti.i32, half: ti.i32, d: ti.i32, span: ti.f64,
+           ring_m: ti.template(), ring_g: ti.template(), run: ti.template(), i: ti.i32, j: ti.i32, cur: ti.i32,
+           nxt: ti.i32, a_lo: ti.i32, b_hi: ti.i32, r_at: ti.i32, half: ti.i32, d: ti.i32, span: ti.f64,
            transposed: ti.template(), curvature: ti.template()):
-    """Frame pixel (i, j), with its column's prefix sums in ring column j (slots: P[i] at cur, P[i + 1] at
-    nxt; the other window ends of the means at rows r + d and r - d, r = i - d - half, at a_lo, b_hi, b_lo;
-    P[r + 1] at r_at). ring_c holds the number of samples in a row down to each row (at the slot of its
-    P[k + 1]), ring_g each row's cross slope there.
+    """Frame pixel (i, j). Ring column j holds, at slot (k + 1) % R for row k, the prefix sum P[k + 1] of
+    the column's cross slopes (P[i] at cur; P[i + 1] and row i's values go to nxt; P[i - 2 half] at a_lo),
+    the mean over rows [k - 2 half, k] (NaN unless all are samples) and the row's cross slope (NaN unless a
+    sample); run[j] counts the samples in a row down to row i. The curvature of row r = i - d - half needs
+    the means of rows r + d = i (at nxt) and r - d (at b_hi) and r's slope (at r_at).
 
     Returns (height where in the mask else -inf, flags (bit 0: in the mask, bit 1: a sample), |cross slope|
     of a sample else 0, -z_vv at pixel (r, j) where it is a convex sample with both windows full else 0,
@@ -84,7 +85,8 @@ def _pixel(z: ti.template(), mask: ti.template(), gf: ti.template(), gc: ti.temp
     if m:
         zv = ti.cast(_at(z, i, j, transposed), ti.f64)
     ok = _sample_ok(z, mask, gf, gc, i, j, transposed)
-    g = ti.cast(_at(gc, i, j, transposed), ti.f64)
+    g32 = _at(gc, i, j, transposed)
+    g = ti.cast(g32, ti.f64)
     flags = ti.cast(m, ti.i32) | (ok << 1)
     gabs = ti.f64(0.0)
     if ok:
@@ -93,29 +95,30 @@ def _pixel(z: ti.template(), mask: ti.template(), gf: ti.template(), gc: ti.temp
     tt = ti.f64(1.0)
     if ti.static(curvature):
         g0 = ti.f64(0.0)
+        gs = ti.f32(ti.math.nan)
         if ok:
             g0 = g
+            gs = g32
         p = g0  # numpy.cumsum: the first prefix is the value itself
-        c = ok  # the samples in a row down to row i (a window is full where all its rows are samples)
+        c = ok
         if i > 0:
             p = ring_p[cur, j] + g0
             if ok:
-                c = ring_c[cur, j] + 1
+                c = run[j] + 1
+        run[j] = c
+        mean = ti.f64(ti.math.nan)
+        if c >= 2 * half + 1:  # a full window: numpy's (cs[hi] - cs[lo]) / (2 half + 1)
+            mean = (p - ring_p[a_lo, j]) / ti.cast(2 * half + 1, ti.f64)
         ring_p[nxt, j] = p
-        ring_c[nxt, j] = c
-        ring_g[nxt, j] = g
+        ring_m[nxt, j] = mean
+        ring_g[nxt, j] = gs
         r = i - d - half
         if r >= d and r - d - half >= 0:
-            full = c >= 2 * half + 1 and ring_c[b_hi, j] >= 2 * half + 1
-            if full:
-                width = ti.cast(2 * half + 1, ti.f64)
-                mean_hi = (p - ring_p[a_lo, j]) / width
-                mean_lo = (ring_p[b_hi, j] - ring_p[b_lo, j]) / width
-                zvv = (mean_hi - mean_lo) * span
-                if -zvv > 0.0 and ring_c[r_at, j] > 0:
-                    gr = ring_g[r_at, j]  # row r is a sample
-                    bend = -zvv
-                    tt = 1.0 + gr * gr
+            zvv = (mean - ring_m[b_hi, j]) * span  # NaN unless both windows are full
+            gr = ti.cast(ring_g[r_at, j], ti.f64)  # NaN unless row r is a sample
+            if -zvv > 0.0 and not ti.math.isnan(gr):
+                bend = -zvv
+                tt = 1.0 + gr * gr
     return ti.Vector([zv, ti.cast(flags, ti.f64), gabs, bend, tt], dt=ti.f64)
 
 
@@ -131,8 +134,9 @@ def row_limits(
     strip: ti.i32,
     rep: ti.i32,
     ring_p: ti.types.ndarray(dtype=ti.f64, ndim=2),
-    ring_c: ti.types.ndarray(dtype=ti.i32, ndim=2),
-    ring_g: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    ring_m: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    ring_g: ti.types.ndarray(dtype=ti.f32, ndim=2),
+    run: ti.types.ndarray(dtype=ti.i32, ndim=1),
     bends: ti.types.ndarray(dtype=ti.f64, ndim=2),
     row_g: ti.types.ndarray(dtype=ti.f64, ndim=2),
     row_k: ti.types.ndarray(dtype=ti.f64, ndim=2),
@@ -145,8 +149,8 @@ def row_limits(
 
     z, gf, gc : (H, W) float32 image height (mm), feed and cross slope (mm/mm); mask : (H, W) uint8;
     half, d : the curvature's averaging half-width and differencing distance (rows); span :
-    resolution / (2 d) (1/mm); strip : frame columns per strip; scratch: ring_p (R, n_feed) float64 and
-    ring_c (R, n_feed) int32 and ring_g (R, n_feed) float64, R = 2 (d + half) + 2, bends (2, n_feed) float64. Out, (S, n_cross) per
+    resolution / (2 d) (1/mm); strip : frame columns per strip; scratch: ring_p, ring_m (R, n_feed) float64,
+    ring_g (R, n_feed) float32 (R = 2 (d + half) + 2), run (n_feed,) int32, bends (2, n_feed) float64. Out, (S, n_cross) per
     strip s: row_g float64 the largest |cross slope| of the row's samples (0: none), row_k float64 (1/mm,
     >= 0; with ``curvature``) the largest convex curvature, row_flags int32 (bit 0: a mask pixel, bit 1: a
     sample); z_max (S,) float64 the highest masked height (NaN if one is NaN, -inf if none).
@@ -172,19 +176,17 @@ def row_limits(
             if ti.static(curvature):
                 for j in range(j0, j1):
                     ring_p[0, j] = 0.0
-                    ring_c[0, j] = 0
             for i in range(n):
                 cur, nxt = i % ring, (i + 1) % ring
                 a_lo = (i + ring - 2 * half) % ring
                 b_hi = (i + 1 + ring - 2 * d) % ring
-                b_lo = (i + 2 * ring - 2 * d - 2 * half) % ring
                 r_at = (i + 1 + ring - d - half) % ring
                 flags = 0
                 gmax = ti.f64(0.0)
                 lead_n, lead_d = ti.f64(0.0), ti.f64(1.0)  # the largest bend^2 / (1 + g^2)^3 of row r so far
                 for j in range(j0, j1):
-                    o = _pixel(z, mask, gf, gc, ring_p, ring_c, ring_g, i, j, cur, nxt, a_lo, b_hi, b_lo, r_at, half,
-                               d, span, transposed, curvature)
+                    o = _pixel(z, mask, gf, gc, ring_p, ring_m, ring_g, run, i, j, cur, nxt, a_lo, b_hi, r_at, half, d,
+                               span, transposed, curvature)
                     if ti.math.isnan(o[0]):
                         top_nan = 1
                     else:

@@ -216,13 +216,14 @@ def row_limits(z: np.ndarray, mask: np.ndarray, g_feed: np.ndarray, g_cross: np.
         d = max(1, half)
         span = resolution / (2.0 * d)
         ring_p = np.empty((2 * (d + half) + 2, n_feed), dtype=np.float64)
-        ring_c = np.empty(ring_p.shape, dtype=np.int32)
-        ring_g = np.empty(ring_p.shape)
+        ring_m = np.empty(ring_p.shape)
+        ring_g = np.empty(ring_p.shape, dtype=np.float32)
+        run = np.empty(n_feed, dtype=np.int32)
         bends = np.empty((2, n_feed))
         row_k = np.empty((n_strips, n_cross), dtype=np.float64)
     else:
-        ring_p, ring_g, bends, row_k = (np.empty((1, 1)) for _ in range(4))
-        ring_c = np.empty((1, 1), dtype=np.int32)
+        ring_p, ring_m, bends, row_k = (np.empty((1, 1)) for _ in range(4))
+        ring_g, run = np.empty((1, 1), dtype=np.float32), np.empty(1, dtype=np.int32)
     row_g = np.empty((n_strips, n_cross))
     flags = np.empty((n_strips, n_cross), dtype=np.int32)
     z_max = np.full(n_strips, -np.inf)
@@ -230,7 +231,7 @@ def row_limits(z: np.ndarray, mask: np.ndarray, g_feed: np.ndarray, g_cross: np.
         with runtime.kernel_settings():
             ki.row_limits(z, mask_u8(mask), np.ascontiguousarray(g_feed, dtype=np.float32),
                           np.ascontiguousarray(g_cross, dtype=np.float32), int(half), int(d), float(span), ROW_STRIP,
-                          runtime.loop_rep(), ring_p, ring_c, ring_g, bends, row_g, row_k, flags, z_max, bool(transposed), curv)
+                          runtime.loop_rep(), ring_p, ring_m, ring_g, run, bends, row_g, row_k, flags, z_max, bool(transposed), curv)
     else:
         row_g[:], flags[:], row_k[:] = 0.0, 0, 0.0
     sampled = (flags & 2).any(axis=0)
