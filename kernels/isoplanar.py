@@ -1,4 +1,4 @@
-"""Iso-planar benchmark kernels: the spacing limits of every pass row and the samples of all passes at once.
+"""Iso-planar benchmark kernels: the spacing limits of every pass row, the samples and the contact points of all passes.
 
 The benchmark (``tpath.isoplanar``) sees the Z-map in a frame with rows
 across the passes and columns along the feed: the image itself for X passes,
@@ -8,29 +8,34 @@ float64 copy of an image is made.
 
 - ``row_limits``: per frame row, the largest |cross slope| of its samples
   (the smallest cos(atan |cross slope|) is the host's 1 / sqrt(1 + g^2) of
-  it: every rounded step of that is monotone), the largest convex cross-feed curvature (``tpath.isoplanar.
-  cross_curvature``: the cross slope averaged over 2 half + 1 rows,
-  differenced over 2 d rows, over (1 + g^2)^(3/2)), whether it holds a
-  mask pixel and a sample, and the highest masked height. Strips of
-  ``strip`` adjacent frame columns run in parallel (``rep``, as
-  ``tpath.runtime.loop_rep``); a strip walks its columns one after the
-  other, each down all frame rows with the column's float64 prefix sums of
-  the cross slope (and int32 counts of the samples) in a ring of the last
-  2 (d + half) + 2 values, so the curvature of row i - d - half is known at
-  row i without any image-sized temporary (a window is full where the run of
-  samples down to its last row is as long as it, which the ring keeps too). The pow of the curvature is
-  taken only where the bend is convex and above the row's maximum so far by
-  more than pow's rounding can hide. Each strip keeps its own row maxima;
-  the host reduces the strips (max is exact in any order).
+  it: every rounded step of that is monotone), the largest convex
+  cross-feed curvature (``tpath.isoplanar.cross_curvature``: the cross
+  slope averaged over 2 half + 1 rows, differenced over 2 d rows, over
+  (1 + g^2)^(3/2)), whether it holds a mask pixel and a sample, and the
+  highest masked height. Strips of ``strip`` adjacent frame columns run in
+  parallel (``rep``, as ``tpath.runtime.loop_rep``), each walking down the
+  frame rows with its columns side by side. Each column keeps, in a ring
+  of the last 2 (d + half) + 2 rows, the float64 prefix sums of its cross
+  slopes, the window means (NaN where a window is not all samples: the
+  column's run of samples down to the window's last row is shorter) and
+  the rows' slopes (NaN off the samples), so the curvature of row
+  i - d - half is known at row i without any image-sized temporary. The
+  pow of the curvature is taken only where bend^2 / (1 + g^2)^3 is within
+  1e-9 of the row's largest in the strip (no rounding can hide a larger
+  curvature elsewhere). Each strip writes its own row maxima; the host
+  reduces the strips (max is exact in any order).
 - ``sample_passes``: the height and slopes of every pass at every frame
   column, interpolated linearly between the two rows the pass lies between.
+- ``place_runs``: every run's contact points, normals and tool axes
+  (``tpath.isoplanar.contacts``), written straight into the path.
 
 Bits: the prefix sums add the rows in order from the first (the first is
 the value itself, as ``numpy.cumsum``), every window sum is the difference
 of two prefix sums, and every expression has numpy's operations in numpy's
 order, so with fast math off (``tpath.runtime.kernel_settings``) the results
 equal the numpy twins (``tpath._reference.isoplanar_row_limits_reference``,
-``isoplanar_sample_reference``) bit for bit. ``x ** 1.5`` is the C
+``isoplanar_sample_reference``, ``tpath.isoplanar.contacts``; the planner as a
+whole ``tpath._reference.isoplanar_reference``) bit for bit. ``x ** 1.5`` is the C
 library's ``pow`` in both on the CPU. Checked on x64 (CPU).
 """
 

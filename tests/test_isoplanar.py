@@ -297,3 +297,118 @@ def test_bad_direction_and_empty_mask(plane):
     d = Differentials(*(np.full((5, 5), np.nan, np.float32) for _ in range(4)))
     with pytest.raises(PlanningError, match="mask is empty"):
         isoplanar(empty, d, Config(), direction="x")
+
+
+# -- the kernels (tpath.kernels.isoplanar) against their numpy twins, bit for bit ---------------------------------
+
+
+def _noisy_images(seed, shape=(157, 203)):
+    """A bumpy height and slopes (float32) with holes in the mask and NaN heights and slopes inside it."""
+    rng = np.random.default_rng(seed)
+    h, w = shape
+    z = (rng.standard_normal(shape).cumsum(0) * 0.1).astype(np.float32)
+    gx = (rng.standard_normal(shape).cumsum(0) * 0.1).astype(np.float32)
+    gy = (rng.standard_normal(shape).cumsum(1) * 0.1).astype(np.float32)
+    mask = rng.random(shape) < 0.97
+    mask[:, : w // 7] = False  # bands with no sample at all: frame rows of both directions
+    mask[h - h // 9:, :] = False
+    z[rng.random(shape) < 0.005] = np.nan
+    gx[rng.random(shape) < 0.005] = np.nan
+    gy[rng.random(shape) < 0.005] = np.inf
+    gy[3, :] = -0.0
+    return z, mask, gx, gy
+
+
+def _same(a, b):
+    """Equal arrays bit for bit (NaN where NaN, the sign of every zero)."""
+    a, b = np.asarray(a), np.asarray(b)
+    return a.shape == b.shape and a.dtype == b.dtype and np.array_equal(a.view(np.uint8), b.view(np.uint8))
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("transposed", [False, True])
+@pytest.mark.parametrize("scale_mm", [None, 0.05, 0.3, 2.0])
+def test_row_limits_equal_the_numpy_twin(seed, transposed, scale_mm):
+    from tpath._reference import isoplanar_row_limits_reference
+    from tpath.isoplanar import row_limits
+
+    z, mask, gx, gy = _noisy_images(seed)
+    gf, gc = (gy, gx) if transposed else (gx, gy)
+    t = (lambda a: a.T) if transposed else (lambda a: a)  # noqa: E731
+    got = row_limits(z, mask, gf, gc, transposed=transposed, resolution=RES, scale_mm=scale_mm)
+    want = isoplanar_row_limits_reference(t(z), t(mask), t(gf), t(gc), resolution=RES, scale_mm=scale_mm)
+    assert _same(got.row_cos, want.row_cos)
+    np.testing.assert_array_equal(got.rows_masked, want.rows_masked)
+    np.testing.assert_array_equal(got.rows_sampled, want.rows_sampled)
+    assert math.isnan(got.z_max) and math.isnan(want.z_max)  # a NaN height inside the mask
+    assert not got.rows_sampled.all() and got.rows_sampled.any()
+    if scale_mm is None:
+        assert got.k_row is None and want.k_row is None
+    else:
+        np.testing.assert_array_equal(got.k_row, want.k_row)  # the same bits (up to the sign of zeros)
+        assert (got.k_row > 0).sum() > 20  # the bumps bend convexly in many rows
+    z[np.isnan(z)] = 1.0
+    got = row_limits(z, mask, gf, gc, transposed=transposed, resolution=RES, scale_mm=scale_mm)
+    assert got.z_max == float(np.max(z[mask].astype(np.float64)))
+
+
+@pytest.mark.parametrize("transposed", [False, True])
+def test_sample_passes_equal_the_numpy_twin(transposed):
+    from tpath._reference import isoplanar_sample_reference
+    from tpath.isoplanar import sample_passes
+
+    z, mask, gx, gy = _noisy_images(3)
+    gf, gc = (gy, gx) if transposed else (gx, gy)
+    t = (lambda a: a.T) if transposed else (lambda a: a)  # noqa: E731
+    n = t(z).shape[0]
+    i0 = np.array([-1, 0, 2, 3, 5, n - 2, n - 1, 10, 40], dtype=np.int32)
+    f = np.array([0.0, 0.0, 0.5, 0.25, 0.0, 0.5, 0.0, 0.999, 1e-3])
+    got = sample_passes(z, mask, gf, gc, i0, f, transposed=transposed)
+    want = isoplanar_sample_reference(t(z), t(mask), t(gf), t(gc), i0, f)
+    for a, b in zip(got, want):
+        assert _same(a, b)
+    assert not got[0][0].any() and got[0][1:].any()  # outside the image: no samples
+
+
+def _paths_equal(a, b):
+    for k in ("cc", "normal", "axis", "b_rad", "c_rad", "move", "curve_id", "region_id", "machine"):
+        assert _same(getattr(a, k), getattr(b, k)), k
+    np.testing.assert_array_equal(a.curves, b.curves)
+    assert a.n_lifted == b.n_lifted
+
+
+@pytest.mark.parametrize("direction", ["x", "y"])
+@pytest.mark.parametrize(
+    "case", ["dome", "slot", "ridge", "retracts", "exact-step", "pole"]
+)
+def test_isoplanar_equals_its_pass_by_pass_twin(direction, case):
+    # the kernels' planner (row limits, samples, runs, links and the path at once) against the pass-by-pass
+    # numpy planner, bit for bit
+    from tpath._reference import isoplanar_reference
+
+    cfg = Config()
+    if case == "dome":
+        zm, _, _ = dome()
+    elif case == "slot":
+        zm, _, _ = grid(lambda x, y: 0.1 * x + 0.02 * y * y, xlim=(0.0, 20.0), ylim=(0.0, 10.0),
+                        mask_fn=lambda X, Y: np.abs(X - 10.0) + np.abs(Y - 5.0) > 3.0)
+    elif case == "ridge":
+        zm, _, _ = grid(lambda x, y: 10.0 - 0.4 * np.abs(x - 0.3) + 0.4 * (x - 0.3) - 0.01 * y * y,
+                        xlim=(-15.0, 15.0), ylim=(-12.0, 12.0))
+    elif case == "retracts":
+        zm, _, _ = dome()
+        cfg = cfg.replace(**{"planner.max_link_mm": 0.5})
+    elif case == "exact-step":
+        zm, _, _ = dome()
+        cfg = cfg.replace(**{"tool.step_formula": "exact"})
+    else:
+        lam = 10.0
+        zm, _, _ = grid(lambda x, y: math.tan(math.radians(lam)) * x + 0.01 * y * y, xlim=(0.0, 20.0), ylim=(0.0, 10.0))
+        cfg = cfg.replace(**{"evaluation.lead_angle_deg": lam})
+    diffs = differentials(zm.z, zm.mask, resolution=zm.resolution)
+    got = isoplanar(zm, diffs, cfg, direction=direction)
+    want = isoplanar_reference(zm, diffs, cfg, direction=direction)
+    _paths_equal(got, want)
+    assert len(got.curves) >= 4
+    if case == "retracts":
+        assert np.count_nonzero(got.move == RAPID) > 3 * (len(got.curves) - 1)

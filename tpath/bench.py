@@ -19,8 +19,9 @@ contours      ``tpath.contours.extract_levels``, all levels in  ``skimage.measur
               one pass                                          find_contours``, per level
 evaluation    the exact ball sweep (``tpath.verify.check``) of  the sampled-ball sweep (the
               the region path and both iso-planar paths; each   previous self), the numpy
-              benchmark built and checked; the default plan     twin on a window; the
-                                                                region path alone
+              benchmark built and checked; each benchmark       twin on a window; the
+              planned; the default plan                         pass-by-pass numpy planner;
+                                                                the region path alone
 plan          ``tpath.plan`` of a paper-sized part; a fresh     the paper's 15 s (MATLAB)
               ``tpath plan`` process; peak memory at 4096^2
 catalogue     ``tpath.batch.run_catalogue`` in parts per hour   the paper's 15 s per part
@@ -656,6 +657,7 @@ def bench_evaluation(*, repeats: int) -> list[Row]:
         rows.append(Row("isoplanar", f"iso-planar {direction.upper()} built and checked", a.median_s,
                         "built, checked with balls (previous self)", b.median_s, _ratio(b.median_s, a.median_s),
                         compile_s=a.compile_s, exact=f"scallop {a.result.max_scallop_mm:.5f} mm"))
+    rows += _isoplanar_plan_rows(zm, diffs, cfg, step_all, repeats=repeats)
     region_cfg = region_only_config()
     n = max(repeats, 7)
     a, r = paired(lambda: plan(s, cfg), lambda: plan(s, region_cfg), repeats=n)
@@ -670,6 +672,42 @@ def bench_evaluation(*, repeats: int) -> list[Row]:
                     exact=f"{times_ratio:.2f}x the region path alone ({r.median_s * 1e3:.0f} ms, same run)",
                     extra={"region_only_s": r.median_s, "ratio_to_region": times_ratio,
                            "stage_seconds_warm": stages_warm}))
+    return rows
+
+
+def _isoplanar_plan_rows(zm, diffs, cfg, step_mm: float, *, repeats: int) -> list[Row]:
+    """Each iso-planar benchmark planned (``tpath.isoplanar.isoplanar``: the row limits, samples and contact
+    points in Taichi kernels, the rest vectorised over all passes) against its pass-by-pass numpy twin
+    (``_reference.isoplanar_reference``, the previous self), alternating; both end in the same drop-cutter
+    lift and chord check. Wall and CPU (``time.process_time``, all threads) medians; the paths must be the
+    same bit for bit."""
+    from ._reference import isoplanar_reference
+    from .isoplanar import isoplanar
+
+    rows: list[Row] = []
+    for direction in ("x", "y"):
+        cpu: dict[str, list[float]] = {"new": [], "twin": []}
+
+        def run(fn, key, direction=direction):
+            c0 = time.process_time()
+            out = fn(zm, diffs, cfg, direction=direction, step_mm=step_mm)
+            cpu[key].append(time.process_time() - c0)
+            return out
+
+        a, b = paired(lambda: run(isoplanar, "new"), lambda: run(isoplanar_reference, "twin"), repeats=max(repeats, 5))
+        ta, tb = a.result, b.result
+        same = all(np.array_equal(getattr(ta, k).view(np.uint8), getattr(tb, k).view(np.uint8))
+                   for k in ("cc", "normal", "axis", "b_rad", "c_rad", "move", "curve_id")) and np.array_equal(
+            ta.curves, tb.curves)
+        cpu_new, cpu_twin = statistics.median(cpu["new"][1:]), statistics.median(cpu["twin"][1:])
+        rows.append(Row("isoplanar", f"iso-planar {direction.upper()} planned ({len(ta.curves)} runs, "
+                                     f"{ta.n_points:,} points)", a.median_s,
+                        "pass-by-pass numpy twin (previous self)", b.median_s, _ratio(b.median_s, a.median_s),
+                        target="the same path bit for bit", met=bool(same), compile_s=a.compile_s,
+                        exact=f"{'same bits' if same else 'DIFFERENT paths'}; CPU {cpu_new * 1e3:.0f} vs "
+                              f"{cpu_twin * 1e3:.0f} ms ({_fmt_ratio(_ratio(cpu_twin, cpu_new))}); both include "
+                              f"the shared drop-cutter lift and chord check",
+                        extra={"cpu_s": cpu_new, "peer_cpu_s": cpu_twin, "same_bits": bool(same)}))
     return rows
 
 

@@ -73,10 +73,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .arrays import mask_u8
 from .chords import thin_and_refine
 from .config import Config
 from .errors import ConfigError, PlanningError
-from .arrays import mask_u8
 from .inclination import Differentials, normals
 from .toolpath import CURVE_DTYPE, CUT, LINK, RAPID, Toolpath
 from .zmap import ZMap
