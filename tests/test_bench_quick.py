@@ -43,3 +43,19 @@ def test_missing_peer_gives_a_skip_row(monkeypatch):
     rows = bench.bench_zmap([200], [64], repeats=1)
     assert len(rows) == 1 and rows[0].peer_s is None and rows[0].note == bench.SKIP_NOTE
     assert rows[0].tpath_s > 0 and rows[0].extra["miss_px"] == 0
+
+
+def test_isoplanar_plan_rows_compare_against_the_numpy_twin():
+    from tpath.config import Config
+    from tpath.inclination import differentials
+    from conftest import grid_zmap
+
+    zm, _, _ = grid_zmap(lambda x, y: 10.0 - (x * x + y * y) / 50.0, xlim=(-10.0, 10.0), ylim=(-8.0, 8.0))
+    diffs = differentials(zm.z, zm.mask, resolution=zm.resolution)
+    cfg = Config()
+    rows = bench._isoplanar_plan_rows(zm, diffs, cfg, cfg.tool.step_mm, repeats=1)
+    assert [r.case.split()[1] for r in rows] == ["X", "Y"]
+    for r in rows:
+        assert r.met is True and r.extra["same_bits"] and r.exact.startswith("same bits")
+        assert r.tpath_s > 0 and r.peer_s > 0 and r.ratio > 0
+        assert r.extra["cpu_s"] > 0 and r.extra["peer_cpu_s"] > 0
