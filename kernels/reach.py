@@ -47,10 +47,14 @@ def dilate_ball(
     radius_px: ti.f64,
     res: ti.f64,
     out: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    need: ti.types.ndarray(dtype=ti.u8, ndim=2),
+    masked: ti.template(),
 ):
     """out = z dilated by the ball of radius ``radius_px`` pixels (= R mm * res); see the module docstring.
 
     z, out : (H, W) float64 mm; bmax : (ceil(H / block), ceil(W / block)) float64, ``block_max`` of z.
+    With ``masked``, only the pixels where ``need`` ((H, W) uint8) is nonzero are computed (the same
+    values); the others get -3e38. Without, ``need`` is not read (a (1, 1) placeholder).
     """
     h = z.shape[0]
     w = z.shape[1]
@@ -58,14 +62,19 @@ def dilate_ball(
     inv2 = 1.0 / (res * res)  # mm^2 per px^2
     rr = ti.cast(ti.floor(radius_px), ti.i32)
     for i, j in out:
+        go = 1
+        if ti.static(masked):
+            go = ti.cast(need[i, j], ti.i32)
         best = ti.cast(-3.0e38, ti.f64)
         zc = z[i, j]
-        if zc > -1.0e30:
+        if zc > -1.0e30 and go != 0:
             best = zc + radius_px / res
         bi_lo = ti.max(0, i - rr) // block
         bi_hi = ti.min(h - 1, i + rr) // block
         bj_lo = ti.max(0, j - rr) // block
         bj_hi = ti.min(w - 1, j + rr) // block
+        if go == 0:
+            bi_hi = bi_lo - 1  # nothing to visit
         for bi in range(bi_lo, bi_hi + 1):
             for bj in range(bj_lo, bj_hi + 1):
                 m = bmax[bi, bj]

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from conftest import grid_zmap
-from tpath.reach import FILL, dilate_ball, reachable
+from tpath.reach import FILL, dilate_ball, opening_at, reachable
 
 
 def dilate_ball_numpy(z: np.ndarray, *, radius_mm: float, resolution: float) -> np.ndarray:
@@ -36,6 +36,26 @@ def test_dilate_kernel_equals_numpy_twin(seed, h, w, radius):
     got = dilate_ball(z, radius_mm=radius, resolution=3.0)
     want = dilate_ball_numpy(z, radius_mm=radius, resolution=3.0)
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+
+
+@settings(deadline=None, max_examples=10)
+@given(st.integers(0, 10_000), st.integers(5, 40), st.integers(5, 40), st.floats(0.3, 2.5), st.floats(0.002, 0.3))
+def test_opening_at_some_pixels_is_the_whole_openings_there(seed, h, w, radius, frac):
+    # rough heights with holes, the opening asked at a random few pixels: each of them the whole opening's
+    # value bit for bit, NaN elsewhere; and the masked dilation gives the whole dilation where it computes
+    rng = np.random.default_rng(seed)
+    z = rng.normal(size=(h, w)).cumsum(axis=1) * 0.3
+    mask = rng.random((h, w)) > 0.15
+    at = rng.random((h, w)) < frac
+    whole = reachable(z, mask, radius_mm=radius, resolution=3.0).surface
+    got = opening_at(z, mask, at, radius_mm=radius, resolution=3.0)
+    on = at & mask
+    assert np.array_equal(got[on].view(np.uint32), whole[on].view(np.uint32))
+    assert np.all(np.isnan(got[~on]))
+    need = rng.random((h, w)) < 0.5
+    full = dilate_ball(np.where(mask, z, np.nan), radius_mm=radius, resolution=3.0)
+    part = dilate_ball(np.where(mask, z, np.nan), radius_mm=radius, resolution=3.0, need=need)
+    assert np.array_equal(part[need], full[need]) and np.all(part[~need] == FILL)
 
 
 def test_plane_is_reachable_everywhere():

@@ -33,12 +33,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import runtime
+from .arrays import mask_u8
 from .errors import ConfigError
 
 log = logging.getLogger(__name__)
 
 BLOCK = 8  # pixels per side of the dilation's pruning blocks
 FILL = -3.0e38  # height of pixels that hold nothing
+_ALL = np.ones((1, 1), dtype=np.uint8)  # the dilation's need flags when it computes every pixel
 
 
 @dataclass
@@ -59,11 +61,12 @@ class Reach:
     tolerance_mm: float
 
 
-def dilate_ball(z: np.ndarray, *, radius_mm: float, resolution: float) -> np.ndarray:
+def dilate_ball(z: np.ndarray, *, radius_mm: float, resolution: float, need: np.ndarray | None = None) -> np.ndarray:
     """Grey-scale dilation of a height image by the ball (Taichi kernel ``kernels.reach.dilate_ball``).
 
     z : (H, W) float mm, heights below -1e30 (or NaN) hold nothing; returns (H, W)
     float64 mm, max over pixels within R of z + sqrt(R^2 - d^2), -3e38 where none is.
+    need : (H, W) bool, the pixels to compute (the others get -3e38); None: all.
     """
     from .kernels import reach as kreach
 
@@ -77,7 +80,10 @@ def dilate_ball(z: np.ndarray, *, radius_mm: float, resolution: float) -> np.nda
     if h and w:
         bmax = np.empty((-(-h // BLOCK), -(-w // BLOCK)), dtype=np.float64)
         kreach.block_max(z64, BLOCK, bmax)
-        kreach.dilate_ball(z64, bmax, BLOCK, float(radius_mm) * float(resolution), float(resolution), out)
+        masked = need is not None
+        flags = mask_u8(need) if masked else _ALL
+        kreach.dilate_ball(z64, bmax, BLOCK, float(radius_mm) * float(resolution), float(resolution), out, flags,
+                           masked)
         out[out < -1.0e30] = FILL  # the kernel's own fill literal rounds through float32
     return out
 
@@ -134,11 +140,40 @@ def reach_surface_at(zm, gradient_xy: tuple[np.ndarray, np.ndarray], where: np.n
         grow = 2 * (int(np.floor(float(radius_mm) * res)) + 1)
         r0, r1 = max(rows[0] - grow, 0), min(rows[-1] + grow + 1, mask.shape[0])
         c0, c1 = max(cols[0] - grow, 0), min(cols[-1] + grow + 1, mask.shape[1])
-        win = reachable(z[r0:r1, c0:c1], mask[r0:r1, c0:c1], radius_mm=radius_mm, resolution=res)
-        sub = surface[r0:r1, c0:c1]
         t = todo[r0:r1, c0:c1]
-        sub[t] = win.surface[t]
+        sub = surface[r0:r1, c0:c1]
+        sub[t] = opening_at(z[r0:r1, c0:c1], mask[r0:r1, c0:c1], t, radius_mm=radius_mm, resolution=res)[t]
     return surface, todo
+
+
+def opening_at(z: np.ndarray, mask: np.ndarray, at: np.ndarray, *, radius_mm: float, resolution: float) -> np.ndarray:
+    """:func:`reachable`'s surface at the pixels of ``at`` ((H, W) bool) alone: (H, W) float32 mm there, NaN elsewhere.
+
+    The erosion needs the dilation only within R of those pixels, and each of the two passes computes
+    only the pixels it needs (``kernels.reach.dilate_ball`` with ``masked``): the same values, bit for
+    bit, as the whole opening, at a cost that follows the pixels asked for instead of their window.
+    """
+    from .distance import distance_field
+
+    mask = np.asarray(mask, dtype=bool)
+    at = np.asarray(at, dtype=bool) & mask
+    h, w = mask.shape
+    pad = int(np.floor(float(radius_mm) * float(resolution))) + 1
+    zp = np.full((h + 2 * pad, w + 2 * pad), FILL)
+    zp[pad:pad + h, pad:pad + w] = np.where(mask, np.asarray(z, dtype=np.float64), FILL)
+    atp = np.zeros(zp.shape, dtype=bool)
+    atp[pad:pad + h, pad:pad + w] = at
+    out = np.full((h, w), np.nan, dtype=np.float32)
+    if not at.any():
+        return out
+    reach_px = float(radius_mm) * float(resolution)
+    near = distance_field(atp, within=reach_px + 2.0) <= reach_px + 1.0  # every pixel the erosion reads
+    c = dilate_ball(zp, radius_mm=radius_mm, resolution=resolution, need=near)
+    neg = np.where(c > -1.0e30, -c, FILL)
+    opened = -dilate_ball(neg, radius_mm=radius_mm, resolution=resolution, need=atp)[pad:pad + h, pad:pad + w]
+    zf = np.asarray(z, dtype=np.float64)
+    out[at] = np.maximum(opened[at], zf[at]).astype(np.float32)  # >= z up to rounding, as reachable's
+    return out
 
 
 def reachable_zmap(zm, gradient_xy: tuple[np.ndarray, np.ndarray], *, radius_mm: float) -> Reach:
