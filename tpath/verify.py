@@ -344,15 +344,17 @@ def _row_keys(seg: np.ndarray) -> np.ndarray:
         return np.bitwise_xor.reduce(bits * mult, axis=1)
 
 
-def _in_rows(seg: np.ndarray, table: np.ndarray) -> np.ndarray:
-    """(M,) bool: row i of ``seg`` equals (bit for bit) some row of ``table``."""
+def _in_rows(seg: np.ndarray, table: np.ndarray, *, seg_keys: np.ndarray | None = None,
+             table_keys: np.ndarray | None = None) -> np.ndarray:
+    """(M,) bool: row i of ``seg`` equals (bit for bit) some row of ``table``. seg_keys, table_keys: their
+    :func:`_row_keys` when the caller has them."""
     out = np.zeros(seg.shape[0], dtype=bool)
     if seg.shape[0] == 0 or table.shape[0] == 0:
         return out
-    tk = _row_keys(table)
+    tk = _row_keys(table) if table_keys is None else table_keys
     order = np.argsort(tk, kind="stable")
     tk = tk[order]
-    k = _row_keys(seg)
+    k = _row_keys(seg) if seg_keys is None else seg_keys
     pos = np.minimum(np.searchsorted(tk, k), tk.shape[0] - 1)
     cand = tk[pos] == k
     # rows of equal key are compared bit for bit (a key shared by different rows counts as no match: swept again)
@@ -410,6 +412,7 @@ class PathSweep:
         self.origin_mm, self.shape, self.resolution = zm.origin_mm, tuple(zm.shape), zm.resolution
         self.radius_mm = float(radius_mm)
         self.seg = np.ascontiguousarray(seg, dtype=np.float64)
+        self._keys: np.ndarray | None = None  # _row_keys of seg, made at the first update
         self.image = np.full(self.shape, ksweep.EMPTY, dtype=np.float32)
         self.n_swept = 0  # rows swept so far, the first sweep included
         self._lower(self.seg)
@@ -424,9 +427,11 @@ class PathSweep:
         from .kernels import sweep as ksweep
 
         seg = np.ascontiguousarray(seg, dtype=np.float64)
-        removed = self.seg[~_in_rows(self.seg, seg)]
-        added = ~_in_rows(seg, self.seg)
-        self.seg = seg
+        old_keys = _row_keys(self.seg) if self._keys is None else self._keys
+        new_keys = _row_keys(seg)
+        removed = self.seg[~_in_rows(self.seg, seg, seg_keys=old_keys, table_keys=new_keys)]
+        added = ~_in_rows(seg, self.seg, seg_keys=new_keys, table_keys=old_keys)
+        self.seg, self._keys = seg, new_keys
         if removed.shape[0]:
             t = RESWEEP_TILE
             h, w = self.shape
