@@ -442,6 +442,57 @@ def _drop_listed(cx: ti.f64, cy: ti.f64, best0: ti.f64, hx_: ti.f64, hy_: ti.f64
     return ti.Vector([best, ti.cast(bi, ti.f64), ti.cast(bj, ti.f64)], ti.f64)
 
 
+#: a group's bounds before its first ball (``_group_add``)
+GROUP_EMPTY = (1.0e300, -1.0e300, 1.0e300, -1.0e300, 1.0e300, 1.0e300, 0.0)
+
+
+@ti.func
+def _group_add(acc, b, gn):
+    """A group's bounds with one more ball b = (cx, cy, start, ...): acc = (x lo, x hi, y lo, y hi, the lowest
+    start, the least start - g . c when the group normal gn (``_group_normal``) is usable, 1 when some ball is
+    not finite) as a float64 7-vector, ``GROUP_EMPTY`` to begin; g = -n_xy / n_z."""
+    q = acc[5]
+    if gn[3] != 0.0:
+        q = ti.min(q, b[2] - (-gn[0] / gn[2]) * b[0] - (-gn[1] / gn[2]) * b[1])
+    return ti.Vector([ti.min(acc[0], b[0]), ti.max(acc[1], b[0]), ti.min(acc[2], b[1]), ti.max(acc[3], b[1]),
+                      ti.min(acc[4], b[2]), q, ti.max(acc[6], ti.cast(_not_finite(b), ti.f64))], ti.f64)
+
+
+@ti.func
+def _group_candidates(acc, gn, lst: ti.template(), zt: ti.template(), h: ti.i32, w: ti.i32, block_max: ti.template(),
+                      quarter_max: ti.template(), super_max: ti.template(), qplane: ti.template(),
+                      bplane: ti.template(), splane: ti.template(), block: ti.i32, x0: ti.f64, y0: ti.f64,
+                      res: ti.f64, radius: ti.f64, xs: ti.template(), ys: ti.template(),
+                      pixels: ti.template()) -> ti.i32:
+    """The candidate list of a group from its bounds acc (``_group_add``) and normal gn: its count, the
+    quarters in ``lst`` (``_candidates``); CAP + 1 when some ball is not finite (each ball then walks all
+    tiles, as alone)."""
+    box = ti.Vector([acc[0], acc[1], acc[2], acc[3]], ti.f64)
+    gp = _group_plane(gn, acc[5], box, radius)
+    cnt = CAP + 1
+    if acc[6] == 0.0:
+        cnt = _candidates(box, acc[4], gp, lst, zt, h, w, block_max, quarter_max, super_max, qplane, bplane,
+                          splane, block, x0, y0, res, radius, xs, ys, pixels)
+    return cnt
+
+
+@ti.func
+def _drop_any(b, lst: ti.template(), cnt: ti.i32, zt: ti.template(), zt16: ti.template(), h: ti.i32, w: ti.i32,
+              block_max: ti.template(), quarter_max: ti.template(), super_max: ti.template(), qplane: ti.template(),
+              bplane: ti.template(), splane: ti.template(), block: ti.i32, x0: ti.f64, y0: ti.f64, res: ti.f64,
+              radius: ti.f64, xs: ti.template(), ys: ti.template(), lanes: ti.template()):
+    """Ball b = (cx, cy, start, hint x, y, z, ...) dropped over its group's candidate list (``_drop_listed``,
+    cnt <= CAP), or over all tiles (``_drop_one``) when the group has none: (best, row, col)."""
+    v = ti.Vector([0.0, -1.0, -1.0], ti.f64)
+    if cnt <= CAP:
+        v = _drop_listed(b[0], b[1], b[2], b[3], b[4], b[5], lst, cnt, zt, zt16, h, w, quarter_max, qplane, block,
+                         radius, xs, ys, lanes)
+    else:
+        v = _drop_one(b[0], b[1], b[2], b[3], b[4], b[5], zt, zt16, h, w, block_max, quarter_max, super_max, qplane,
+                      bplane, splane, block, x0, y0, res, radius, xs, ys, lanes)
+    return v
+
+
 @ti.func
 def _drop(xyz: ti.template(), hint: ti.template(), zt: ti.template(), zt16: ti.template(), h: ti.i32, w: ti.i32,
           block_max: ti.template(), quarter_max: ti.template(), super_max: ti.template(), qplane: ti.template(),
@@ -463,33 +514,15 @@ def _drop(xyz: ti.template(), hint: ti.template(), zt: ti.template(), zt16: ti.t
             sy += hint[i, 1]
             sz += hint[i, 2]
         gn = _group_normal(sx, sy, sz)
-        box = ti.Vector([1.0e300, -1.0e300, 1.0e300, -1.0e300], ti.f64)
-        top = ti.f64(1.0e300)
-        qmin = ti.f64(1.0e300)
-        bad = 0
+        acc = ti.Vector(GROUP_EMPTY, ti.f64)
         for i in range(i0, i1):
-            b = ti.Vector([xyz[i, 0], xyz[i, 1], xyz[i, 2]], ti.f64)
-            box = ti.Vector([ti.min(box[0], b[0]), ti.max(box[1], b[0]), ti.min(box[2], b[1]),
-                             ti.max(box[3], b[1])], ti.f64)
-            top = ti.min(top, b[2])
-            if gn[3] != 0.0:
-                qmin = ti.min(qmin, b[2] - (-gn[0] / gn[2]) * b[0] - (-gn[1] / gn[2]) * b[1])
-            bad = ti.max(bad, _not_finite(b))
-        gp = _group_plane(gn, qmin, box, radius)
+            acc = _group_add(acc, ti.Vector([xyz[i, 0], xyz[i, 1], xyz[i, 2]], ti.f64), gn)
         lst = ti.Vector([0] * CAP, ti.i32)
-        cnt = CAP + 1  # a ball with no finite place: each ball over all tiles, as alone
-        if bad == 0:
-            cnt = _candidates(box, top, gp, lst, zt, h, w, block_max, quarter_max, super_max, qplane, bplane,
-                              splane, block, x0, y0, res, radius, xs, ys, False)
+        cnt = _group_candidates(acc, gn, lst, zt, h, w, block_max, quarter_max, super_max, qplane, bplane, splane,
+                                block, x0, y0, res, radius, xs, ys, False)
         for i in range(i0, i1):
-            v = ti.Vector([0.0, -1.0, -1.0], ti.f64)
-            if cnt <= CAP:
-                v = _drop_listed(xyz[i, 0], xyz[i, 1], xyz[i, 2], hint[i, 0], hint[i, 1], hint[i, 2], lst, cnt, zt,
-                                 zt16, h, w, quarter_max, qplane, block, radius, xs, ys, lanes)
-            else:
-                v = _drop_one(xyz[i, 0], xyz[i, 1], xyz[i, 2], hint[i, 0], hint[i, 1], hint[i, 2], zt, zt16, h, w,
-                              block_max, quarter_max, super_max, qplane, bplane, splane, block, x0, y0, res, radius,
-                              xs, ys, lanes)
+            b = ti.Vector([xyz[i, 0], xyz[i, 1], xyz[i, 2], hint[i, 0], hint[i, 1], hint[i, 2]], ti.f64)
+            v = _drop_any(b, lst, cnt, zt, zt16, h, w, block_max, quarter_max, super_max, qplane, bplane, splane, block, x0, y0, res, radius, xs, ys, lanes)
             z_out[i] = v[0]
             pixel_out[i, 0] = ti.cast(v[1], ti.i32)
             pixel_out[i, 1] = ti.cast(v[2], ti.i32)
@@ -542,23 +575,11 @@ def _chords(a: ti.template(), d: ti.template(), na: ti.template(), nb: ti.templa
             s1 = ti.min(n, s0 + CHUNK)
             mid = _chord_ball(a, d, na, nb, m, (s0 + s1) // 2, n, tol, radius)
             gn = _group_normal(mid[3], mid[4], mid[5])  # the middle sample's hint
-            box = ti.Vector([1.0e300, -1.0e300, 1.0e300, -1.0e300], ti.f64)
-            top = ti.f64(1.0e300)
-            qmin = ti.f64(1.0e300)
-            bad = 0
+            acc = ti.Vector(GROUP_EMPTY, ti.f64)
             for s in range(s0, s1):
-                b = _chord_ball(a, d, na, nb, m, s, n, tol, radius)
-                box = ti.Vector([ti.min(box[0], b[0]), ti.max(box[1], b[0]), ti.min(box[2], b[1]),
-                                 ti.max(box[3], b[1])], ti.f64)
-                top = ti.min(top, b[2])
-                if gn[3] != 0.0:
-                    qmin = ti.min(qmin, b[2] - (-gn[0] / gn[2]) * b[0] - (-gn[1] / gn[2]) * b[1])
-                bad = ti.max(bad, _not_finite(b))
-            gp = _group_plane(gn, qmin, box, radius)
-            cnt = CAP + 1  # a ball with no finite place: each ball over all tiles, as alone
-            if bad == 0:
-                cnt = _candidates(box, top, gp, lst, zt, h, w, block_max, quarter_max, super_max, qplane, bplane,
-                                  splane, block, x0, y0, res, radius, xs, ys, True)
+                acc = _group_add(acc, _chord_ball(a, d, na, nb, m, s, n, tol, radius), gn)
+            cnt = _group_candidates(acc, gn, lst, zt, h, w, block_max, quarter_max, super_max, qplane, bplane,
+                                    splane, block, x0, y0, res, radius, xs, ys, True)
             s_end = s1
             if cnt == 0:
                 s_end = s0  # no quarter left: no sample of the group is lifted
@@ -566,13 +587,7 @@ def _chords(a: ti.template(), d: ti.template(), na: ti.template(), nb: ti.templa
                 b = _chord_ball(a, d, na, nb, m, s, n, tol, radius)
                 cx = b[0]
                 cy = b[1]
-                v = ti.Vector([0.0, -1.0, -1.0], ti.f64)
-                if cnt <= CAP:
-                    v = _drop_listed(cx, cy, b[2], b[3], b[4], b[5], lst, cnt, zt, zt16, h, w, quarter_max, qplane,
-                                     block, radius, xs, ys, lanes)
-                else:
-                    v = _drop_one(cx, cy, b[2], b[3], b[4], b[5], zt, zt16, h, w, block_max, quarter_max, super_max,
-                                  qplane, bplane, splane, block, x0, y0, res, radius, xs, ys, lanes)
+                v = _drop_any(b, lst, cnt, zt, zt16, h, w, block_max, quarter_max, super_max, qplane, bplane, splane, block, x0, y0, res, radius, xs, ys, lanes)
                 if v[1] >= 0.0:
                     # the lifted ball's contact and normal exactly as lift_gouges makes them, and its depth
                     bi = ti.cast(v[1], ti.i32)
@@ -817,27 +832,15 @@ def _tangent(z: ti.template(), gx: ti.template(), gy: ti.template(), mask: ti.te
         cnt = 0
         if nb > 0:
             gn = _group_normal(sx, sy, sz)
-            box = ti.Vector([1.0e300, -1.0e300, 1.0e300, -1.0e300], ti.f64)
-            top = ti.f64(1.0e300)
-            qmin = ti.f64(1.0e300)
-            bad = 0
+            acc = ti.Vector(GROUP_EMPTY, ti.f64)
             for t in range(GROUP * GROUP):
                 i = gi * GROUP + t // GROUP
                 j = gj * GROUP + t % GROUP
                 if i < h and j < w:
                     if mask[i, j] != 0:
-                        b = _tangent_ball(z, gx, gy, i, j, tol, radius, xs, ys)
-                        box = ti.Vector([ti.min(box[0], b[0]), ti.max(box[1], b[0]), ti.min(box[2], b[1]),
-                                         ti.max(box[3], b[1])], ti.f64)
-                        top = ti.min(top, b[2])
-                        if gn[3] != 0.0:
-                            qmin = ti.min(qmin, b[2] - (-gn[0] / gn[2]) * b[0] - (-gn[1] / gn[2]) * b[1])
-                        bad = ti.max(bad, _not_finite(b))
-            gp = _group_plane(gn, qmin, box, radius)
-            cnt = CAP + 1  # a ball with no finite place: each ball over all tiles, as alone
-            if bad == 0:
-                cnt = _candidates(box, top, gp, lst, zt, h, w, block_max, quarter_max, super_max, qplane, bplane,
-                                  splane, block, x0, y0, res, radius, xs, ys, True)
+                        acc = _group_add(acc, _tangent_ball(z, gx, gy, i, j, tol, radius, xs, ys), gn)
+            cnt = _group_candidates(acc, gn, lst, zt, h, w, block_max, quarter_max, super_max, qplane, bplane,
+                                    splane, block, x0, y0, res, radius, xs, ys, True)
         for t in range(GROUP * GROUP):
             i = gi * GROUP + t // GROUP
             j = gj * GROUP + t % GROUP
@@ -848,13 +851,7 @@ def _tangent(z: ti.template(), gx: ti.template(), gy: ti.template(), mask: ti.te
                         hit = 1  # no quarter can lift any ball of the group
                     else:
                         b = _tangent_ball(z, gx, gy, i, j, tol, radius, xs, ys)
-                        v = ti.Vector([0.0, -1.0, -1.0], ti.f64)
-                        if cnt <= CAP:
-                            v = _drop_listed(b[0], b[1], b[2], b[3], b[4], b[5], lst, cnt, zt, zt16, h, w,
-                                             quarter_max, qplane, block, radius, xs, ys, lanes)
-                        else:
-                            v = _drop_one(b[0], b[1], b[2], b[3], b[4], b[5], zt, zt16, h, w, block_max, quarter_max,
-                                          super_max, qplane, bplane, splane, block, x0, y0, res, radius, xs, ys, lanes)
+                        v = _drop_any(b, lst, cnt, zt, zt16, h, w, block_max, quarter_max, super_max, qplane, bplane, splane, block, x0, y0, res, radius, xs, ys, lanes)
                         if v[1] < 0.0:
                             hit = 1
                 out[i, j] = ti.cast(hit, ti.u8)

@@ -38,6 +38,18 @@ def test_dilate_kernel_equals_numpy_twin(seed, h, w, radius):
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
 
 
+def _whole_opening(z, mask, radius, res):
+    """The opening at every pixel by its definition: the unmasked dilation of the padded Z-map, then the
+    unmasked erosion, at least z, on the mask (float32, NaN off it)."""
+    h, w = mask.shape
+    pad = int(np.floor(radius * res)) + 1
+    zp = np.full((h + 2 * pad, w + 2 * pad), FILL)
+    zp[pad:pad + h, pad:pad + w] = np.where(mask, z, FILL)
+    c = dilate_ball(zp, radius_mm=radius, resolution=res)
+    opened = -dilate_ball(np.where(c > -1.0e30, -c, FILL), radius_mm=radius, resolution=res)[pad:pad + h, pad:pad + w]
+    return np.where(mask, np.maximum(opened, z), np.nan).astype(np.float32)
+
+
 @settings(deadline=None, max_examples=10)
 @given(st.integers(0, 10_000), st.integers(5, 40), st.integers(5, 40), st.floats(0.3, 2.5), st.floats(0.002, 0.3))
 def test_opening_at_some_pixels_is_the_whole_openings_there(seed, h, w, radius, frac):
@@ -47,7 +59,7 @@ def test_opening_at_some_pixels_is_the_whole_openings_there(seed, h, w, radius, 
     z = rng.normal(size=(h, w)).cumsum(axis=1) * 0.3
     mask = rng.random((h, w)) > 0.15
     at = rng.random((h, w)) < frac
-    whole = reachable(z, mask, radius_mm=radius, resolution=3.0).surface
+    whole = _whole_opening(z, mask, radius, 3.0)
     got = opening_at(z, mask, at, radius_mm=radius, resolution=3.0)
     on = at & mask
     assert np.array_equal(got[on].view(np.uint32), whole[on].view(np.uint32))

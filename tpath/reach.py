@@ -180,47 +180,39 @@ def reachable_zmap(zm, gradient_xy: tuple[np.ndarray, np.ndarray], *, radius_mm:
     """:func:`reachable` for a ZMap, computing the opening only where it can differ from z.
 
     Pixels whose tangent ball touches (:func:`touched`, at the residual
-    tolerance) have no residual; the opening runs on the window of the others
-    grown by 2R (all that their reach depends on), or not at all when every
-    pixel is touched, as on smooth parts. The same metrics as
-    :func:`reachable`; the residual image is 0 where the tangent ball
-    touches (the full opening would give a value below the tolerance there).
+    tolerance) have no residual; the opening runs at the others alone
+    (:func:`opening_at`), or not at all when every pixel is touched, as on
+    smooth parts. The same metrics as :func:`reachable`; the residual image
+    is 0 where the tangent ball touches (the full opening would give a value
+    below the tolerance there).
     """
     mask = np.asarray(zm.mask, dtype=bool)
-    res = float(zm.resolution)
-    tol = 1.0 / (res ** 2 * float(radius_mm))
-    z = np.asarray(zm.z)
     surface, todo = reach_surface_at(zm, gradient_xy, mask, radius_mm=radius_mm)
-    residual = np.where(mask, surface.astype(np.float64) - z, np.nan)
-    over = mask & (residual > tol)
-    area = float(np.count_nonzero(over)) / res ** 2
-    max_res = float(residual[over].max()) if over.any() else 0.0
+    out = _reach(surface, zm.z, mask, radius_mm=radius_mm, resolution=float(zm.resolution))
     log.info("reach: %d of %d pixels need the opening; residual %.2f mm^2 above %.4f mm, max %.4f mm",
-             int(todo.sum()), int(mask.sum()), area, tol, max_res)
-    return Reach(surface=surface, residual=residual.astype(np.float32),
-                 residual_area_mm2=area, max_residual_mm=max_res, tolerance_mm=tol)
+             int(todo.sum()), int(mask.sum()), out.residual_area_mm2, out.tolerance_mm, out.max_residual_mm)
+    return out
 
 
 def reachable(z: np.ndarray, mask: np.ndarray, *, radius_mm: float, resolution: float) -> Reach:
-    """The surface a ball of radius ``radius_mm`` can reach on a Z-map, and its residual.
+    """The surface a ball of radius ``radius_mm`` can reach on a Z-map, and its residual: the opening at every
+    mask pixel (:func:`opening_at`).
 
     z : (H, W) float mm; mask : (H, W) bool; resolution : px/mm. See the module docstring.
     """
     mask = np.asarray(mask, dtype=bool)
-    h, w = mask.shape
-    pad = int(np.floor(float(radius_mm) * float(resolution))) + 1
-    zp = np.full((h + 2 * pad, w + 2 * pad), FILL)
-    zp[pad:pad + h, pad:pad + w] = np.where(mask, np.asarray(z, dtype=np.float64), FILL)
-    c = dilate_ball(zp, radius_mm=radius_mm, resolution=resolution)
-    neg = np.where(c > -1.0e30, -c, FILL)
-    opened = -dilate_ball(neg, radius_mm=radius_mm, resolution=resolution)[pad:pad + h, pad:pad + w]
-    zf = np.asarray(z, dtype=np.float64)
-    surface = np.where(mask, np.maximum(opened, zf), np.nan)  # >= z up to rounding
-    residual = np.where(mask, surface - zf, np.nan)
-    tol = 1.0 / (float(resolution) ** 2 * float(radius_mm))
+    surface = opening_at(z, mask, mask, radius_mm=radius_mm, resolution=resolution)
+    return _reach(surface, z, mask, radius_mm=radius_mm, resolution=resolution)
+
+
+def _reach(surface: np.ndarray, z: np.ndarray, mask: np.ndarray, *, radius_mm: float, resolution: float) -> Reach:
+    """The :class:`Reach` of a reachable surface ((H, W) float32 mm, NaN off the mask): its residual over z and
+    the residual's area and maximum above the grid's own gap."""
+    res = float(resolution)
+    tol = 1.0 / (res ** 2 * float(radius_mm))
+    residual = np.where(mask, surface.astype(np.float64) - np.asarray(z, dtype=np.float64), np.nan)
     over = mask & (residual > tol)
-    area = float(np.count_nonzero(over)) / float(resolution) ** 2
+    area = float(np.count_nonzero(over)) / res ** 2
     max_res = float(residual[over].max()) if over.any() else 0.0
-    log.info("reach: residual %.2f mm^2 above %.4f mm, max %.4f mm", area, tol, max_res)
-    return Reach(surface=surface.astype(np.float32), residual=residual.astype(np.float32),
+    return Reach(surface=surface, residual=residual.astype(np.float32),
                  residual_area_mm2=area, max_residual_mm=max_res, tolerance_mm=tol)
