@@ -97,6 +97,14 @@ def bilinear_many(imgs, rows: np.ndarray, cols: np.ndarray) -> list[np.ndarray]:
 ISO_SCALLOP_FIRST_LEVEL = 0.45
 
 
+def first_level(spacing: str) -> float:
+    """Where a region's first CC curve lies, in steps from its boundary, for ``planner.spacing``: Eq. 9's
+    1/2 for ``"paper"``, :data:`ISO_SCALLOP_FIRST_LEVEL` for ``"iso-scallop"``: the curves are the levels
+    (i + first) s. (``tpath.linking`` still bands the curves by 1/2: with 0.45 each coverage contour joins the
+    level inside it rather than the one outside, which measured about 1 % faster than banding by 0.45.)"""
+    return 0.5 if spacing == "paper" else ISO_SCALLOP_FIRST_LEVEL
+
+
 def region_field(labels: np.ndarray) -> np.ndarray:
     """Id: distance (px) of every region pixel to its region's boundary pixels; -1 outside."""
     seeds = boundary_pixels(labels)

@@ -26,7 +26,7 @@ import numpy as np
 from . import runtime
 from .runtime import utc_now
 from .config import Config
-from .curves import ISO_SCALLOP_FIRST_LEVEL, cc_curves, spacing_field
+from .curves import cc_curves, first_level, spacing_field
 from .distance import distance_field
 from .errors import PlanningError, ProjectabilityError, TpathError
 from .inclination import Differentials, differentials
@@ -243,7 +243,7 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
             regions["step_px"],
             chordal_tolerance_mm=config.planner.chordal_tolerance_mm,
             field=field,
-            first_level=0.5 if config.planner.spacing == "paper" else ISO_SCALLOP_FIRST_LEVEL,
+            first_level=first_level(config.planner.spacing),
         )
         if len(regions):
             regions["n_curves"] = np.bincount(curves.region, minlength=len(regions))[: len(regions)]
