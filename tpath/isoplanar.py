@@ -78,6 +78,7 @@ from .chords import thin_and_refine
 from .config import Config
 from .errors import ConfigError, PlanningError
 from .inclination import Differentials, normals
+from .machine import inverse_kinematics
 from .toolpath import CURVE_DTYPE, CUT, LINK, RAPID, Toolpath
 from .zmap import ZMap
 
@@ -414,11 +415,8 @@ def _forward_fill_c(axis: np.ndarray, pole_tol: float) -> tuple[np.ndarray, np.n
         idx = np.maximum.accumulate(idx)
         idx[idx < 0] = int(np.flatnonzero(~pole)[0])  # leading poles: the first defined C
         c_ff = c[idx]
-    # tpath.machine.inverse_kinematics with c_ff as the hint, without its second atan2: its B, and its C
-    # (this atan2) wherever the axis is not vertical
-    b = np.arccos(np.clip(axis[:, 2], -1.0, 1.0))
-    c_out = np.where(pole, c_ff, c)
-    return b, c_out
+    b, c_ik = inverse_kinematics(axis, c_hint=c_ff)
+    return b, np.where(pole, c_ff, c_ik)
 
 
 def isoplanar(
