@@ -176,17 +176,22 @@ def test_moves_beside_walls_and_edges_are_sampled_finer():
     assert move_spacing(zm, far, far + [1.0, 0.0, 0.0], R, 0.5, 0.125).tolist() == [0.5]
 
 
+def _random_walk(zm, seed, radius_mm):
+    """200 ball centres of a random walk over the 20 x 20 mm patch, each at its drop height, and the indices
+    of its 199 moves' end points."""
+    rng = np.random.default_rng(seed)
+    xy = np.cumsum(np.r_[[[10.0, 10.0]], rng.normal(scale=0.6, size=(199, 2))], axis=0).clip(1, 19)
+    return np.c_[xy, drop_centre_z(zm, xy[:, 0], xy[:, 1], radius_mm=radius_mm)], np.arange(1, 200)
+
+
 def test_chord_results_are_kept_per_move_and_reused():
     # relinking checks most moves again: a move checked before on the same Z-map (the same end centres)
     # takes its kept result, the same bits as checking it afresh; a changed move is checked again
     from tpath.chords import _ChordCache
 
     zm, X, Y = grid_zmap(lambda X, Y: terrain(X, Y, seed=5), xlim=(0, 20), ylim=(0, 20), resolution=5.0)
-    rng = np.random.default_rng(5)
     R = 2.0
-    xy = np.cumsum(np.r_[[[10.0, 10.0]], rng.normal(scale=0.6, size=(199, 2))], axis=0).clip(1, 19)
-    center = np.c_[xy, drop_centre_z(zm, xy[:, 0], xy[:, 1], radius_mm=R)]
-    seg = np.arange(1, 200)
+    center, seg = _random_walk(zm, 5, R)
     first = chord_gouges(zm, center, seg, radius_mm=R, tol_mm=0.0025)
     cache = _ChordCache.of(zm, (R, 0.0025, None, 0.5, 0.125))
     assert cache.lookup(center[seg - 1], center[seg])[2].size == 0  # every move is known now
@@ -212,11 +217,8 @@ def test_one_pixel_kernels_equal_the_lanes_kernels(monkeypatch):
     from tpath.reach import touched
 
     zm, X, Y = grid_zmap(lambda X, Y: terrain(X, Y, seed=11), xlim=(0, 20), ylim=(0, 20), resolution=5.0)
-    rng = np.random.default_rng(11)
     R = 2.0
-    xy = np.cumsum(np.r_[[[10.0, 10.0]], rng.normal(scale=0.6, size=(199, 2))], axis=0).clip(1, 19)
-    center = np.c_[xy, drop_centre_z(zm, xy[:, 0], xy[:, 1], radius_mm=R)]
-    seg = np.arange(1, 200)
+    center, seg = _random_walk(zm, 11, R)
     d = differentials(zm.z, zm.mask, resolution=zm.resolution)
     assert gouge.tiles_take_lanes(gouge._drop_grid(zm)[0], 8)  # this Z-map's tiles take the lanes kernels
     lanes = (chord_gouges(zm, center, seg, radius_mm=R, tol_mm=0.0025), touched(zm, (d.gx, d.gy), radius_mm=R, tol_mm=1e-3))

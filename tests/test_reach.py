@@ -173,10 +173,27 @@ def test_touched_prefilter_skips_the_opening_on_a_convex_cap():
     assert r.residual_area_mm2 == 0.0 and np.nanmax(r.residual) == 0.0
 
 
+def _touched_by_lifting(zm, d, sel, *, radius_mm, tol_mm):
+    """The pixels of ``sel`` whose tangent ball (centre = surface point + R n, n from the gradient of the
+    differentials d) tpath.gouge.lift_gouges leaves where it is, built and lifted in numpy: ((H, W) bool, the
+    number lifted)."""
+    from tpath.gouge import lift_gouges
+
+    iy, ix = np.nonzero(sel)
+    x, y = zm.xy_of(iy, ix)
+    gx, gy = d.gx[iy, ix].astype(np.float64), d.gy[iy, ix].astype(np.float64)
+    cc = np.stack([x, y, zm.z[iy, ix].astype(np.float64)], 1)
+    n = np.stack([-gx, -gy, np.ones_like(gx)], 1)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    cc2, _, k = lift_gouges(zm, cc, n, np.ones(iy.size, bool), radius_mm=radius_mm, tol_mm=tol_mm)
+    want = np.zeros_like(zm.mask)
+    want[iy, ix] = ~np.any(cc2 != cc, axis=1)
+    return want, k
+
+
 def test_touched_kernel_equals_lifting_every_tangent_ball():
     # tpath.reach.touched drops every pixel's tangent ball in one kernel: the same pixels as building the
     # balls in numpy and lifting them with tpath.gouge.lift_gouges (held to the brute-force drop height)
-    from tpath.gouge import lift_gouges
     from tpath.inclination import differentials
     from tpath.reach import touched
 
@@ -184,16 +201,8 @@ def test_touched_kernel_equals_lifting_every_tangent_ball():
                          resolution=8.0, mask_fn=lambda X, Y: (X - 6) ** 2 + (Y - 4.5) ** 2 < 16)
     d = differentials(zm.z, zm.mask, resolution=zm.resolution)
     got = touched(zm, (d.gx, d.gy), radius_mm=1.0, tol_mm=1e-3)
-    iy, ix = np.nonzero(zm.mask)
-    x, y = zm.xy_of(iy, ix)
-    gx, gy = d.gx[iy, ix].astype(np.float64), d.gy[iy, ix].astype(np.float64)
-    cc = np.stack([x, y, zm.z[iy, ix].astype(np.float64)], 1)
-    n = np.stack([-gx, -gy, np.ones_like(gx)], 1)
-    n /= np.linalg.norm(n, axis=1, keepdims=True)
-    cc2, _, k = lift_gouges(zm, cc, n, np.ones(iy.size, bool), radius_mm=1.0, tol_mm=1e-3)
-    want = np.zeros_like(zm.mask)
-    want[iy, ix] = ~np.any(cc2 != cc, axis=1)
-    assert 0 < k < iy.size  # both kinds: balls that touch and balls raised off a valley's far side
+    want, k = _touched_by_lifting(zm, d, zm.mask, radius_mm=1.0, tol_mm=1e-3)
+    assert 0 < k < zm.mask.sum()  # both kinds: balls that touch and balls raised off a valley's far side
     assert np.array_equal(got, want)
 
 
@@ -202,7 +211,6 @@ def test_touched_groups_equal_lifting_each_tangent_ball_on_rough_ground(amp):
     # the kernel drops a group of neighbouring pixels' balls over one list of candidate quarters (and each ball
     # over all tiles where the list overflows, on rough ground): the same pixels as lifting every tangent ball
     # alone, among any subset of the mask
-    from tpath.gouge import lift_gouges
     from tpath.inclination import differentials
     from tpath.reach import touched
 
@@ -215,16 +223,8 @@ def test_touched_groups_equal_lifting_each_tangent_ball_on_rough_ground(amp):
     where = rng.random(zm.mask.shape) < 0.7
     got = touched(zm, (d.gx, d.gy), radius_mm=0.8, tol_mm=1e-3, where=where)
     sel = zm.mask & where & np.isfinite(d.gx) & np.isfinite(d.gy)
-    iy, ix = np.nonzero(sel)
-    x, y = zm.xy_of(iy, ix)
-    gx, gy = d.gx[iy, ix].astype(np.float64), d.gy[iy, ix].astype(np.float64)
-    cc = np.stack([x, y, zm.z[iy, ix].astype(np.float64)], 1)
-    n = np.stack([-gx, -gy, np.ones_like(gx)], 1)
-    n /= np.linalg.norm(n, axis=1, keepdims=True)
-    cc2, _, k = lift_gouges(zm, cc, n, np.ones(iy.size, bool), radius_mm=0.8, tol_mm=1e-3)
-    want = np.zeros_like(zm.mask)
-    want[iy, ix] = ~np.any(cc2 != cc, axis=1)
-    assert 0 < k < iy.size and not got[~(zm.mask & where)].any()
+    want, k = _touched_by_lifting(zm, d, sel, radius_mm=0.8, tol_mm=1e-3)
+    assert 0 < k < sel.sum() and not got[~(zm.mask & where)].any()
     assert np.array_equal(got[sel], want[sel])
 
 
