@@ -71,6 +71,41 @@ def test_dome_groups_are_equal_width_and_bounded():
     assert len(tab) == k
 
 
+def test_a_small_piece_apart_joins_the_nearest_region():
+    # two large regions and, in the gap between them, a detached speck of a third inclination nearer the right one
+    theta = np.full((30, 60), 0.1, np.float32)
+    theta[:, 40:] = 0.9
+    theta[10:13, 31:34] = 0.5
+    mask = np.zeros_like(theta, bool)
+    mask[:, :20] = mask[:, 40:] = True
+    mask[10:13, 31:34] = True
+    labels, tab = partition(theta, mask, epsilon=0.3, resolution=1.0, min_region_area_mm2=20.0, step_mm=1.0)
+    assert len(tab) == 2
+    assert labels[11, 32] == labels[0, 59] != labels[0, 0]
+    assert tab["beta_rad"][labels[11, 32]] == pytest.approx(0.9, abs=1e-6)  # the group (and B) of the region it joined
+    assert tab["pixel_count"][labels[11, 32]] == 20 * 30 + 9
+    # with no large region to join, a piece apart stays a region of its own
+    labels, tab = partition(theta, mask & (np.arange(60) > 25), epsilon=0.3, resolution=1.0,
+                            min_region_area_mm2=1000.0, step_mm=1.0)
+    assert len(tab) == 2
+
+
+def test_ball_creases_keep_a_ridge_between_wide_flanks_and_drop_facet_edges():
+    from tpath.regions import ball_creases
+
+    mask = np.ones((80, 120), bool)
+    crease = np.zeros_like(mask)
+    crease[:, 40:42] = True  # a ridge: flanks 40 and 38+ px wide
+    rough = np.zeros_like(mask)
+    rough[:, 90::6] = rough[::6, 90:] = True  # facets 5 px across beyond x = 90
+    rough[:, 90:92] = True
+    got = ball_creases(crease | rough, mask, min_flank_px=20.0)
+    np.testing.assert_array_equal(got, crease)
+    np.testing.assert_array_equal(ball_creases(crease | rough, mask, min_flank_px=0.0), crease | rough)
+    # flanks as wide as asked keep their edges (the one-pixel facet along the image's last row included)
+    np.testing.assert_array_equal(ball_creases(crease | rough, mask, min_flank_px=2.0), crease | rough)
+
+
 def test_small_islands_merge_into_the_longest_neighbour():
     theta = np.full((40, 40), 0.1, np.float32)
     theta[:, 20:] = 0.9  # two big regions
@@ -83,9 +118,10 @@ def test_small_islands_merge_into_the_longest_neighbour():
 
 
 @settings(deadline=None, max_examples=40)
-@given(st.integers(0, 10_000), st.integers(2, 50), st.integers(2, 50), st.floats(2.0, 60.0))
-def test_merge_small_equals_its_whole_image_twin(seed, h, w, min_px):
-    # many islands of all sizes, some touching only diagonally, some on the image border
+@given(st.integers(0, 10_000), st.integers(2, 50), st.integers(2, 50), st.floats(2.0, 60.0), st.sampled_from([0.03, 0.35]))
+def test_merge_small_equals_its_whole_image_twin(seed, h, w, min_px, gaps):
+    # many islands of all sizes, some touching only diagonally, some on the image border; with many gaps, small
+    # islands with no neighbour that join the nearest region across the gap
     from scipy import ndimage
 
     from tpath._reference import merge_small_reference
@@ -95,7 +131,7 @@ def test_merge_small_equals_its_whole_image_twin(seed, h, w, min_px):
     rng = np.random.default_rng(seed)
     f = ndimage.uniform_filter(rng.normal(size=(h, w)), 3)
     v = np.digitize(f, np.quantile(f, [0.25, 0.5, 0.75])).astype(np.int32)
-    v[rng.random((h, w)) < 0.03] = -1
+    v[rng.random((h, w)) < gaps] = -1
     lab, grp, area = islands(v, with_area=True)
     want = merge_small_reference(lab, grp, min_pixels=min_px)
     for got in (merge_small(lab, grp, min_pixels=min_px), merge_small(lab, grp, min_pixels=min_px, areas=area)):

@@ -704,9 +704,11 @@ def merge_small_reference(labels: np.ndarray, island_group: np.ndarray, *, min_p
     island first: an island takes its best neighbour's id (most shared
     border, ties to the larger area, then the lower id), the neighbour
     inherits its area and borders, and a neighbour that is still small
-    comes up again in its turn. Islands with no neighbour stay. Returns the
-    labels renumbered 0..n-1 (in order of the old ids) and each new label's
-    group.
+    comes up again in its turn. A region still small (its islands had no
+    neighbour) joins the region of the nearest other pixel to it (scipy's
+    exact EDT with indices; the first of its pixels at the least distance),
+    unless every region is small. Returns the labels renumbered 0..n-1 (in
+    order of the old ids) and each new label's group.
     """
     import heapq
 
@@ -755,6 +757,23 @@ def merge_small_reference(labels: np.ndarray, island_group: np.ndarray, *, min_p
         if np.array_equal(nxt, target):
             break
         target = nxt
+    root_area = np.array(area, dtype=np.int64)[target]
+    stray = (areas > 0) & (root_area < min_pixels)
+    if stray.any() and not stray[areas > 0].all():
+        from scipy import ndimage
+
+        on = labels >= 0
+        seed = on & ~stray[np.maximum(labels, 0)]
+        dist, ind = ndimage.distance_transform_edt(~seed, return_indices=True)
+        w = labels.shape[1]
+        new = target.copy()
+        for r in np.unique(target[stray]):
+            pix = np.flatnonzero(on & (target[np.maximum(labels, 0)] == r))  # ascending
+            dp = dist.reshape(-1)[pix].astype(np.float32)
+            p = pix[np.flatnonzero(dp == dp.min())[0]]
+            i, j = divmod(int(p), w)
+            new[r] = target[labels[ind[0][i, j], ind[1][i, j]]]
+        target = new[target]
     merged = np.where(labels >= 0, target[np.maximum(labels, 0)], -1)
     present = np.unique(merged[merged >= 0])
     remap = np.full(n, -1, dtype=np.int32)

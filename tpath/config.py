@@ -88,7 +88,8 @@ class PlannerConfig:
     """Partitioning, CC curve and linking settings."""
 
     epsilon_rad: float = 0.4
-    #: islands smaller than this merge into a neighbour; None = tool footprint pi R^2
+    #: islands smaller than this merge into a neighbour (mm^2); None = the tool's scale: pi (3R)^2, a region
+    #: about three side steps across (spacing "paper": the tool footprint pi R^2)
     min_region_area_mm2: float | None = None
     chordal_tolerance_mm: float = 0.005
     #: a thinned point's tool axis stays this close (rad) to the axis the controller interpolates (B, C linear)
@@ -105,10 +106,14 @@ class PlannerConfig:
     direction: str = "ccw"
     #: Gaussian sigma (mm) of the inclination used to draw the regions' windows;
     #: the facets of a mesh make theta piecewise constant, and its jagged
-    #: iso-lines would make jagged regions (0 = the raw Sobel inclination)
-    smooth_theta_mm: float = 0.5
+    #: iso-lines would make jagged regions (0 = the raw Sobel inclination); None = the ball's radius R, the
+    #: scale the ball sees (spacing "paper": 0.5 mm)
+    smooth_theta_mm: float | None = None
     #: a slope-angle jump between neighbouring pixels above this is a C0 crease (rad, 15 deg)
     crease_angle_rad: float = 0.2618
+    #: a crease counts only between two flanks at least this wide (mm; 0 = every crease); None = the ball's
+    #: radius R, so that the facet edges of rough terrain are not creases (spacing "paper": 0)
+    crease_min_flank_mm: float | None = None
     #: below this horizontal normal component the C angle is held (pole)
     pole_tolerance: float = 1e-6
     #: a move whose swept ball enters the Z-map deeper than this gets points inserted (mm); a path that
@@ -141,7 +146,10 @@ class PlannerConfig:
         _positive("planner.crease_angle_rad", self.crease_angle_rad)
         if self.crease_angle_rad >= math.pi / 2:
             raise ConfigError(f"planner.crease_angle_rad: expected below pi/2, got {self.crease_angle_rad}")
-        _positive("planner.smooth_theta_mm", self.smooth_theta_mm, allow_zero=True)
+        if self.smooth_theta_mm is not None:
+            _positive("planner.smooth_theta_mm", self.smooth_theta_mm, allow_zero=True)
+        if self.crease_min_flank_mm is not None:
+            _positive("planner.crease_min_flank_mm", self.crease_min_flank_mm, allow_zero=True)
         if self.spacing not in ("paper", "iso-scallop"):
             raise ConfigError(f"planner.spacing: expected 'paper' or 'iso-scallop', got {self.spacing!r}")
         if isinstance(self.scallop_rounds, bool) or not isinstance(self.scallop_rounds, int) or self.scallop_rounds < 0:
@@ -303,10 +311,35 @@ class Config:
 
     # -- derived values ---------------------------------------------------
     @property
+    def _tool_scale(self) -> bool:
+        """The regions are judged at the tool's scale (``planner.spacing = "iso-scallop"``); the paper's spacing
+        keeps its pixel-scale islands, for reproducing the paper."""
+        return self.planner.spacing != "paper"
+
+    @property
     def min_region_area_mm2(self) -> float:
-        """Effective smallest region (mm^2): the setting, else pi R^2."""
+        """Effective smallest region (mm^2): the setting, else pi (3R)^2 (spacing "paper": pi R^2)."""
         a = self.planner.min_region_area_mm2
-        return math.pi * self.tool.radius_mm**2 if a is None else float(a)
+        if a is not None:
+            return float(a)
+        r = 3.0 * self.tool.radius_mm if self._tool_scale else self.tool.radius_mm
+        return math.pi * r**2
+
+    @property
+    def smooth_theta_mm(self) -> float:
+        """Effective Gaussian sigma of the regions' inclination (mm): the setting, else R (spacing "paper": 0.5)."""
+        s = self.planner.smooth_theta_mm
+        if s is not None:
+            return float(s)
+        return self.tool.radius_mm if self._tool_scale else 0.5
+
+    @property
+    def crease_min_flank_mm(self) -> float:
+        """Effective narrowest flank of a crease (mm): the setting, else R (spacing "paper": 0, every crease)."""
+        f = self.planner.crease_min_flank_mm
+        if f is not None:
+            return float(f)
+        return self.tool.radius_mm if self._tool_scale else 0.0
 
     # -- (de)serialisation --------------------------------------------------
     def to_dict(self) -> dict[str, Any]:

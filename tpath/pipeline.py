@@ -34,7 +34,7 @@ from .linking import link_toolpath
 from .machine import limit_violations
 from .orientation import orient_curves
 from .projectability import analyse
-from .regions import partition, projected_step_px, smooth_theta
+from .regions import ball_creases, partition, projected_step_px, smooth_theta
 from .stepover import region_curvature, steps_for
 from .scallop import close_scallop
 from .result import Benchmark, ImageResult, PartResult
@@ -209,9 +209,10 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
         zm_spec = cropped(zm, w_spec)  # views
         diffs = differentials(zm.z, zm.mask, resolution=zm.resolution, crease_angle_rad=config.planner.crease_angle_rad)
     with stages("regions"):
-        crease = diffs.crease
+        # the creases and the inclination the ball sees (tool-scale defaults; pixel scale for the paper's spacing)
+        diffs.crease = crease = ball_creases(diffs.crease, zm.mask, min_flank_px=config.crease_min_flank_mm * zm.resolution)
         theta_w = smooth_theta(
-            diffs.theta, zm.mask, sigma_px=config.planner.smooth_theta_mm * zm.resolution, barrier=crease,
+            diffs.theta, zm.mask, sigma_px=config.smooth_theta_mm * zm.resolution, barrier=crease,
             image_width=zm_spec.shape[1],
         )
         labels, regions = partition(

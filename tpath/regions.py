@@ -21,7 +21,7 @@ import math
 import numpy as np
 
 from .arrays import mask_u8
-from .distance import nearest_seed
+from .distance import distance_field, nearest_seed
 from .inclination import differentials
 from .islands import islands
 from .label_stats import bin_values, label_stats
@@ -148,6 +148,35 @@ def creases(z: np.ndarray, mask: np.ndarray, *, resolution: float, angle_rad: fl
     return differentials(z, mask, resolution=resolution, crease_angle_rad=angle_rad).crease
 
 
+def ball_creases(crease: np.ndarray, mask: np.ndarray, *, min_flank_px: float) -> np.ndarray:
+    """The creases a ball sees: crease pixels between two flanks at least ``min_flank_px`` wide, (H, W) bool.
+
+    crease : (H, W) bool, the pixel-scale creases (:func:`creases`); mask : (H, W) bool. The flanks are the
+    8-connected islands of the surface between the crease lines; a flank's width is twice the largest distance
+    of its pixels to a crease pixel (its inscribed circle). A crease pixel within 2.5 px (the crease line's
+    two pixels) of a narrower flank is dropped: the facet edges of rough terrain, whose facets are smaller than
+    the ball, are relief the ball rides over, not edges between two surfaces it machines apart. A C0 ridge
+    between two wide flanks keeps all its pixels. ``min_flank_px <= 0`` returns ``crease`` itself.
+    """
+    from .islands import islands as _label
+
+    cr = np.asarray(crease, dtype=bool)
+    if min_flank_px <= 0 or not cr.any():
+        return cr
+    m = np.asarray(mask, dtype=bool)
+    flank, _ = _label(np.where(m & ~cr, 0, -1).astype(np.int32))
+    n = int(flank.max()) + 1
+    if n == 0:
+        return cr
+    d = np.asarray(distance_field(cr), dtype=np.float32)
+    inscribed = label_stats(flank, d, n).max  # (n,) px
+    narrow = inscribed < 0.5 * float(min_flank_px)
+    if not narrow.any():
+        return cr
+    rough = (flank >= 0) & narrow[np.maximum(flank, 0)]
+    return cr & ~(distance_field(rough, within=4.0) <= 2.5)
+
+
 def _islands(group_img: np.ndarray, barrier: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """8-connected islands of equal group: labels (H, W) int32 (-1 outside), each island's group and area.
 
@@ -206,7 +235,9 @@ def merge_small(labels: np.ndarray, island_group: np.ndarray, *, min_pixels: flo
     island first: an island takes its best neighbour's id (most shared
     border, ties to the larger area, then the lower id), the neighbour
     inherits its area and borders, and a neighbour that is still small
-    comes up again in its turn. Islands with no neighbour stay. Returns the
+    comes up again in its turn. An island still small with no neighbour (a piece of the surface apart from the
+    rest, a scan's fragment) joins the region nearest to it across the gap, so a region may have several
+    pieces; it stays alone only when no region is large enough. Returns the
     labels renumbered 0..n-1 (in order of the old ids) and each new label's
     group. ``areas`` : (n,) pixel count of each island when known (else
     counted here). ``with_map``: also return each old island's new label
@@ -257,13 +288,41 @@ def merge_small(labels: np.ndarray, island_group: np.ndarray, *, min_pixels: flo
         adj.pop(s_, None)
         if area[t] < min_pixels:
             heapq.heappush(heap, (area[t], t))
-    # resolve chains (s -> t -> ...) by pointer jumping
+    target = _resolved(target)
+    root_area = np.asarray(area, dtype=np.int64)[target]
+    stray = (areas > 0) & (root_area < min_pixels)  # islands of a region still small: it had no neighbour
+    if stray.any() and not stray[areas > 0].all():
+        target = _join_nearest(labels, target, stray)
+    return _renumber(labels, group, areas, target, with_map)
+
+
+def _resolved(target: np.ndarray) -> np.ndarray:
+    """Merge targets with chains (s -> t -> ...) resolved by pointer jumping."""
     for _ in range(64):
         nxt = target[target]
         if np.array_equal(nxt, target):
             break
         target = nxt
-    return _renumber(labels, group, areas, target, with_map)
+    return target
+
+
+def _join_nearest(labels: np.ndarray, target: np.ndarray, stray: np.ndarray) -> np.ndarray:
+    """Each region made only of ``stray`` islands ((n,) bool) joins the other region with the pixel nearest it."""
+    flat = labels.reshape(-1)
+    on = flat >= 0
+    is_stray = np.zeros(flat.shape, dtype=bool)
+    is_stray[on] = stray[flat[on]]
+    d, nearest = nearest_seed((on & ~is_stray).reshape(labels.shape))
+    d, nearest = d.reshape(-1), nearest.reshape(-1)
+    p = np.flatnonzero(is_stray)
+    root = target[flat[p]]
+    order = np.lexsort((d[p], root))  # by stray region, then distance: the first of each is its nearest pixel
+    first = np.ones(order.shape, dtype=bool)
+    first[1:] = root[order][1:] != root[order][:-1]
+    pick = p[order[first]]
+    out = target.copy()
+    out[target[flat[pick]]] = target[flat[nearest[pick]]]
+    return out[target]
 
 
 def _renumber(labels, group, areas, target, with_map: bool):
