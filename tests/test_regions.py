@@ -383,3 +383,54 @@ def test_partition_of_a_nan_outside_image_is_the_same_either_way():
     la, ta = partition(th, zm.mask, **kw)
     lb, tb = partition(th, zm.mask, nan_outside=True, **kw)
     assert np.array_equal(la, lb) and np.array_equal(ta, tb) and len(ta) > 2
+
+
+def _faceted_terrain(n=31, size=30.0, seed=7):
+    """A coarse terrain mesh: 1 mm facets over relief of a few mm wavelength, whose facet edges bend by more
+    than the crease angle (15 deg) between neighbouring pixels."""
+    from tpath.surface import Surface
+
+    rng = np.random.default_rng(seed)
+    x = np.linspace(0, size, n)
+    X, Y = np.meshgrid(x, x)
+    Z = 8.0 + sum(rng.uniform(0.8, 1.5) * np.sin(rng.uniform(0.5, 1.2) * X * rng.choice([-1, 1])
+                                                  + rng.uniform(0.5, 1.2) * Y + rng.uniform(0, 6.3)) for _ in range(4))
+    Z = Z + 0.3 * rng.standard_normal(Z.shape)
+    v = np.c_[X.ravel(), Y.ravel(), Z.ravel()]
+    idx = np.arange(n * n).reshape(n, n)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
+    return Surface.from_arrays(v, np.r_[np.c_[a, b, c], np.c_[a, c, d]], name="terrain")
+
+
+def _regions_and_creases(surface, cfg):
+    from tpath import pipeline
+
+    seen = {}
+    real = pipeline.partition
+
+    def spy(theta, mask, **kw):
+        seen["crease"] = kw["crease"].copy()
+        seen["mask"] = mask.copy()
+        return real(theta, mask, **kw)
+
+    pipeline.partition = spy
+    try:
+        r = pipeline.plan(surface, cfg)
+    finally:
+        pipeline.partition = real
+    return r, seen["crease"].sum() / seen["mask"].sum()
+
+
+def test_faceted_terrain_has_few_regions_at_the_balls_scale():
+    from tpath.config import Config
+
+    quick = {"evaluation": {"benchmarks": False, "verify": False}, "planner": {"scallop_rounds": 0}}
+    terrain = _faceted_terrain()
+    r, frac = _regions_and_creases(terrain, Config.from_dict(quick))
+    pixel = dict(quick, planner={"scallop_rounds": 0, "crease_min_flank_mm": 0.0, "smooth_theta_mm": 0.5,
+                                 "min_region_area_mm2": np.pi * 2.0**2})
+    rp, frac_pixel = _regions_and_creases(terrain, Config.from_dict(pixel))
+    assert frac_pixel > 0.05  # the facet edges are creases between neighbouring pixels
+    assert frac < 0.2 * frac_pixel  # but the ball sees few of them
+    assert r.metrics["n_regions"] * 4 <= rp.metrics["n_regions"]
+    assert r.regions["area_mm2"].min() >= np.pi * 6.0**2  # pi (3R)^2: every region is at the tool's scale
