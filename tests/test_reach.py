@@ -245,3 +245,32 @@ def test_reach_surface_at_some_pixels_is_the_full_one_there():
     assert np.array_equal(surface[where], full.surface[where])
     assert np.array_equal(surface[~where], zm.z[~where].astype(np.float32))
     assert (full.residual[where] > full.tolerance_mm).any()  # the window holds residual
+
+
+def test_planning_surface_is_the_zmap_itself_where_the_ball_reaches_everything():
+    from tpath.reach import planning_surface, reachable_zmap
+
+    zm, X, Y = grid_zmap(lambda X, Y: np.sqrt(np.maximum(900.0 - (X - 10) ** 2 - (Y - 10) ** 2, 0.0)))
+    d = _gradient(zm.z, zm.resolution)
+    assert planning_surface(zm, reachable_zmap(zm, d, radius_mm=2.0)) is zm
+
+
+def test_planning_surface_rounds_a_groove_and_keeps_the_ball_centres():
+    # a V groove narrower than the ball: the paths are planned on its opening, which the ball fills, and a ball
+    # dropped on either surface stops at the same height (the opening of a dilation is the dilation itself)
+    from tpath._reference import drop_centre_z
+    from tpath.reach import planning_surface, reachable_zmap
+
+    R, k = 2.0, 1.5
+    zm, X, Y = grid_zmap(lambda X, Y: k * np.abs(X - 5.05) + 0.1 * Y, xlim=(0, 10.1), ylim=(0, 6), resolution=10.0)
+    rc = reachable_zmap(zm, _gradient(zm.z, zm.resolution), radius_mm=R)
+    zp = planning_surface(zm, rc)
+    up = rc.residual > rc.tolerance_mm
+    assert up.sum() > 0.2 * up.size  # the groove's bottom, 2 xt wide of 10.1 mm
+    np.testing.assert_array_equal(zp.z[up], rc.surface[up])
+    np.testing.assert_array_equal(zp.z[~up], zm.z[~up])
+    assert np.all(zp.z >= zm.z)
+    inner = (X > R + 0.2) & (X < 10.1 - R - 0.2) & (Y > R + 0.2) & (Y < 6 - R - 0.2)
+    on_z = drop_centre_z(zm, X[inner], Y[inner], radius_mm=R)
+    on_p = drop_centre_z(zp, X[inner], Y[inner], radius_mm=R)
+    assert np.max(np.abs(on_p - on_z)) < 2e-3

@@ -424,13 +424,16 @@ def _regions_and_creases(surface, cfg):
 def test_faceted_terrain_has_few_regions_at_the_balls_scale():
     from tpath.config import Config
 
-    quick = {"evaluation": {"benchmarks": False, "verify": False}, "planner": {"scallop_rounds": 0}}
+    quick = {"evaluation": {"benchmarks": False, "verify": False}}
     terrain = _faceted_terrain()
-    r, frac = _regions_and_creases(terrain, Config.from_dict(quick))
-    pixel = dict(quick, planner={"scallop_rounds": 0, "crease_min_flank_mm": 0.0, "smooth_theta_mm": 0.5,
-                                 "min_region_area_mm2": np.pi * 2.0**2})
-    rp, frac_pixel = _regions_and_creases(terrain, Config.from_dict(pixel))
-    assert frac_pixel > 0.05  # the facet edges are creases between neighbouring pixels
-    assert frac < 0.2 * frac_pixel  # but the ball sees few of them
+    # on the Z-map itself (the paper's spacing plans on it): the facet edges are creases between neighbouring
+    # pixels, and few of them lie between flanks the ball's radius wide
+    rp, frac_pixel = _regions_and_creases(terrain, Config.from_dict(dict(quick, planner={"spacing": "paper"})))
+    _, frac = _regions_and_creases(terrain, Config.from_dict(dict(quick, planner={"spacing": "paper",
+                                                                                  "crease_min_flank_mm": 2.0})))
+    assert frac_pixel > 0.05
+    assert frac < 0.2 * frac_pixel
+    # the default plan: regions at the tool's scale, on the surface the ball reaches
+    r, _ = _regions_and_creases(terrain, Config.from_dict(dict(quick, planner={"scallop_rounds": 0})))
     assert r.metrics["n_regions"] * 4 <= rp.metrics["n_regions"]
     assert r.regions["area_mm2"].min() >= np.pi * 6.0**2  # pi (3R)^2: every region is at the tool's scale

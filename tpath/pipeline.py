@@ -208,6 +208,14 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
     with stages("inclination"):  # the creases come from the same pass over the neighbourhoods
         zm_spec = cropped(zm, w_spec)  # views
         diffs = differentials(zm.z, zm.mask, resolution=zm.resolution, crease_angle_rad=config.planner.crease_angle_rad)
+    with stages("reach"):  # the surface the ball can reach: every path is planned on it and measured against it
+        from .reach import planning_surface, reachable_zmap
+
+        rc = reachable_zmap(zm, (diffs.gx, diffs.gy), radius_mm=config.tool.radius_mm)
+        zp = zm if config.planner.spacing == "paper" else planning_surface(zm, rc)  # the paper plans on z itself
+    if zp is not zm:  # material out of the ball's reach: the differentials of the surface the ball rides on
+        with stages("inclination"):
+            diffs = differentials(zp.z, zp.mask, resolution=zp.resolution, crease_angle_rad=config.planner.crease_angle_rad)
     with stages("regions"):
         # the creases and the inclination the ball sees (tool-scale defaults; pixel scale for the paper's spacing)
         diffs.crease = crease = ball_creases(diffs.crease, zm.mask, min_flank_px=config.crease_min_flank_mm * zm.resolution)
@@ -234,11 +242,11 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
             regions["step_mm"] = steps
             regions["step_px"] = projected_step_px(steps, regions["theta_max_rad"], zm.resolution)
     with stages("distance"):
-        field, regions["step_px"] = spacing_field(zm, diffs, labels, regions["step_px"], spacing=config.planner.spacing,
+        field, regions["step_px"] = spacing_field(zp, diffs, labels, regions["step_px"], spacing=config.planner.spacing,
                                                   radius_mm=config.tool.radius_mm, scallop_mm=config.tool.scallop_mm)
     with stages("contours"):
         curves = cc_curves(
-            zm,
+            zp,
             diffs,
             labels,
             regions["step_px"],
@@ -254,9 +262,9 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
             curves.normal, beta_pt, curves.start, curves.count, curves.closed, pole_tolerance=config.planner.pole_tolerance
         )
     with stages("linking"):
-        tp = link_toolpath(curves, gamma, regions["beta_rad"], regions["step_px"], zm, diffs, labels, config)
+        tp = link_toolpath(curves, gamma, regions["beta_rad"], regions["step_px"], zp, diffs, labels, config)
     with stages("scallop"):
-        loop = close_scallop(curves, tp, field, regions, zm, diffs, labels, config)
+        loop = close_scallop(curves, tp, field, regions, zp, diffs, labels, config)
         curves, tp = loop.curves, loop.toolpath
         if loop.supplementary_curves:
             regions["n_curves"] = np.bincount(curves.region, minlength=len(regions))[: len(regions)]
@@ -297,15 +305,13 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
     if (config.evaluation.verify and tp.n_points) or config.evaluation.benchmarks:
         # the checks and the iso-planar benchmarks run on the SPEC-sized image
         zm_spec = contiguous(zm_spec)
+        zp_spec = zm_spec if zp is zm else contiguous(cropped(zp, w_spec))
         diffs_spec = diffs if zm is zm_spec else Differentials(
             *(np.ascontiguousarray(a[:, :w_spec]) for a in (diffs.gx, diffs.gy, diffs.theta, diffs.mean_curvature)))
     if config.evaluation.verify and tp.n_points:
-        from .reach import reachable_zmap
-
-        with stages("reach"):  # once per part: the region path and both benchmarks are measured against it
-            rc = reachable_zmap(zm_spec, (diffs_spec.gx, diffs_spec.gy), radius_mm=config.tool.radius_mm)
-            reach_surface, residual = rc.surface, rc.residual
-            metrics.update(residual_area_mm2=rc.residual_area_mm2, max_residual_mm=rc.max_residual_mm)
+        # the region path and both benchmarks are measured against the reachable surface
+        reach_surface, residual = (np.ascontiguousarray(a[:, :w_spec]) for a in (rc.surface, rc.residual))
+        metrics.update(residual_area_mm2=rc.residual_area_mm2, max_residual_mm=rc.max_residual_mm)
         with stages("verify"):
             vm, scallop = _verify(zm_spec, diffs_spec, tp, config, reach_surface, swept=loop.check)
             metrics.update(vm)
@@ -314,7 +320,7 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
 
         for direction in ("x", "y"):
             with stages(f"isoplanar_{direction}"):
-                btp = isoplanar(zm_spec, diffs_spec, config, direction=direction)
+                btp = isoplanar(zp_spec, diffs_spec, config, direction=direction)
                 bm = path_metrics(btp, config)
                 bm["n_curves"] = int(len(np.unique(btp.curve_id[btp.curve_id >= 0])))
                 bm["n_regions"] = 1

@@ -194,6 +194,24 @@ def reachable_zmap(zm, gradient_xy: tuple[np.ndarray, np.ndarray], *, radius_mm:
     return out
 
 
+def planning_surface(zm, reach: Reach):
+    """The Z-map the paths are planned on: the reachable surface where it stands above z by more than the
+    grid's gap (``reach.tolerance_mm``), z elsewhere; ``zm`` itself when nothing stands above it (smooth parts).
+
+    Where material is out of the ball's reach (a valley narrower than the ball, a pit), the ball rides on the
+    opening, not on z: the side step, the regions and the curves follow the surface it rides on, whose valleys
+    are rounded to the ball's radius, and the drop-cutter gives the same centres on either (the opening of a
+    dilation is the dilation itself). A ball on the opening never enters z, which stands at or below it.
+    """
+    import dataclasses
+
+    up = reach.residual > reach.tolerance_mm  # NaN off the mask: False
+    if not up.any():
+        return zm
+    z = np.where(up, reach.surface, zm.z).astype(np.float32)
+    return dataclasses.replace(zm, z=z)
+
+
 def reachable(z: np.ndarray, mask: np.ndarray, *, radius_mm: float, resolution: float) -> Reach:
     """The surface a ball of radius ``radius_mm`` can reach on a Z-map, and its residual: the opening at every
     mask pixel (:func:`opening_at`).
