@@ -412,3 +412,35 @@ def test_isoplanar_equals_its_pass_by_pass_twin(direction, case):
     assert len(got.curves) >= 4
     if case == "retracts":
         assert np.count_nonzero(got.move == RAPID) > 3 * (len(got.curves) - 1)
+
+
+def test_crease_row_factor_marks_the_rows_of_a_convex_crease_across_the_passes():
+    from tpath.isoplanar import CREASE_BEND_RAD, CREASE_STEP_FACTOR, crease_row_factor
+
+    res, m = 10.0, 0.5
+    y = (np.arange(200) + 0.5) / res
+    ridge = np.broadcast_to((30.0 - m * np.abs(y - 10.05))[:, None], (200, 150)).astype(np.float32)  # crease along x
+    f = crease_row_factor(ridge, transposed=False, resolution=res, angle_rad=0.2618)  # X passes: rows across
+    want = np.interp(2 * np.arctan(m), CREASE_BEND_RAD, CREASE_STEP_FACTOR)
+    k = np.flatnonzero(f < 1.0)
+    assert 2 <= k.size <= 4 and np.all(np.abs(y[k] - 10.05) < 0.25)  # the crease's rows and their neighbours
+    np.testing.assert_allclose(f[k], want, rtol=1e-3)  # float32 heights: the bend within 1e-4 rad
+    # Y passes run across the crease (no bend in their cross-section), and a valley bends the other way
+    assert np.all(crease_row_factor(ridge, transposed=True, resolution=res, angle_rad=0.2618) == 1.0)
+    assert np.all(crease_row_factor(-ridge, transposed=False, resolution=res, angle_rad=0.2618) == 1.0)
+    # a bend below the crease angle is the ball-scale curvature's to count
+    assert np.all(crease_row_factor(ridge, transposed=False, resolution=res, angle_rad=1.0) == 1.0)
+
+
+def test_benchmark_passes_along_a_steep_convex_crease_hold_the_scallop():
+    # a 0.93 rad ridge along Y with Y passes along it: without the crease factor the pass beside the crease
+    # left 0.283 mm on the far flank (1.13 h); the checks measure both benchmarks
+    from tpath.pipeline import plan
+    from tpath.surface import Surface
+
+    s = Surface.from_function(lambda x, y: 40 - 0.5 * np.abs(x - 2) + y * y / 500, (-45, 45), (-45, 45), 91, name="r")
+    cfg = Config.from_dict({"planner": {"scallop_rounds": 0}})
+    r = plan(s, cfg)
+    for b in r.benchmarks.values():
+        assert b.metrics["max_scallop_mm"] <= 1.04 * cfg.tool.scallop_mm
+        assert b.metrics["max_gouge_mm"] <= 0.01

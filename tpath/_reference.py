@@ -1197,8 +1197,9 @@ class _IsoplanarFrameReference:
         self.ok = self.fm.astype(bool) & np.isfinite(self.fz) & np.isfinite(self.fgf) & np.isfinite(self.fgc)
         self._frame = frame
 
-    def set_limits(self, ds: float, *, radius_mm=None, scallop_mm=None) -> None:
+    def set_limits(self, ds: float, *, radius_mm=None, scallop_mm=None, crease_angle_rad=None) -> None:
         from .eikonal import local_steps
+        from .isoplanar import crease_row_factor
 
         curv = radius_mm is not None and scallop_mm is not None
         lim = isoplanar_row_limits_reference(self.fz, self.fm, self.fgf, self.fgc, resolution=self.res,
@@ -1207,6 +1208,9 @@ class _IsoplanarFrameReference:
         if curv:
             w = local_steps(lim.k_row, radius_mm=radius_mm, scallop_mm=scallop_mm).astype(np.float64)
             self.row_step = np.minimum(1.0, w / ds)
+            if crease_angle_rad is not None:
+                self.row_step = self.row_step * crease_row_factor(self._frame.images[0], transposed=self._frame.transposed,
+                                                                  resolution=self.res, angle_rad=crease_angle_rad)
 
     def px(self, v: float) -> float:
         return self._frame.px(v)
@@ -1241,7 +1245,8 @@ def isoplanar_reference(zm, diffs, config, *, direction: str, step_mm: float | N
     radius = float(config.tool.radius_mm)
     ds = float(config.tool.step_mm if step_mm is None else step_mm)
     if config.tool.step_formula == "curvature":
-        frame.set_limits(ds, radius_mm=radius, scallop_mm=config.tool.scallop_mm)
+        frame.set_limits(ds, radius_mm=radius, scallop_mm=config.tool.scallop_mm,
+                         crease_angle_rad=config.planner.crease_angle_rad)
     else:
         frame.set_limits(ds)
     lam = math.radians(config.evaluation.lead_angle_deg)

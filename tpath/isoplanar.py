@@ -123,10 +123,12 @@ class _Frame:
         self.rows_masked = np.zeros(self.n_cross, dtype=bool)  # rows holding a mask pixel
         self.z_max = math.nan  # the highest masked height (mm)
 
-    def set_limits(self, ds: float, *, radius_mm: float | None = None, scallop_mm: float | None = None) -> None:
+    def set_limits(self, ds: float, *, radius_mm: float | None = None, scallop_mm: float | None = None,
+                   crease_angle_rad: float | None = None) -> None:
         """The per-row limits of the spacing (module doc): ``row_cos`` from the cross slope, and with
         ``radius_mm`` and ``scallop_mm`` ``row_step`` from the convex cross-feed curvature at the ball's scale
-        (one kernel pass, :func:`row_limits`); also ``rows_masked`` and ``z_max``."""
+        (one kernel pass, :func:`row_limits`), times :func:`crease_row_factor` with ``crease_angle_rad``;
+        also ``rows_masked`` and ``z_max``."""
         curv = radius_mm is not None and scallop_mm is not None
         lim = row_limits(*self.images, transposed=self.transposed, resolution=self.res,
                          scale_mm=radius_mm if curv else None)
@@ -137,6 +139,9 @@ class _Frame:
 
         w = local_steps(lim.k_row, radius_mm=radius_mm, scallop_mm=scallop_mm).astype(np.float64)
         self.row_step = np.minimum(1.0, w / ds)
+        if crease_angle_rad is not None:
+            self.row_step = self.row_step * crease_row_factor(self.images[0], transposed=self.transposed,
+                                                              resolution=self.res, angle_rad=crease_angle_rad)
 
     def _rows(self, v: float):
         """(i0, f) of cross position v: the row below and the weight of the row above (0 on a pixel centre),
@@ -269,6 +274,44 @@ def sample_passes(z: np.ndarray, mask: np.ndarray, g_feed: np.ndarray, g_cross: 
             ki.sample_passes(z, mask_u8(mask), np.ascontiguousarray(g_feed, dtype=np.float32),
                              np.ascontiguousarray(g_cross, dtype=np.float32), i0, f, valid, *out, bool(transposed))
     return valid.view(bool), out[0], out[1], out[2]
+
+
+#: a convex crease between two passes, bend (rad) -> the largest spacing over the flat one that holds h
+#: wherever the crease falls between them (the ball's cross-section on two planar flanks, worst offset)
+CREASE_BEND_RAD = np.array([0.0, 0.1, 0.2, 0.3, 0.45, 0.6, 0.8, 1.0, 1.2, 1.4, 1.57])
+CREASE_STEP_FACTOR = np.array([1.0, 0.912, 0.843, 0.79, 0.732, 0.694, 0.661, 0.641, 0.629, 0.623, 0.621])
+
+
+def crease_row_factor(z: np.ndarray, *, transposed: bool, resolution: float, angle_rad: float) -> np.ndarray:
+    """(n_cross,) float64 in (0, 1]: the step factor of each row across the passes for the sharpest convex
+    crease in it.
+
+    The cross-section across the passes (along image rows for X passes, columns for Y passes) bends at a
+    pixel by atan(a) - atan(b), a and b the one-sided cross slopes towards its two neighbours (both on the
+    surface). Where that exceeds ``angle_rad`` (a C0 crease), the ball-scale curvature averages the kink
+    away, and two passes straddling the crease leave more than h on the flank away from the nearer pass: the
+    pixel's row, and the rows of its two neighbours, take :data:`CREASE_STEP_FACTOR` for the bend
+    (interpolated; the worst position of the crease between two passes, from the ball's cross-section on two
+    planar flanks of equal slope). A concave bend (a valley) leaves less than a plane and counts 1.
+    z : (H, W) float32 mm, NaN off the surface. Vectorised numpy.
+    """
+    zz = np.asarray(z, dtype=np.float64)
+    if not transposed:
+        zz = zz.T  # rows across the passes on axis 1
+    n = zz.shape[1]
+    out = np.ones(n)
+    if n < 3:
+        return out
+    a = np.arctan((zz[:, 1:-1] - zz[:, :-2]) * resolution)
+    b = np.arctan((zz[:, 2:] - zz[:, 1:-1]) * resolution)
+    with np.errstate(invalid="ignore"):
+        bend = np.where(np.isfinite(a) & np.isfinite(b), a - b, 0.0)  # > 0: convex
+    bend = np.where(bend > angle_rad, bend, 0.0).max(axis=0)  # (n - 2,) the sharpest crease of each row
+    f = np.interp(bend, CREASE_BEND_RAD, CREASE_STEP_FACTOR)
+    out[1:-1] = np.minimum(out[1:-1], f)
+    out[:-2] = np.minimum(out[:-2], f)
+    out[2:] = np.minimum(out[2:], f)
+    return out
 
 
 def cross_curvature(gc: np.ndarray, ok: np.ndarray, *, resolution: float, scale_mm: float) -> np.ndarray:
@@ -441,7 +484,8 @@ def isoplanar(
     radius = float(config.tool.radius_mm)
     ds = float(config.tool.step_mm if step_mm is None else step_mm)
     if config.tool.step_formula == "curvature":
-        frame.set_limits(ds, radius_mm=radius, scallop_mm=config.tool.scallop_mm)
+        frame.set_limits(ds, radius_mm=radius, scallop_mm=config.tool.scallop_mm,
+                         crease_angle_rad=config.planner.crease_angle_rad)
     else:
         frame.set_limits(ds)
     lam = math.radians(config.evaluation.lead_angle_deg)
