@@ -423,7 +423,7 @@ def test_crease_row_factor_marks_the_rows_of_a_convex_crease_across_the_passes()
     f = crease_row_factor(ridge, transposed=False, resolution=res, angle_rad=0.2618)  # X passes: rows across
     want = np.interp(2 * np.arctan(m), CREASE_BEND_RAD, CREASE_STEP_FACTOR)
     k = np.flatnonzero(f < 1.0)
-    assert 2 <= k.size <= 4 and np.all(np.abs(y[k] - 10.05) < 0.25)  # the crease's rows and their neighbours
+    assert 2 <= k.size <= 6 and np.all(np.abs(y[k] - 10.05) < 0.35)  # the crease's rows and their neighbours
     np.testing.assert_allclose(f[k], want, rtol=1e-3)  # float32 heights: the bend within 1e-4 rad
     # Y passes run across the crease (no bend in their cross-section), and a valley bends the other way
     assert np.all(crease_row_factor(ridge, transposed=True, resolution=res, angle_rad=0.2618) == 1.0)

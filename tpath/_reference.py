@@ -1209,8 +1209,9 @@ class _IsoplanarFrameReference:
             w = local_steps(lim.k_row, radius_mm=radius_mm, scallop_mm=scallop_mm).astype(np.float64)
             self.row_step = np.minimum(1.0, w / ds)
             if crease_angle_rad is not None:
-                self.row_step = self.row_step * crease_row_factor(self._frame.images[0], transposed=self._frame.transposed,
-                                                                  resolution=self.res, angle_rad=crease_angle_rad)
+                self.row_step = np.minimum(self.row_step, crease_row_factor(self._frame.images[0], transposed=self._frame.transposed,
+                                                                  resolution=self.res, angle_rad=crease_angle_rad,
+                                                                  crease=self._frame.crease))
 
     def px(self, v: float) -> float:
         return self._frame.px(v)

@@ -108,6 +108,7 @@ class _Frame:
                 raise PlanningError(f"isoplanar: {name} has shape {a.shape}, expected the Z-map's {z.shape}")
         self.direction = direction
         self.transposed = direction == "y"
+        self.crease = diffs.crease  # (H, W) bool or None: the creases the cross-section's bends count at
         self.res = float(zm.resolution)
         if direction == "x":
             self.images = (z, m, gx, gy)  # height, mask, feed slope, cross slope
@@ -127,7 +128,8 @@ class _Frame:
                    crease_angle_rad: float | None = None) -> None:
         """The per-row limits of the spacing (module doc): ``row_cos`` from the cross slope, and with
         ``radius_mm`` and ``scallop_mm`` ``row_step`` from the convex cross-feed curvature at the ball's scale
-        (one kernel pass, :func:`row_limits`), times :func:`crease_row_factor` with ``crease_angle_rad``;
+        (one kernel pass, :func:`row_limits`), and at most :func:`crease_row_factor` with ``crease_angle_rad``
+        (the whole limit of a crease on planar flanks, which the curvature's step may already be below);
         also ``rows_masked`` and ``z_max``."""
         curv = radius_mm is not None and scallop_mm is not None
         lim = row_limits(*self.images, transposed=self.transposed, resolution=self.res,
@@ -140,8 +142,9 @@ class _Frame:
         w = local_steps(lim.k_row, radius_mm=radius_mm, scallop_mm=scallop_mm).astype(np.float64)
         self.row_step = np.minimum(1.0, w / ds)
         if crease_angle_rad is not None:
-            self.row_step = self.row_step * crease_row_factor(self.images[0], transposed=self.transposed,
-                                                              resolution=self.res, angle_rad=crease_angle_rad)
+            self.row_step = np.minimum(self.row_step, crease_row_factor(self.images[0], transposed=self.transposed,
+                                                              resolution=self.res, angle_rad=crease_angle_rad,
+                                                              crease=self.crease))
 
     def _rows(self, v: float):
         """(i0, f) of cross position v: the row below and the weight of the row above (0 on a pixel centre),
@@ -277,35 +280,56 @@ def sample_passes(z: np.ndarray, mask: np.ndarray, g_feed: np.ndarray, g_cross: 
 
 
 #: a convex crease between two passes, bend (rad) -> the largest spacing over the flat one that holds h
-#: wherever the crease falls between them (the ball's cross-section on two planar flanks, worst offset)
+#: wherever the crease falls between them (the ball's cross-section on two planar flanks of equal slope, the
+#: scallop along the surface normal, the worst of 41 offsets; the flat step 2 sqrt(h (2R - h)) comes out exactly)
 CREASE_BEND_RAD = np.array([0.0, 0.1, 0.2, 0.3, 0.45, 0.6, 0.8, 1.0, 1.2, 1.4, 1.57])
-CREASE_STEP_FACTOR = np.array([1.0, 0.912, 0.843, 0.79, 0.732, 0.694, 0.661, 0.641, 0.629, 0.623, 0.621])
+CREASE_STEP_FACTOR = np.array([1.0, 0.906, 0.831, 0.77, 0.703, 0.654, 0.607, 0.571, 0.541, 0.514, 0.5])
 
 
-def crease_row_factor(z: np.ndarray, *, transposed: bool, resolution: float, angle_rad: float) -> np.ndarray:
+def crease_row_factor(z: np.ndarray, *, transposed: bool, resolution: float, angle_rad: float,
+                      crease: np.ndarray | None = None) -> np.ndarray:
     """(n_cross,) float64 in (0, 1]: the step factor of each row across the passes for the sharpest convex
     crease in it.
 
-    The cross-section across the passes (along image rows for X passes, columns for Y passes) bends at a
-    pixel by atan(a) - atan(b), a and b the one-sided cross slopes towards its two neighbours (both on the
-    surface). Where that exceeds ``angle_rad`` (a C0 crease), the ball-scale curvature averages the kink
-    away, and two passes straddling the crease leave more than h on the flank away from the nearer pass: the
-    pixel's row, and the rows of its two neighbours, take :data:`CREASE_STEP_FACTOR` for the bend
+    The cross-section across the passes (along image rows for X passes, columns for Y passes) bends across
+    the boundary between rows j and j + 1 by atan(a) - atan(b), a the cross slope from row j - 1 to j and b
+    from j + 1 to j + 2 (all four on the surface). Where that exceeds ``angle_rad`` (a C0 crease), the
+    ball-scale curvature averages the kink away, and two passes straddling the crease leave more than h on
+    the flank away from the nearer pass: rows j - 1 .. j + 2 take :data:`CREASE_STEP_FACTOR` for the bend
     (interpolated; the worst position of the crease between two passes, from the ball's cross-section on two
     planar flanks of equal slope). A concave bend (a valley) leaves less than a plane and counts 1.
-    z : (H, W) float32 mm, NaN off the surface. Vectorised numpy.
+    z : (H, W) float32 mm, NaN off the surface; crease : (H, W) bool, optional: only bends at these pixels
+    count (the creases the ball sees, ``tpath.regions.ball_creases``: the facet edges of rough terrain, whose
+    facets are narrower than the ball, do not make every pass dense). Vectorised numpy.
     """
     zz = np.asarray(z, dtype=np.float64)
+    on = None if crease is None else np.asarray(crease, dtype=bool)
     if not transposed:
         zz = zz.T  # rows across the passes on axis 1
+        on = None if on is None else on.T
     n = zz.shape[1]
     out = np.ones(n)
-    if n < 3:
+    if n < 4:
         return out
+    t = np.arctan(np.diff(zz, axis=1) * resolution)  # (., n - 1): slope angle between rows j and j + 1
+    with np.errstate(invalid="ignore"):
+        # the bend across the boundary between rows j and j + 1 (j = 1 .. n - 3), from the slopes one pixel
+        # beyond each: the whole bend of a kink anywhere between rows j - 1 and j + 2, even one that falls
+        # between two pixel centres and splits between them
+        bend = np.where(np.isfinite(t[:, :-2]) & np.isfinite(t[:, 2:]), t[:, :-2] - t[:, 2:], 0.0)  # > 0: convex
+    if on is not None:
+        bend = np.where(on[:, 1:-2] | on[:, 2:-1], bend, 0.0)
+    bend = np.where(bend > angle_rad, bend, 0.0).max(axis=0)  # (n - 3,) the sharpest crease at each boundary
+    f = np.interp(bend, CREASE_BEND_RAD, CREASE_STEP_FACTOR)
+    for lo in range(0, 4):  # rows j - 1 .. j + 2 of boundary j
+        out[lo:lo + n - 3] = np.minimum(out[lo:lo + n - 3], f)
+    return out
     a = np.arctan((zz[:, 1:-1] - zz[:, :-2]) * resolution)
     b = np.arctan((zz[:, 2:] - zz[:, 1:-1]) * resolution)
     with np.errstate(invalid="ignore"):
         bend = np.where(np.isfinite(a) & np.isfinite(b), a - b, 0.0)  # > 0: convex
+    if on is not None:
+        bend = np.where(on[:, 1:-1], bend, 0.0)
     bend = np.where(bend > angle_rad, bend, 0.0).max(axis=0)  # (n - 2,) the sharpest crease of each row
     f = np.interp(bend, CREASE_BEND_RAD, CREASE_STEP_FACTOR)
     out[1:-1] = np.minimum(out[1:-1], f)

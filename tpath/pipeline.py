@@ -307,7 +307,8 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
         zm_spec = contiguous(zm_spec)
         zp_spec = zm_spec if zp is zm else contiguous(cropped(zp, w_spec))
         diffs_spec = diffs if zm is zm_spec else Differentials(
-            *(np.ascontiguousarray(a[:, :w_spec]) for a in (diffs.gx, diffs.gy, diffs.theta, diffs.mean_curvature)))
+            *(np.ascontiguousarray(a[:, :w_spec]) for a in (diffs.gx, diffs.gy, diffs.theta, diffs.mean_curvature)),
+            crease=None if diffs.crease is None else np.ascontiguousarray(diffs.crease[:, :w_spec]))
     if config.evaluation.verify and tp.n_points:
         # the region path and both benchmarks are measured against the reachable surface
         reach_surface, residual = (np.ascontiguousarray(a[:, :w_spec]) for a in (rc.surface, rc.residual))
