@@ -90,6 +90,13 @@ def test_terrain_region_path_and_benchmarks_do_not_gouge():
     # the residual is reported apart: the terrain has valleys narrower than the ball
     assert r.metrics["residual_area_mm2"] > 0 and r.metrics["max_residual_mm"] > 0
     assert r.residual.shape == im.zmap.shape
+    # planned on the surface the ball reaches, every path holds the scallop against it, and the region
+    # path is the shortest
+    h = cfg.tool.scallop_mm
+    assert r.metrics["max_scallop_mm"] <= 1.04 * h
+    for b in r.benchmarks.values():
+        assert b.metrics["max_scallop_mm"] <= 1.04 * h
+    assert r.metrics["path_length_mm"] <= 1.05 * min(b.metrics["path_length_mm"] for b in r.benchmarks.values())
 
 
 def test_a_path_that_still_gouges_fails_the_part():

@@ -77,3 +77,4 @@ def test_scan_with_holes_plans_without_gouge():
     want = np.pi * (0.6**2 + 0.9**2)
     assert abs(r.mesh_info["bridged_area_mm2"] - want) < 0.35 * want
     assert r.image.mask.sum() > 0 and r.metrics["max_gouge_mm"] <= 0.01
+    assert r.metrics["max_scallop_mm"] <= 1.04 * Config().tool.scallop_mm  # against the reachable surface
