@@ -121,6 +121,13 @@ def _tile_may_reach(zv, xs: ti.template(), ys: ti.template(), a0: ti.i32, b0: ti
 
 
 @ti.func
+def _tile_box(xs: ti.template(), ys: ti.template(), a0: ti.i32, b0: ti.i32, n: ti.i32):
+    """The n x n tile at (a0, b0): its centre and half extents (xc, hx, yc, hy), mm, a float64 4-vector."""
+    return ti.Vector([0.5 * (xs[b0] + xs[b0 + n - 1]), 0.5 * (xs[b0 + n - 1] - xs[b0]),
+                      0.5 * (ys[a0] + ys[a0 + n - 1]), 0.5 * (ys[a0 + n - 1] - ys[a0])], ti.f64)
+
+
+@ti.func
 def _plane_clear(plane: ti.template(), pi: ti.i32, pj: ti.i32, a0: ti.i32, b0: ti.i32, n: ti.i32, xs: ti.template(),
                  ys: ti.template(), px: ti.f64, py: ti.f64, pz: ti.f64, gx: ti.f64, gy: ti.f64, inv2r: ti.f64,
                  lift: ti.f64, eps: ti.f64) -> ti.i32:
@@ -129,10 +136,8 @@ def _plane_clear(plane: ti.template(), pi: ti.i32, pj: ti.i32, a0: ti.i32, b0: t
     L (``plane[pi, pj]`` = zc, a, b, dev at the tile's centre), the ball's lower surface at least
     |x - x0|^2 / 2R above its tangent plane P at x0 = (px, py) (height pz, slopes gx, gy), raised by
     ``lift`` (the ball's rise so far); L - P is linear, so its largest value on the tile is at a corner."""
-    xc = 0.5 * (xs[b0] + xs[b0 + n - 1])
-    hx = 0.5 * (xs[b0 + n - 1] - xs[b0])
-    yc = 0.5 * (ys[a0] + ys[a0 + n - 1])
-    hy = 0.5 * (ys[a0 + n - 1] - ys[a0])
+    box_ = _tile_box(xs, ys, a0, b0, n)
+    xc, hx, yc, hy = box_[0], box_[1], box_[2], box_[3]
     zc = plane[pi, pj, 0]
     out = 0
     if zc > -1.0e30:
@@ -274,10 +279,8 @@ def _box_plane_clear(plane: ti.template(), pi: ti.i32, pj: ti.i32, a0: ti.i32, b
     centres (``box``) moved by (ox, oy). So a tile whose largest height above
     that plane stays below its distance to the moved box squared over 2R is
     clear of all the balls."""
-    xc = 0.5 * (xs[b0] + xs[b0 + n - 1])
-    hx = 0.5 * (xs[b0 + n - 1] - xs[b0])
-    yc = 0.5 * (ys[a0] + ys[a0 + n - 1])
-    hy = 0.5 * (ys[a0 + n - 1] - ys[a0])
+    box_ = _tile_box(xs, ys, a0, b0, n)
+    xc, hx, yc, hy = box_[0], box_[1], box_[2], box_[3]
     zc = plane[pi, pj, 0]
     out = 0
     if zc > -1.0e30:

@@ -1238,18 +1238,14 @@ def _isoplanar_link_reference(zm, cc_a, n_a, ax_a, cc_b, n_b, ax_b, radius: floa
 def isoplanar_reference(zm, diffs, config, *, direction: str, step_mm: float | None = None):
     """Twin of ``tpath.isoplanar.isoplanar``: whole-image numpy limits, then pass by pass (sample, split into
     runs, link, emit) as a Python loop; the same tail (``tpath.isoplanar.finish``)."""
-    from .isoplanar import LINK_SAMPLES_PER_PX, contacts, finish, pass_positions
+    from .isoplanar import LINK_SAMPLES_PER_PX, contacts, finish, pass_positions, set_spacing_limits
     from .toolpath import CURVE_DTYPE, CUT, LINK, RAPID
 
     assert LINK_SAMPLES_PER_PX == 4
     frame = _IsoplanarFrameReference(zm, diffs, direction)
     radius = float(config.tool.radius_mm)
     ds = float(config.tool.step_mm if step_mm is None else step_mm)
-    if config.tool.step_formula == "curvature":
-        frame.set_limits(ds, radius_mm=radius, scallop_mm=config.tool.scallop_mm,
-                         crease_angle_rad=config.planner.crease_angle_rad)
-    else:
-        frame.set_limits(ds)
+    set_spacing_limits(frame, config, ds)
     lam = math.radians(config.evaluation.lead_angle_deg)
     max_link = 2.0 * ds if config.planner.max_link_mm is None else float(config.planner.max_link_mm)
     mask = np.asarray(zm.mask, dtype=bool)

@@ -311,35 +311,33 @@ class Config:
 
     # -- derived values ---------------------------------------------------
     @property
-    def _tool_scale(self) -> bool:
-        """The regions are judged at the tool's scale (``planner.spacing = "iso-scallop"``); the paper's spacing
-        keeps its pixel-scale islands, for reproducing the paper."""
+    def tool_scale(self) -> bool:
+        """Whether the plan works at the tool's scale (``planner.spacing = "iso-scallop"``): its regions are judged
+        at the ball's scale and its paths planned on the surface the ball can reach. The paper's spacing keeps
+        the pixel-scale islands and plans on the Z-map itself, for reproducing the paper."""
         return self.planner.spacing != "paper"
+
+    def _scaled(self, setting: float | None, tool: float, paper: float) -> float:
+        """A planner setting, else its tool-scale default, else (spacing "paper") the paper's."""
+        if setting is not None:
+            return float(setting)
+        return tool if self.tool_scale else paper
 
     @property
     def min_region_area_mm2(self) -> float:
         """Effective smallest region (mm^2): the setting, else pi (3R)^2 (spacing "paper": pi R^2)."""
-        a = self.planner.min_region_area_mm2
-        if a is not None:
-            return float(a)
-        r = 3.0 * self.tool.radius_mm if self._tool_scale else self.tool.radius_mm
-        return math.pi * r**2
+        r = self.tool.radius_mm
+        return self._scaled(self.planner.min_region_area_mm2, math.pi * (3.0 * r) ** 2, math.pi * r**2)
 
     @property
     def smooth_theta_mm(self) -> float:
         """Effective Gaussian sigma of the regions' inclination (mm): the setting, else R (spacing "paper": 0.5)."""
-        s = self.planner.smooth_theta_mm
-        if s is not None:
-            return float(s)
-        return self.tool.radius_mm if self._tool_scale else 0.5
+        return self._scaled(self.planner.smooth_theta_mm, self.tool.radius_mm, 0.5)
 
     @property
     def crease_min_flank_mm(self) -> float:
         """Effective narrowest flank of a crease (mm): the setting, else R (spacing "paper": 0, every crease)."""
-        f = self.planner.crease_min_flank_mm
-        if f is not None:
-            return float(f)
-        return self.tool.radius_mm if self._tool_scale else 0.0
+        return self._scaled(self.planner.crease_min_flank_mm, self.tool.radius_mm, 0.0)
 
     # -- (de)serialisation --------------------------------------------------
     def to_dict(self) -> dict[str, Any]:

@@ -381,6 +381,16 @@ def _step(frame: _Frame, v: float, length: float) -> float:
     return max(s, length * MIN_SPACING_FRACTION)
 
 
+def set_spacing_limits(frame, config, ds: float) -> None:
+    """The frame's per-row spacing limits for ``config.tool.step_formula`` (``frame.set_limits``): with
+    ``"curvature"`` from the cross slope, the ball-scale curvature and the creases, else from the slope alone."""
+    if config.tool.step_formula == "curvature":
+        frame.set_limits(ds, radius_mm=float(config.tool.radius_mm), scallop_mm=config.tool.scallop_mm,
+                         crease_angle_rad=config.planner.crease_angle_rad)
+    else:
+        frame.set_limits(ds)
+
+
 def pass_positions(frame: _Frame, ds: float) -> list[float]:
     """Cross positions (mm) of the passes, ascending (the frame's limits set, :meth:`_Frame.set_limits`)."""
     rows = np.flatnonzero(frame.rows_masked)
@@ -507,11 +517,7 @@ def isoplanar(
     frame = _Frame(zm, diffs, direction)
     radius = float(config.tool.radius_mm)
     ds = float(config.tool.step_mm if step_mm is None else step_mm)
-    if config.tool.step_formula == "curvature":
-        frame.set_limits(ds, radius_mm=radius, scallop_mm=config.tool.scallop_mm,
-                         crease_angle_rad=config.planner.crease_angle_rad)
-    else:
-        frame.set_limits(ds)
+    set_spacing_limits(frame, config, ds)
     lam = math.radians(config.evaluation.lead_angle_deg)
     max_link = 2.0 * ds if config.planner.max_link_mm is None else float(config.planner.max_link_mm)
     z_clear = frame.z_max + config.planner.clearance_mm + radius

@@ -212,7 +212,7 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
         from .reach import planning_surface, reachable_zmap
 
         rc = reachable_zmap(zm, (diffs.gx, diffs.gy), radius_mm=config.tool.radius_mm)
-        zp = zm if config.planner.spacing == "paper" else planning_surface(zm, rc)  # the paper plans on z itself
+        zp = planning_surface(zm, rc) if config.tool_scale else zm  # the paper's spacing plans on z itself
     if zp is not zm:  # material out of the ball's reach: the differentials of the surface the ball rides on
         with stages("inclination"):
             diffs = differentials(zp.z, zp.mask, resolution=zp.resolution, crease_angle_rad=config.planner.crease_angle_rad)

@@ -158,13 +158,11 @@ def ball_creases(crease: np.ndarray, mask: np.ndarray, *, min_flank_px: float) -
     the ball, are relief the ball rides over, not edges between two surfaces it machines apart. A C0 ridge
     between two wide flanks keeps all its pixels. ``min_flank_px <= 0`` returns ``crease`` itself.
     """
-    from .islands import islands as _label
-
     cr = np.asarray(crease, dtype=bool)
     if min_flank_px <= 0 or not cr.any():
         return cr
     m = np.asarray(mask, dtype=bool)
-    flank, _ = _label(np.where(m & ~cr, 0, -1).astype(np.int32))
+    flank, _ = islands(np.where(m & ~cr, 0, -1).astype(np.int32))
     n = int(flank.max()) + 1
     if n == 0:
         return cr
