@@ -15,6 +15,7 @@ from tpath.contours import (
     extract_levels,
     point_segment_distance,
     polyline_deviation,
+    smooth,
     thin,
 )
 from tpath.errors import ConfigError
@@ -301,6 +302,61 @@ def test_bad_inputs_raise_config_errors():
         extract_levels(bad, labels, step_px=[1.0], offset_px=[1.0])
     with pytest.raises(ConfigError, match="saddle"):
         extract_levels(field, labels, step_px=[1.0], offset_px=[1.0], saddle="middle")
+
+
+# ----------------------------------------------------------------------------- smoothing
+def _staircase_levels(levels):
+    # level sets of the exact distance to the boundary pixels of a digitised disc (radius 60 px): each
+    # stair of the boundary leaves a bump on them
+    n, c, radius = 160, (79.3, 80.6), 60.0
+    yy, xx = np.mgrid[:n, :n]
+    disc = (yy - c[0]) ** 2 + (xx - c[1]) ** 2 <= radius**2
+    boundary = disc & ~ndimage.binary_erosion(disc)
+    d = ndimage.distance_transform_edt(~boundary).astype(np.float32)
+    d[~disc] = -1.0
+    labels = np.where(disc, 0, -1).astype(np.int32)
+    return c, [extract_levels(d, labels, step_px=[1000.0], offset_px=[lev]) for lev in levels]
+
+
+def test_smoothing_takes_the_staircase_ripple_out_of_a_level_set():
+    # thinned to 0.05 px, a true circle of radius r needs 2 pi r / sqrt(8 r 0.05) vertices; the raw level
+    # sets keep 1.3-3.2 times that (a vertex per bump), the smoothed ones at most 1.15 times, turn one way
+    # only (a convex curve), stay within half a pixel of the raw vertices and shrink by less than 0.15 px
+    c, pls = _staircase_levels([5.0, 9.0, 20.0])
+    for pl in pls:
+        assert pl.start.shape == (1,) and pl.closed[0]
+        p = pl.points
+        q = smooth(p, pl.start, pl.count, pl.closed)
+        assert np.linalg.norm(q - p, axis=1).max() <= 0.5 + 1e-12
+        r_p, r_q = (np.hypot(x[:, 0] - c[0], x[:, 1] - c[1]).mean() for x in (p, q))
+        assert 0.0 < r_p - r_q < 0.15
+        ideal = 2 * np.pi * r_p / np.sqrt(8 * r_p * 0.05)
+        kept = [thin(np.c_[x, np.zeros(len(x))], pl.start, pl.count, pl.closed, tolerance=0.05).sum() for x in (p, q)]
+        assert kept[0] > 1.3 * ideal and kept[1] <= 1.15 * ideal
+        d = np.diff(np.r_[q, q[:1]], axis=0)
+        turn = np.angle(np.exp(1j * np.diff(np.unwrap(np.arctan2(d[:, 1], d[:, 0])), append=0.0)))[:-1]
+        assert (turn > 0).all() or (turn < 0).all()
+
+
+def test_smoothing_keeps_lines_open_ends_and_other_points():
+    # vertices of a straight line stay on it, an open polyline's ends stay put, points outside every
+    # polyline are untouched, and no pass gives the input back
+    rng = np.random.default_rng(4)
+    t = np.sort(rng.uniform(0.0, 30.0, 40))
+    line = np.stack([2.0 + 0.6 * t, -1.0 + 0.8 * t], axis=1)
+    bumpy = np.stack([np.arange(25.0), 0.3 * (-1.0) ** np.arange(25)], axis=1)
+    pts = np.concatenate([line, [[99.0, 99.0]], bumpy])
+    start, count, closed = [0, 41], [40, 25], [False, False]
+    q = smooth(pts, start, count, closed)
+    off_line = (q[:40, 0] - 2.0) * 0.8 - (q[:40, 1] + 1.0) * 0.6
+    np.testing.assert_allclose(off_line, 0.0, atol=1e-12)
+    for i in (0, 39, 41, 65):
+        np.testing.assert_array_equal(q[i], pts[i])
+    np.testing.assert_array_equal(q[40], pts[40])
+    assert np.abs(q[48:59, 1]).max() < 0.01  # the zig-zag flattened away from the ends
+    np.testing.assert_array_equal(smooth(pts, start, count, closed, passes=0), pts)
+    with pytest.raises(ConfigError, match="smooth"):
+        smooth(pts, start, count, closed, weight=1.5)
 
 
 # ----------------------------------------------------------------------------- thinning

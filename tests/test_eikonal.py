@@ -286,3 +286,26 @@ def test_locked_sweeps_are_the_plain_sweeps_bit_for_bit():
         b, cb = eikonal.solve(labels, seed, u0, gx, gy, slow, n, locked=False)
         assert np.array_equal(a, b) and np.array_equal(ca, cb)
         assert np.isfinite(a[labels >= 0]).mean() > 0.5
+
+
+def test_iso_scallop_curves_follow_the_level_sets_not_the_pixel_staircase():
+    # the bundled saddle's region path: its ball centres run along curves of radius 18 mm (median of the
+    # circle through each cutting block and its two neighbours) with a median block of 0.66 mm; the level
+    # sets' pixel ripple, kept unsmoothed, made that 2.4 mm and 0.26 mm (blocks turning about 7 degrees
+    # left and right), and the path 16,386 blocks instead of 10,083
+    from tpath.pipeline import plan
+    from tpath.surface import load
+    from tpath.toolpath import CUT
+
+    c = Config()
+    cfg = dataclasses.replace(c, evaluation=dataclasses.replace(c.evaluation, verify=False, benchmarks=False))
+    tp = plan(load(Path(__file__).resolve().parents[1] / "datasets" / "saddle.stl", name="saddle"), cfg).toolpath
+    p, mv = tp.center, tp.move
+    inside = np.zeros(tp.n_points, dtype=bool)
+    inside[1:-1] = (mv[1:-1] == CUT) & (mv[2:] == CUT)
+    i = np.flatnonzero(inside)
+    a, b, e = p[i - 1], p[i], p[i + 1]
+    ab, be, ae = (np.linalg.norm(v, axis=1) for v in (b - a, e - b, e - a))
+    radius = ab * be * ae / np.maximum(2.0 * np.linalg.norm(np.cross(b - a, e - a), axis=1), 1e-12)
+    assert np.median(radius) > 10.0
+    assert np.median(ab) > 0.5  # mm

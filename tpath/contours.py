@@ -3,8 +3,19 @@
 ``extract_levels`` runs marching squares on pixel centres for every level of
 every label in one pass over the image (Taichi kernels in
 ``tpath.kernels.contour``) and chains the segments into polylines.
+``smooth`` takes the pixel staircase's ripple out of a level set (below).
 ``thin`` drops polyline points that lie within a chordal tolerance of the
 chord between their kept neighbours (``tpath.kernels.polyline``).
+
+Why level sets need smoothing: a region's boundary is a staircase of pixels,
+and the distance to it from a pixel a few steps inside comes from the
+staircase's outer corners, so its level sets are chains of arcs with a bump
+per stair: 0.1-0.4 px high at the first curve's depth, one stair long
+(2-10 px). At 0.1 mm pixels that is 0.01-0.04 mm, above the 0.005 mm
+chordal tolerance, so thinning kept a vertex at every bump (every 0.5 mm
+along a curve, with turns of about 7 degrees alternating left and right),
+and every vertex is a block that turns C: on LinuxCNC such a block is not
+blended, and the path's time went with its block count.
 
 Conventions
 -----------
@@ -304,6 +315,71 @@ def _check_polylines(points, start, count, closed, ndim_pt):
             f"start, count: expected polylines inside the {points.shape[0]} points, got out-of-range ones"
         )
     return points, start, count, closed
+
+
+#: Laplacian smoothing of the iso-scallop level sets: passes, weight and the largest shift of a vertex (px).
+#: 20 passes of weight 1/2 spread each vertex over a Gaussian of about 3.2 vertices (about 2 px), which
+#: leaves 0.3 % of a ripple 6 vertices long and 14 % of one 10 long; the shift bound keeps a real corner within
+#: half a pixel. On the bundled parts 12 passes gave 1-3 % more blocks; 30 passes or a shift of 1 px left a
+#: scallop the closed loop no longer brought within h
+SMOOTH_PASSES = 20
+SMOOTH_WEIGHT = 0.5
+SMOOTH_MAX_SHIFT_PX = 0.5
+
+
+def smooth(points, start, count, closed, *, passes: int = SMOOTH_PASSES, weight: float = SMOOTH_WEIGHT,
+           max_shift_px: float = SMOOTH_MAX_SHIFT_PX) -> np.ndarray:
+    """Polylines with the pixel staircase's ripple taken out (see the module docstring).
+
+    Parameters
+    ----------
+    points : (M, 2) float64, px
+        Vertices of K polylines, (row, col).
+    start, count : (K,) int64
+        Polyline k is ``points[start[k]:start[k] + count[k]]``.
+    closed : (K,) bool
+        Closed polylines do not repeat their first point; they wrap around.
+    passes, weight : int, float
+        Each pass moves every vertex ``weight`` of the way to the midpoint of its two neighbours; the
+        ends of an open polyline stay where they are.
+    max_shift_px : float
+        Afterwards no vertex stands farther than this from where it was (it is pulled back along its
+        shift), so a true corner of a level set moves by at most this much.
+
+    Returns
+    -------
+    (M, 2) float64 px: the smoothed vertices (points outside every polyline unchanged).
+    """
+    points, start, count, closed = _check_polylines(points, start, count, closed, 2)
+    if not (passes >= 0 and 0.0 <= weight <= 1.0 and max_shift_px >= 0.0):
+        raise ConfigError(f"smooth: expected passes >= 0, 0 <= weight <= 1, max_shift_px >= 0, "
+                          f"got {passes}, {weight}, {max_shift_px}")
+    out = points.copy()
+    k = count > 0
+    if passes == 0 or not k.any():
+        return out
+    start, count, closed = start[k], count[k], closed[k]
+    idx = concat_ranges(start, count)
+    first = np.repeat(start, count)
+    last = first + np.repeat(count, count) - 1
+    loop = np.repeat(closed, count)
+    prev = np.where(idx == first, np.where(loop, last, idx), idx - 1)
+    nxt = np.where(idx == last, np.where(loop, first, idx), idx + 1)
+    end = ~loop & ((idx == first) | (idx == last))  # an open polyline's ends: their own neighbours, fixed
+    prev[end] = nxt[end] = idx[end]
+    # neighbours as positions in the gathered array (polylines may not be contiguous in ``points``)
+    pos = np.empty(points.shape[0], dtype=np.int64)
+    pos[idx] = np.arange(idx.shape[0])
+    prev, nxt = pos[prev], pos[nxt]
+    orig = points[idx]
+    x = orig.copy()
+    for _ in range(int(passes)):
+        x += weight * (0.5 * (x[prev] + x[nxt]) - x)
+    d = x - orig
+    n = np.sqrt(np.einsum("ij,ij->i", d, d))
+    f = np.minimum(1.0, float(max_shift_px) / np.maximum(n, 1e-300))
+    out[idx] = orig + d * f[:, None]
+    return out
 
 
 def thin(points3d, start, count, closed, *, tolerance: float) -> np.ndarray:

@@ -16,7 +16,10 @@ For all regions at once:
    sets (where two nested corners lie sqrt(2) ds' apart) get extra contours
    at e = max(M - ds'/(2 sqrt 2), M/2), M the blob's highest Id, confined to
    the blob's neighbourhood; this repeats up to three times;
-5. lifting to 3D: z and the normal by bilinear interpolation of the Z-map and
+5. for the iso-scallop spacing, the pixel staircase's ripple taken out of the
+   level sets (``tpath.contours.smooth``: 20 Laplacian passes, no vertex moved
+   more than half a pixel);
+   lifting to 3D: z and the normal by bilinear interpolation of the Z-map and
    its gradient;
 6. thinning to the chordal tolerance, measured in 3D.
 
@@ -33,6 +36,7 @@ import numpy as np
 
 from .arrays import aligned_empty, concat_ranges, mask_u8
 from .contours import extract_levels, thin
+from .contours import smooth as smooth_polylines
 from .distance import boundary_pixels, column_block, column_pass, distance_field, nearest_seed
 from .inclination import Differentials, normals
 from .islands import islands
@@ -286,13 +290,15 @@ def cc_curves(
     field: np.ndarray | None = None,
     max_rounds: int = 3,
     first_level: float = 0.5,
+    smooth: bool = False,
 ) -> CCCurves:
     """CC curves of every region (see the module docstring).
 
     labels : (H, W) int32 region ids (-1 outside); step_px : (n_regions,)
     projected step ds' of each region in px; first_level : the levels are
     (i + first_level) step_px (Eq. 9: 1/2; :data:`ISO_SCALLOP_FIRST_LEVEL`
-    for the iso-scallop field).
+    for the iso-scallop field); smooth : take the pixel staircase's ripple out of the level sets before
+    they are lifted (:func:`tpath.contours.smooth`; the iso-scallop spacing).
     """
     step_px = np.asarray(step_px, dtype=np.float64)
     if field is None:
@@ -317,14 +323,17 @@ def cc_curves(
     if n_uncovered:
         log.debug("%d region pixels remain uncovered after %d rounds", n_uncovered, max_rounds)
 
-    return lift_curves(zm, diffs, parts, chordal_tolerance_mm=chordal_tolerance_mm, uncovered_px=n_uncovered)
+    return lift_curves(zm, diffs, parts, chordal_tolerance_mm=chordal_tolerance_mm, uncovered_px=n_uncovered,
+                       smooth=smooth)
 
 
-def lift_curves(zm: ZMap, diffs: Differentials, parts, *, chordal_tolerance_mm: float, uncovered_px: int = 0) -> CCCurves:
+def lift_curves(zm: ZMap, diffs: Differentials, parts, *, chordal_tolerance_mm: float, uncovered_px: int = 0,
+                smooth: bool = False) -> CCCurves:
     """CC curves from planar level sets: ``parts`` a list of (Polylines, region (K,) int, extra (K,) bool).
 
-    The curves of all parts are sorted by (region, level) = nesting order, lifted to 3D (z and the
-    normal by bilinear interpolation of the Z-map and its gradient) and thinned to the chordal tolerance.
+    The curves of all parts are sorted by (region, level) = nesting order, smoothed when ``smooth``
+    (:func:`tpath.contours.smooth`), lifted to 3D (z and the normal by bilinear interpolation of the
+    Z-map and its gradient) and thinned to the chordal tolerance.
     """
     # concatenate all curves, then sort by (region, level) = nesting order
     pts, start, count, closed, level, region, extra = [], [], [], [], [], [], []
@@ -352,12 +361,21 @@ def lift_curves(zm: ZMap, diffs: Differentials, parts, *, chordal_tolerance_mm: 
     # gather points curve by curve in the new order (vectorised)
     new_count = count[order]
     src = concat_ranges(start[order], new_count)
-    rr, cc_ = points[src, 0], points[src, 1]
     new_start = np.cumsum(new_count) - new_count
+    rr, cc_ = points[src, 0], points[src, 1]
 
     # lift to 3D: z, gx and gy in one pass (the kernel reads three images per point in any case)
+    if smooth:
+        sm = smooth_polylines(np.stack([rr, cc_], axis=1), new_start, new_count, closed[order])
+        z, gx, gy = bilinear_many((zm.z, diffs.gx, diffs.gy), sm[:, 0], sm[:, 1])
+        # a vertex moved into a cell beside a hole (a NaN pixel) keeps its place on the level set
+        moved = np.isfinite(z) & np.isfinite(gx) & np.isfinite(gy)
+        rr, cc_ = np.where(moved, sm[:, 0], rr), np.where(moved, sm[:, 1], cc_)
+        if not moved.all():
+            z, gx, gy = bilinear_many((zm.z, diffs.gx, diffs.gy), rr, cc_)
+    else:
+        z, gx, gy = bilinear_many((zm.z, diffs.gx, diffs.gy), rr, cc_)
     x, y = zm.xy_of(rr, cc_)
-    z, gx, gy = bilinear_many((zm.z, diffs.gx, diffs.gy), rr, cc_)
     xyz = np.stack([x, y, z], axis=1)
 
     # thin to the chordal tolerance; normals only at the points kept

@@ -253,6 +253,7 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
             chordal_tolerance_mm=config.planner.chordal_tolerance_mm,
             field=field,
             first_level=first_level(config.planner.spacing),
+            smooth=config.planner.spacing != "paper",
         )
         if len(regions):
             regions["n_curves"] = np.bincount(curves.region, minlength=len(regions))[: len(regions)]
