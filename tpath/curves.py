@@ -298,7 +298,8 @@ def cc_curves(
     projected step ds' of each region in px; first_level : the levels are
     (i + first_level) step_px (Eq. 9: 1/2; :data:`ISO_SCALLOP_FIRST_LEVEL`
     for the iso-scallop field); smooth : take the pixel staircase's ripple out of the level sets before
-    they are lifted (:func:`tpath.contours.smooth`; the iso-scallop spacing).
+    they are lifted (:func:`tpath.contours.smooth`; the iso-scallop spacing's regular and coverage
+    curves; the closed loop's supplementary curves, laid through a blob's worst pixel, are not smoothed).
     """
     step_px = np.asarray(step_px, dtype=np.float64)
     if field is None:

@@ -214,7 +214,7 @@ def supplementary_curves(over: np.ndarray, scallop: np.ndarray, field: np.ndarra
         log.debug("supplementary curves: %d ridge-line passes", int(rl.start.shape[0]))
     if not parts:
         return None
-    return lift_curves(zm, diffs, parts, chordal_tolerance_mm=config.planner.chordal_tolerance_mm, smooth=True)
+    return lift_curves(zm, diffs, parts, chordal_tolerance_mm=config.planner.chordal_tolerance_mm)
 
 
 def _near_points(points: np.ndarray, rows: np.ndarray, cols: np.ndarray, within_px: np.ndarray,
