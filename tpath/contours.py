@@ -360,21 +360,26 @@ def smooth(points, start, count, closed, *, passes: int = SMOOTH_PASSES, weight:
         return out
     start, count, closed = start[k], count[k], closed[k]
     idx = concat_ranges(start, count)
-    first = np.repeat(start, count)
-    last = first + np.repeat(count, count) - 1
-    loop = np.repeat(closed, count)
-    prev = np.where(idx == first, np.where(loop, last, idx), idx - 1)
-    nxt = np.where(idx == last, np.where(loop, first, idx), idx + 1)
-    end = ~loop & ((idx == first) | (idx == last))  # an open polyline's ends: their own neighbours, fixed
-    prev[end] = nxt[end] = idx[end]
-    # neighbours as positions in the gathered array (polylines may not be contiguous in ``points``)
-    pos = np.empty(points.shape[0], dtype=np.int64)
-    pos[idx] = np.arange(idx.shape[0])
-    prev, nxt = pos[prev], pos[nxt]
-    orig = points[idx]
+    orig = points[idx]  # the polylines one after another: a vertex's neighbours are the rows beside it
+    m = orig.shape[0]
+    s = np.cumsum(count) - count  # first and last rows of each polyline in ``orig``
+    e = s + count - 1
+    one = count == 1
+    # the neighbours of the first and last rows: around the loop on a closed polyline; an open
+    # polyline's ends are their own two neighbours, so they stay put
+    loop = closed & ~one
+    s_nb = (np.where(loop, s + 1, s), np.where(loop, e, s))
+    e_nb = (np.where(loop, e - 1, e), np.where(loop, s, e))
     x = orig.copy()
+    nb = np.empty_like(x)
     for _ in range(int(passes)):
-        x += weight * (0.5 * (x[prev] + x[nxt]) - x)
+        nb[0] = 0.0
+        nb[1:] = x[:-1]
+        nb[:-1] += x[1:]
+        nb[m - 1] = x[m - 2] if m > 1 else 0.0
+        nb[s] = x[s_nb[0]] + x[s_nb[1]]
+        nb[e] = x[e_nb[0]] + x[e_nb[1]]
+        x += weight * (0.5 * nb - x)
     d = x - orig
     n = np.sqrt(np.einsum("ij,ij->i", d, d))
     f = np.minimum(1.0, float(max_shift_px) / np.maximum(n, 1e-300))
