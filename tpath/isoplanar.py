@@ -309,7 +309,7 @@ def crease_row_factor(z: np.ndarray, *, transposed: bool, resolution: float, ang
         on = None if on is None else on.T
     n = zz.shape[1]
     out = np.ones(n)
-    if n < 4:
+    if n < 4 or (on is not None and not on.any()):  # no crease the ball sees: no bend counts
         return out
     t = np.arctan(np.diff(zz, axis=1) * resolution)  # (., n - 1): slope angle between rows j and j + 1
     with np.errstate(invalid="ignore"):
@@ -323,18 +323,6 @@ def crease_row_factor(z: np.ndarray, *, transposed: bool, resolution: float, ang
     f = np.interp(bend, CREASE_BEND_RAD, CREASE_STEP_FACTOR)
     for lo in range(0, 4):  # rows j - 1 .. j + 2 of boundary j
         out[lo:lo + n - 3] = np.minimum(out[lo:lo + n - 3], f)
-    return out
-    a = np.arctan((zz[:, 1:-1] - zz[:, :-2]) * resolution)
-    b = np.arctan((zz[:, 2:] - zz[:, 1:-1]) * resolution)
-    with np.errstate(invalid="ignore"):
-        bend = np.where(np.isfinite(a) & np.isfinite(b), a - b, 0.0)  # > 0: convex
-    if on is not None:
-        bend = np.where(on[:, 1:-1], bend, 0.0)
-    bend = np.where(bend > angle_rad, bend, 0.0).max(axis=0)  # (n - 2,) the sharpest crease of each row
-    f = np.interp(bend, CREASE_BEND_RAD, CREASE_STEP_FACTOR)
-    out[1:-1] = np.minimum(out[1:-1], f)
-    out[:-2] = np.minimum(out[:-2], f)
-    out[2:] = np.minimum(out[2:], f)
     return out
 
 
