@@ -338,6 +338,21 @@ def test_smoothing_takes_the_staircase_ripple_out_of_a_level_set():
         assert (turn > 0).all() or (turn < 0).all()
 
 
+def test_smoothing_keeps_a_level_sets_corners():
+    # a square's corners (a level set's medial-axis corners) stay where they are, so thinning keeps one
+    # vertex for each instead of a rounded corner's several; its sides stay straight
+    side = np.linspace(0.0, 20.0, 29)[:-1]
+    sq = np.concatenate([np.c_[side, np.zeros(28)], np.c_[np.full(28, 20.0), side],
+                         np.c_[20.0 - side, np.full(28, 20.0)], np.c_[np.zeros(28), 20.0 - side]])
+    q = smooth(sq, [0], [112], [True])
+    for corner in (0, 28, 56, 84):
+        np.testing.assert_array_equal(q[corner], sq[corner])
+    on_side = np.minimum.reduce([np.abs(q[:, 0]), np.abs(q[:, 1]), np.abs(q[:, 0] - 20.0), np.abs(q[:, 1] - 20.0)])
+    np.testing.assert_allclose(on_side, 0.0, atol=1e-12)
+    keep = thin(np.c_[q, np.zeros(112)], [0], [112], [True], tolerance=0.01)
+    np.testing.assert_array_equal(np.flatnonzero(keep), [0, 28, 56, 84])
+
+
 def test_smoothing_keeps_lines_open_ends_and_other_points():
     # vertices of a straight line stay on it, an open polyline's ends stay put, points outside every
     # polyline are untouched, and no pass gives the input back

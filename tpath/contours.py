@@ -325,10 +325,29 @@ def _check_polylines(points, start, count, closed, ndim_pt):
 SMOOTH_PASSES = 20
 SMOOTH_WEIGHT = 0.5
 SMOOTH_MAX_SHIFT_PX = 0.5
+#: a vertex where the polyline turns by more than this over five vertices is a corner, which stays put (rad)
+SMOOTH_CORNER_RAD = 1.0
+
+
+def _not_corner(x: np.ndarray, s: np.ndarray, e: np.ndarray, loop: np.ndarray, corner_rad: float) -> np.ndarray:
+    """(M,) float64: 0 at the vertices of polylines laid end to end (rows s..e, closed where ``loop``) that
+    stand at a corner (the polyline turns by more than ``corner_rad`` over the vertex and two on each
+    side, the outer two at half weight), 1 elsewhere."""
+    m = x.shape[0]
+    i = np.arange(m)
+    prev, nxt = i - 1, i + 1
+    prev[s] = np.where(loop, e, s)
+    nxt[e] = np.where(loop, s, e)
+    d_in, d_out = x - x[prev], x[nxt] - x
+    turn = np.arctan2(d_in[:, 0] * d_out[:, 1] - d_in[:, 1] * d_out[:, 0], np.einsum("ij,ij->i", d_in, d_out))
+    turn[(prev == i) | (nxt == i)] = 0.0  # an open polyline's ends
+    # weights 1/2, 1, 1, 1, 1/2: a zig-zag's alternating turns cancel exactly, a corner's add up
+    window = turn + turn[prev] + turn[nxt] + 0.5 * (turn[prev[prev]] + turn[nxt[nxt]])
+    return (np.abs(window) <= corner_rad).astype(np.float64)
 
 
 def smooth(points, start, count, closed, *, passes: int = SMOOTH_PASSES, weight: float = SMOOTH_WEIGHT,
-           max_shift_px: float = SMOOTH_MAX_SHIFT_PX) -> np.ndarray:
+           max_shift_px: float = SMOOTH_MAX_SHIFT_PX, corner_rad: float = SMOOTH_CORNER_RAD) -> np.ndarray:
     """Polylines with the pixel staircase's ripple taken out (see the module docstring).
 
     Parameters
@@ -344,7 +363,12 @@ def smooth(points, start, count, closed, *, passes: int = SMOOTH_PASSES, weight:
         ends of an open polyline stay where they are.
     max_shift_px : float
         Afterwards no vertex stands farther than this from where it was (it is pulled back along its
-        shift), so a true corner of a level set moves by at most this much.
+        shift).
+    corner_rad : float
+        A vertex where the polyline turns by more than this over itself and two vertices on each side
+        (a level set's corner on a region's medial axis; a ripple's turns cancel over five vertices)
+        stays put: rounded, a corner took several blocks where it had one (on the bundled parts the
+        region paths' blocks 1-6 % fewer and their time 1 % less with the corners kept).
 
     Returns
     -------
@@ -371,6 +395,7 @@ def smooth(points, start, count, closed, *, passes: int = SMOOTH_PASSES, weight:
     s_nb = (np.where(loop, s + 1, s), np.where(loop, e, s))
     e_nb = (np.where(loop, e - 1, e), np.where(loop, s, e))
     x = orig.copy()
+    move = weight * _not_corner(orig, s, e, loop, corner_rad)[:, None]
     nb = np.empty_like(x)
     for _ in range(int(passes)):
         nb[0] = 0.0
@@ -379,7 +404,7 @@ def smooth(points, start, count, closed, *, passes: int = SMOOTH_PASSES, weight:
         nb[m - 1] = x[m - 2] if m > 1 else 0.0
         nb[s] = x[s_nb[0]] + x[s_nb[1]]
         nb[e] = x[e_nb[0]] + x[e_nb[1]]
-        x += weight * (0.5 * nb - x)
+        x += move * (0.5 * nb - x)
     d = x - orig
     n = np.sqrt(np.einsum("ij,ij->i", d, d))
     f = np.minimum(1.0, float(max_shift_px) / np.maximum(n, 1e-300))
