@@ -333,8 +333,9 @@ def test_smoothing_takes_the_staircase_ripple_out_of_a_level_set():
         ideal = 2 * np.pi * r_p / np.sqrt(8 * r_p * 0.05)
         kept = [thin(np.c_[x, np.zeros(len(x))], pl.start, pl.count, pl.closed, tolerance=0.05).sum() for x in (p, q)]
         assert kept[0] > 1.3 * ideal and kept[1] <= 1.15 * ideal
-        d = np.diff(np.r_[q, q[:1]], axis=0)
-        turn = np.angle(np.exp(1j * np.diff(np.unwrap(np.arctan2(d[:, 1], d[:, 0])), append=0.0)))[:-1]
+        d = np.diff(np.r_[q, q[:1]], axis=0)  # every edge, the closing one too
+        heading = np.arctan2(d[:, 1], d[:, 0])
+        turn = np.angle(np.exp(1j * (np.roll(heading, -1) - heading)))  # at every vertex, the wrap too
         assert (turn > 0).all() or (turn < 0).all()
 
 
@@ -369,9 +370,30 @@ def test_smoothing_keeps_lines_open_ends_and_other_points():
         np.testing.assert_array_equal(q[i], pts[i])
     np.testing.assert_array_equal(q[40], pts[40])
     assert np.abs(q[48:59, 1]).max() < 0.01  # the zig-zag flattened away from the ends
-    np.testing.assert_array_equal(smooth(pts, start, count, closed, passes=0), pts)
-    with pytest.raises(ConfigError, match="smooth"):
-        smooth(pts, start, count, closed, weight=1.5)
+    same = smooth(pts, start, count, closed, passes=0)
+    np.testing.assert_array_equal(same, pts)
+    assert same is not pts
+    for bad in ({"weight": 1.5}, {"passes": 2.5}, {"corner_rad": -1.0}, {"max_shift_px": -0.1}):
+        with pytest.raises(ConfigError, match="smooth"):
+            smooth(pts, start, count, closed, **bad)
+
+
+def test_smoothing_short_polylines_and_a_rippled_square():
+    # one point, an open pair and an empty polyline stay put, and so does a closed triangle (every
+    # vertex a corner); a square of side 20 px, a vertex every pixel, with a zig-zag of 0.1 px along its
+    # sides: the corners stay (and the vertex beside each, within a corner's window), the zig-zag
+    # flattens to a fifth or less five vertices and more from them and grows nowhere
+    pts = np.array([[5.0, 5.0], [0.0, 0.0], [1.0, 2.0], [0.0, 0.0], [4.0, 0.0], [2.0, 3.0]])
+    np.testing.assert_array_equal(smooth(pts, [0, 1, 3, 3], [1, 2, 0, 3], [True, False, False, True]), pts)
+    t = np.arange(20.0)
+    wig = 0.1 * (-1.0) ** np.arange(20) * (np.arange(20) > 0)
+    sq = np.concatenate([np.c_[t, wig], np.c_[20.0 - wig, t], np.c_[20.0 - t, 20.0 - wig], np.c_[wig, 20.0 - t]])
+    q = smooth(sq, [0], [80], [True])
+    for corner in (0, 20, 40, 60):
+        np.testing.assert_array_equal(q[corner], sq[corner])
+    off = np.minimum.reduce([np.abs(q[:, 1]), np.abs(q[:, 0] - 20.0), np.abs(q[:, 1] - 20.0), np.abs(q[:, 0])])
+    far = np.abs(((np.arange(80) + 10) % 20) - 10) >= 5
+    assert off[far].max() <= 0.02 and off.max() <= 0.1 + 1e-12
 
 
 # ----------------------------------------------------------------------------- thinning

@@ -292,7 +292,7 @@ def test_iso_scallop_curves_follow_the_level_sets_not_the_pixel_staircase():
     # the bundled saddle's region path: its ball centres run along curves of radius 18 mm (median of the
     # circle through each cutting block and its two neighbours) with a median block of 0.66 mm; the level
     # sets' pixel ripple, kept unsmoothed, made that 2.4 mm and 0.26 mm (blocks turning about 7 degrees
-    # left and right), and the path 16,386 blocks instead of 10,029
+    # left and right), and the path 16,386 blocks instead of 9,749
     from tpath.pipeline import plan
     from tpath.surface import load
     from tpath.toolpath import CUT
@@ -309,3 +309,4 @@ def test_iso_scallop_curves_follow_the_level_sets_not_the_pixel_staircase():
     radius = ab * be * ae / np.maximum(2.0 * np.linalg.norm(np.cross(b - a, e - a), axis=1), 1e-12)
     assert np.median(radius) > 10.0
     assert np.median(ab) > 0.5  # mm
+    assert tp.n_points < 12_000

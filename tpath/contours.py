@@ -330,9 +330,12 @@ SMOOTH_CORNER_RAD = 1.0
 
 
 def _not_corner(x: np.ndarray, s: np.ndarray, e: np.ndarray, loop: np.ndarray, corner_rad: float) -> np.ndarray:
-    """(M,) float64: 0 at the vertices of polylines laid end to end (rows s..e, closed where ``loop``) that
-    stand at a corner (the polyline turns by more than ``corner_rad`` over the vertex and two on each
-    side, the outer two at half weight), 1 elsewhere."""
+    """(M,) float64: 0 at the vertices that stand at a corner, 1 elsewhere.
+
+    x : (M, 2) float64 px, polylines laid end to end: polyline k is rows s[k]..e[k] ((K,) int64),
+    closed where ``loop`` ((K,) bool). A vertex stands at a corner where the polyline turns by more
+    than ``corner_rad`` (rad) over it and two vertices on each side, the outer two at half weight.
+    """
     m = x.shape[0]
     i = np.arange(m)
     prev, nxt = i - 1, i + 1
@@ -355,7 +358,7 @@ def smooth(points, start, count, closed, *, passes: int = SMOOTH_PASSES, weight:
     points : (M, 2) float64, px
         Vertices of K polylines, (row, col).
     start, count : (K,) int64
-        Polyline k is ``points[start[k]:start[k] + count[k]]``.
+        Polyline k is ``points[start[k]:start[k] + count[k]]``; polylines must not share points.
     closed : (K,) bool
         Closed polylines do not repeat their first point; they wrap around.
     passes, weight : int, float
@@ -375,9 +378,9 @@ def smooth(points, start, count, closed, *, passes: int = SMOOTH_PASSES, weight:
     (M, 2) float64 px: the smoothed vertices (points outside every polyline unchanged).
     """
     points, start, count, closed = _check_polylines(points, start, count, closed, 2)
-    if not (passes >= 0 and 0.0 <= weight <= 1.0 and max_shift_px >= 0.0):
-        raise ConfigError(f"smooth: expected passes >= 0, 0 <= weight <= 1, max_shift_px >= 0, "
-                          f"got {passes}, {weight}, {max_shift_px}")
+    if not (int(passes) == passes >= 0 and 0.0 <= weight <= 1.0 and max_shift_px >= 0.0 and corner_rad >= 0.0):
+        raise ConfigError(f"smooth: expected an integer passes >= 0, 0 <= weight <= 1, max_shift_px >= 0 and "
+                          f"corner_rad >= 0, got {passes}, {weight}, {max_shift_px}, {corner_rad}")
     out = points.copy()
     k = count > 0
     if passes == 0 or not k.any():
@@ -385,7 +388,6 @@ def smooth(points, start, count, closed, *, passes: int = SMOOTH_PASSES, weight:
     start, count, closed = start[k], count[k], closed[k]
     idx = concat_ranges(start, count)
     orig = points[idx]  # the polylines one after another: a vertex's neighbours are the rows beside it
-    m = orig.shape[0]
     s = np.cumsum(count) - count  # first and last rows of each polyline in ``orig``
     e = s + count - 1
     one = count == 1
@@ -401,7 +403,6 @@ def smooth(points, start, count, closed, *, passes: int = SMOOTH_PASSES, weight:
         nb[0] = 0.0
         nb[1:] = x[:-1]
         nb[:-1] += x[1:]
-        nb[m - 1] = x[m - 2] if m > 1 else 0.0
         nb[s] = x[s_nb[0]] + x[s_nb[1]]
         nb[e] = x[e_nb[0]] + x[e_nb[1]]
         x += move * (0.5 * nb - x)

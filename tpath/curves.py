@@ -17,11 +17,13 @@ For all regions at once:
    at e = max(M - ds'/(2 sqrt 2), M/2), M the blob's highest Id, confined to
    the blob's neighbourhood; this repeats up to three times;
 5. for the iso-scallop spacing, the pixel staircase's ripple taken out of the
-   level sets (``tpath.contours.smooth``: 20 Laplacian passes, no vertex moved
-   more than half a pixel);
-   lifting to 3D: z and the normal by bilinear interpolation of the Z-map and
+   level sets (``tpath.contours.smooth``: 20 Laplacian passes, corners kept,
+   no vertex moved more than half a pixel; the coverage of step 4 is judged on
+   the raw level sets, and the closed loop on the scallop measures the
+   smoothed curves' swept result);
+6. lifting to 3D: z and the normal by bilinear interpolation of the Z-map and
    its gradient;
-6. thinning to the chordal tolerance, measured in 3D.
+7. thinning to the chordal tolerance, measured in 3D.
 
 No curve crosses a region boundary: a marching-squares cell contributes only
 when its four pixels belong to one region.
@@ -370,10 +372,11 @@ def lift_curves(zm: ZMap, diffs: Differentials, parts, *, chordal_tolerance_mm: 
         sm = smooth_polylines(np.stack([rr, cc_], axis=1), new_start, new_count, closed[order])
         z, gx, gy = bilinear_many((zm.z, diffs.gx, diffs.gy), sm[:, 0], sm[:, 1])
         # a vertex moved into a cell beside a hole (a NaN pixel) keeps its place on the level set
-        moved = np.isfinite(z) & np.isfinite(gx) & np.isfinite(gy)
-        rr, cc_ = np.where(moved, sm[:, 0], rr), np.where(moved, sm[:, 1], cc_)
-        if not moved.all():
-            z, gx, gy = bilinear_many((zm.z, diffs.gx, diffs.gy), rr, cc_)
+        lifts = np.isfinite(z) & np.isfinite(gx) & np.isfinite(gy)
+        rr, cc_ = np.where(lifts, sm[:, 0], rr), np.where(lifts, sm[:, 1], cc_)
+        if not lifts.all():
+            back = ~lifts
+            z[back], gx[back], gy[back] = bilinear_many((zm.z, diffs.gx, diffs.gy), rr[back], cc_[back])
     else:
         z, gx, gy = bilinear_many((zm.z, diffs.gx, diffs.gy), rr, cc_)
     x, y = zm.xy_of(rr, cc_)

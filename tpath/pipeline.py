@@ -253,7 +253,7 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
             chordal_tolerance_mm=config.planner.chordal_tolerance_mm,
             field=field,
             first_level=first_level(config.planner.spacing),
-            smooth=config.planner.spacing != "paper",
+            smooth=config.planner.spacing == "iso-scallop",
         )
         if len(regions):
             regions["n_curves"] = np.bincount(curves.region, minlength=len(regions))[: len(regions)]
