@@ -372,3 +372,20 @@ def test_widened_image_plans_the_same_part(monkeypatch, res, extra):
     monkeypatch.setattr(pipeline, "LANE_COLUMNS", 1)  # the raster at the SPEC width W
     plain = tpath.plan(s, c)
     _same_part(wide, plain)
+
+
+@pytest.mark.parametrize("part", ["concave", "saddle"])
+def test_region_path_takes_less_time_than_both_benchmarks(part):
+    # the product's promise on the two bundled parts where the region path lost before its level sets were
+    # smoothed (concave: 1,071 s against iso-planar X's 1,025 s; saddle: 1,149 s against Y's 1,030 s): by
+    # the default ("linuxcnc") time model, the region path now takes 9 % and 4 % less than the faster
+    # benchmark, every path within h
+    from pathlib import Path
+
+    s = tpath.load(Path(__file__).resolve().parents[1] / "datasets" / f"{part}.stl", name=part)
+    r = tpath.plan(s, Config())  # the defaults: benchmarks and verification on
+    t = r.metrics["est_time_s"]
+    bench = {k: b.metrics["est_time_s"] for k, b in r.benchmarks.items()}
+    assert set(bench) == {"isoplanar_x", "isoplanar_y"}
+    assert t < 0.98 * min(bench.values()), (t, bench)
+    assert r.metrics["max_scallop_mm"] <= 0.25
