@@ -389,3 +389,20 @@ def test_region_path_takes_less_time_than_both_benchmarks(part):
     assert set(bench) == {"isoplanar_x", "isoplanar_y"}
     assert t < 0.98 * min(bench.values()), (t, bench)
     assert r.metrics["max_scallop_mm"] <= 0.25
+
+
+def test_uncovered_px_follows_the_curves_between_their_kept_vertices():
+    # a 41 x 200 px region with one straight curve along its middle, kept as its two end vertices, and a
+    # step of 40 px: every pixel lies within half a step of the curve, so none is uncovered, though the
+    # pixels halfway along lie 100 px from either vertex
+    from tpath.curves import CCCurves, _coverage, region_field, uncovered_px
+
+    labels = np.zeros((41, 200), dtype=np.int32)
+    field = region_field(labels)
+    step = np.array([40.0])
+    rows, cols = np.array([20.0, 20.0]), np.array([0.0, 199.0])
+    curves = CCCurves(rows=rows, cols=cols, xyz=np.zeros((2, 3)), normal=np.tile([0.0, 0.0, 1.0], (2, 1)),
+                      start=np.array([0]), count=np.array([2]), closed=np.array([False]), level_px=np.array([20.0]),
+                      region=np.array([0], dtype=np.int32), extra=np.array([False]))
+    assert uncovered_px(curves, labels, field, step) == 0
+    assert _coverage(labels, field, rows, cols, step)[:, 100].all()  # the vertices alone leave the middle

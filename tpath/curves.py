@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .arrays import aligned_empty, concat_ranges, mask_u8
+from .arrays import aligned_empty, concat_ranges, mask_u8, run_offsets
 from .contours import extract_levels, thin
 from .contours import smooth as smooth_polylines
 from .distance import boundary_pixels, column_block, column_pass, distance_field, nearest_seed
@@ -207,6 +207,26 @@ def _coverage(labels, field, rows, cols, step_px) -> np.ndarray:
     if not seeds.any():
         return labels >= 0
     return _uncovered_near(seeds, labels, field, step_px, f32_dist=True)
+
+
+def uncovered_px(curves: CCCurves, labels: np.ndarray, field: np.ndarray, step_px: np.ndarray) -> int:
+    """Region pixels that the rule of :func:`_coverage` leaves uncovered by ``curves`` (their thinned
+    polylines sampled every half pixel, so that a long chord between two kept vertices counts along its
+    length), for curves that did not come from :func:`cc_curves`' own coverage rounds."""
+    n = curves.rows.shape[0]
+    if n == 0:
+        return int(np.count_nonzero(labels >= 0))
+    # each kept vertex to the next along its curve (closed curves back to their first)
+    nxt = np.arange(1, n + 1)
+    last = curves.start + curves.count - 1
+    nxt[last] = np.where(curves.closed, curves.start, last)
+    r0, c0 = curves.rows, curves.cols
+    dr, dc = r0[nxt] - r0, c0[nxt] - c0
+    k = np.ceil(2.0 * np.hypot(dr, dc)).astype(np.int64) + 1  # samples per segment, its start included
+    seg = np.repeat(np.arange(n), k)
+    t = run_offsets(k) / np.repeat(k, k)
+    rows, cols = r0[seg] + t * dr[seg], c0[seg] + t * dc[seg]
+    return int(np.count_nonzero(_coverage(labels, field, rows, cols, step_px)))
 
 
 def _recheck(uncovered, labels, field, rows, cols, step_px, *, flat: np.ndarray | None = None) -> np.ndarray:

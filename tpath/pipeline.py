@@ -26,7 +26,7 @@ import numpy as np
 from . import runtime
 from .runtime import utc_now
 from .config import Config
-from .curves import cc_curves, first_level, spacing_field
+from .curves import cc_curves, first_level, spacing_field, uncovered_px
 from .distance import distance_field
 from .errors import PlanningError, ProjectabilityError, TpathError
 from .inclination import Differentials, differentials
@@ -245,6 +245,7 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
         field, regions["step_px"] = spacing_field(zp, diffs, labels, regions["step_px"], spacing=config.planner.spacing,
                                                   radius_mm=config.tool.radius_mm, scallop_mm=config.tool.scallop_mm)
     with stages("contours"):
+        loop_on = config.planner.spacing == "iso-scallop" and config.planner.scallop_rounds > 0
         curves = cc_curves(
             zp,
             diffs,
@@ -254,6 +255,7 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
             field=field,
             first_level=first_level(config.planner.spacing),
             smooth=config.planner.spacing == "iso-scallop",
+            max_rounds=0 if loop_on else 3,  # the closed loop measures the scallop the coverage rule stands for
         )
         if len(regions):
             regions["n_curves"] = np.bincount(curves.region, minlength=len(regions))[: len(regions)]
@@ -269,6 +271,8 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
         curves, tp = loop.curves, loop.toolpath
         if loop.supplementary_curves:
             regions["n_curves"] = np.bincount(curves.region, minlength=len(regions))[: len(regions)]
+        if loop_on:
+            curves.uncovered_px = uncovered_px(curves, labels, field, regions["step_px"])
         if loop.max_scallop_mm > config.tool.scallop_mm:
             warnings.append(f"a scallop of {loop.max_scallop_mm:.3f} mm above h = {config.tool.scallop_mm:g} mm remains "
                             f"after {loop.rounds} rounds of supplementary curves")
