@@ -321,7 +321,10 @@ def cc_curves(
     (i + first_level) step_px (Eq. 9: 1/2; :data:`ISO_SCALLOP_FIRST_LEVEL`
     for the iso-scallop field); smooth : take the pixel staircase's ripple out of the level sets before
     they are lifted (:func:`tpath.contours.smooth`; the iso-scallop spacing's regular and coverage
-    curves; the closed loop's supplementary curves, laid through a blob's worst pixel, are not smoothed).
+    curves; the closed loop's supplementary curves, laid through a blob's worst pixel, are not smoothed);
+    max_rounds : rounds of coverage contours (step 4; the pipeline passes 0 when the closed loop on the
+    scallop runs, which measures what the coverage rule stands for, and :func:`uncovered_px` then counts
+    the final curves' uncovered pixels).
     """
     step_px = np.asarray(step_px, dtype=np.float64)
     if field is None:
