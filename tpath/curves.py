@@ -7,7 +7,9 @@ For all regions at once:
 3. planar CC curves = level sets Id = (i + 1/2) ds' of each region, with the
    projected step ds' = sigma ds cos(theta_max of the region) (Eq. 8), all
    levels of all regions in one marching-squares pass;
-4. coverage: every region pixel must lie within ds'/2 of a curve (one pixel of
+4. coverage: every region pixel (with the iso-scallop spacing and its closed loop,
+   every pixel of the band along the surface's edge that the loop's scallop
+   check leaves out) must lie within ds'/2 of a curve (one pixel of
    tolerance for rasterising the curves). Pixels of the outer half-step band
    (Id < ds'/2) at convex corners of a region lie up to ds'/sqrt(2) from the
    first curve and count as covered (the ball, R > ds/2, sweeps them).
@@ -313,6 +315,7 @@ def cc_curves(
     max_rounds: int = 3,
     first_level: float = 0.5,
     smooth: bool = False,
+    coverage_where: np.ndarray | None = None,
 ) -> CCCurves:
     """CC curves of every region (see the module docstring).
 
@@ -322,9 +325,10 @@ def cc_curves(
     for the iso-scallop field); smooth : take the pixel staircase's ripple out of the level sets before
     they are lifted (:func:`tpath.contours.smooth`; the iso-scallop spacing's regular and coverage
     curves; the closed loop's supplementary curves, laid through a blob's worst pixel, are not smoothed);
-    max_rounds : rounds of coverage contours (step 4; the pipeline passes 0 when the closed loop on the
-    scallop runs, which measures what the coverage rule stands for, and :func:`uncovered_px` then counts
-    the final curves' uncovered pixels).
+    max_rounds : rounds of coverage contours (step 4); coverage_where : (H, W) bool, the pixels the
+    coverage contours answer for (None: every region pixel; the pipeline passes the band along the
+    surface's edge when the closed loop on the scallop runs, which measures what the coverage rule
+    stands for everywhere else, and :func:`uncovered_px` then counts the final curves' uncovered pixels).
     """
     step_px = np.asarray(step_px, dtype=np.float64)
     if field is None:
@@ -333,6 +337,8 @@ def cc_curves(
     parts = [(pl, pl.label, np.zeros(pl.start.shape[0], dtype=bool))]
     rows, cols = pl.points[:, 0], pl.points[:, 1]
     uncovered = _coverage(labels, field, rows, cols, step_px)
+    if coverage_where is not None:
+        uncovered &= coverage_where
     for _round in range(max_rounds):
         if not uncovered.any():
             break

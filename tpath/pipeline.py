@@ -40,7 +40,7 @@ from .scallop import close_scallop
 from .result import Benchmark, ImageResult, PartResult
 from .surface import Surface, load, orient_open_surface
 from .toolpath import CUT, LINK, RAPID, Toolpath
-from .verify import VerifyResult
+from .verify import VerifyResult, scallop_interior
 from .zmap import LANE_COLUMNS, ZMap, contiguous, cropped, image_shape, zmap
 
 log = logging.getLogger(__name__)
@@ -255,7 +255,9 @@ def plan(surface: Surface, config: Config | None = None, *, part_id: str | None 
             field=field,
             first_level=first_level(config.planner.spacing),
             smooth=config.planner.spacing == "iso-scallop",
-            max_rounds=0 if loop_on else 3,  # the closed loop measures the scallop the coverage rule stands for
+            # the closed loop measures the scallop the coverage rule stands for, except in the band along the
+            # surface's edge that its check leaves out: coverage contours there only
+            coverage_where=~scallop_interior(zp, config.tool.step_mm) if loop_on else None,
         )
         if len(regions):
             regions["n_curves"] = np.bincount(curves.region, minlength=len(regions))[: len(regions)]

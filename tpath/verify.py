@@ -520,6 +520,12 @@ def interior_mask(mask: np.ndarray, *, min_distance_px: float) -> np.ndarray:
     return m[1:-1, 1:-1] & (dist >= min_distance_px)
 
 
+def scallop_interior(zm: ZMap, step_mm: float) -> np.ndarray:
+    """(H, W) bool: the pixels whose scallop :func:`assess` measures with ``step_mm`` (those at least a step
+    from the mask's border; the band along the surface's edge is left out)."""
+    return _interior(zm, step_mm * zm.resolution)
+
+
 def _interior(zm: ZMap, min_distance_px: float) -> np.ndarray:
     """:func:`interior_mask` of the Z-map's mask, kept on the ZMap (the region path and both
     benchmarks are checked against the same Z-map and step)."""
