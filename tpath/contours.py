@@ -399,8 +399,7 @@ def smooth(points, start, count, closed, *, passes: int = SMOOTH_PASSES, weight:
     x = orig.copy()
     move = weight * _not_corner(orig, s, e, loop, corner_rad)[:, None]
     nb = np.empty_like(x)
-    for _ in range(int(passes)):
-        nb[0] = 0.0
+    for _ in range(int(passes)):  # row 0 is a first row: set with the others below
         nb[1:] = x[:-1]
         nb[:-1] += x[1:]
         nb[s] = x[s_nb[0]] + x[s_nb[1]]
